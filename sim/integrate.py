@@ -32,11 +32,14 @@ class Integrator(NamedTuple):
     ``steps(x, u, p, dt, n, work)``: advance x in place by n steps; ``work`` is a
     (5 + ceil(SCRATCH / n_state), n_state) scratch array (see :func:`work_array`).
     ``batch(X, U, p, dt, n)``: advance every row of X in place by n steps with the matching row
-    of U (threads over rows).
+    of U (threads over rows). ``batch_track(X, U, p, dt, n, t0, i_a, i_b, ext)`` does the same
+    and keeps, per row, the extrema of states i_a and i_b after every step in ``ext`` (N, 6):
+    max a, time of max a, min a, time of min a, max b, min b.
     """
 
     steps: object
     batch: object
+    batch_track: object
 
 
 def make_integrator(f) -> Integrator:
@@ -74,18 +77,44 @@ def make_integrator(f) -> Integrator:
         for j in range(lo, hi):
             rk4_steps(X[j], U[j], p, dt, n, work)
 
-    def rk4_batch(X, U, p, dt, n):
-        rows = X.shape[0]
+    @nb.njit(cache=False, nogil=True)
+    def rk4_rows_track(X, U, p, dt, n, t0, i_a, i_b, ext, lo, hi):
+        m = X.shape[1]
+        work = np.empty((5 + (SCRATCH + m - 1) // m, m))
+        for j in range(lo, hi):
+            x = X[j]
+            for k in range(n):
+                rk4_steps(x, U[j], p, dt, 1, work)
+                a = x[i_a]
+                b = x[i_b]
+                if a > ext[j, 0]:
+                    ext[j, 0] = a
+                    ext[j, 1] = t0 + (k + 1) * dt
+                if a < ext[j, 2]:
+                    ext[j, 2] = a
+                    ext[j, 3] = t0 + (k + 1) * dt
+                if b > ext[j, 4]:
+                    ext[j, 4] = b
+                if b < ext[j, 5]:
+                    ext[j, 5] = b
+
+    def _split(kernel, rows, *args):
         if rows < 2 * _MIN_ROWS_PER_THREAD or _THREADS == 1:
-            rk4_rows(X, U, p, dt, n, 0, rows)
+            kernel(*args, 0, rows)
             return
         bounds = np.linspace(0, rows, _THREADS + 1).astype(np.int64)
-        futures = [_pool().submit(rk4_rows, X, U, p, dt, n, int(bounds[i]), int(bounds[i + 1]))
+        futures = [_pool().submit(kernel, *args, int(bounds[i]), int(bounds[i + 1]))
                    for i in range(_THREADS)]
         for fut in futures:
             fut.result()
 
-    return Integrator(rk4_steps, rk4_batch)
+    def rk4_batch(X, U, p, dt, n):
+        _split(rk4_rows, X.shape[0], X, U, p, dt, n)
+
+    def rk4_batch_track(X, U, p, dt, n, t0, i_a, i_b, ext):
+        _split(rk4_rows_track, X.shape[0], X, U, p, dt, n, t0, i_a, i_b, ext)
+
+    return Integrator(rk4_steps, rk4_batch, rk4_batch_track)
 
 
 _THREADS = max(1, min(os.cpu_count() or 1, int(os.environ.get("SUBEPS_THREADS", "0") or 0)

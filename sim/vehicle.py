@@ -144,11 +144,30 @@ class Vehicle:
         """Advance the C-contiguous (N, n_state) array ``X`` in place."""
         self.integrator.batch(X, U, self.params, dt, n)
 
+    def step_batch_track(self, X: np.ndarray, U: np.ndarray, dt: float, n: int, t0: float,
+                         a: str, b: str, ext: np.ndarray) -> None:
+        """Advance X in place by n steps, updating per-row extrema of states ``a`` and ``b``.
+
+        ``ext`` (N, 6) holds max a, time of max a, min a, time of min a, max b, min b; start it
+        with :func:`new_extrema`. Used by the SOE sweeps to record peak depth and pitch.
+        """
+        self.integrator.batch_track(X, U, self.params, float(dt), int(n), float(t0),
+                                    self.state_index[a], self.state_index[b], ext)
+
     def zero_state(self) -> np.ndarray:
         return np.zeros(self.n_state)
 
     def zero_input(self) -> np.ndarray:
         return np.zeros(self.n_input)
+
+
+def new_extrema(n: int) -> np.ndarray:
+    """An (n, 6) extrema table ready for :meth:`Vehicle.step_batch_track`."""
+    ext = np.empty((n, 6))
+    ext[:, [0, 4]] = -np.inf
+    ext[:, [2, 5]] = np.inf
+    ext[:, [1, 3]] = np.nan
+    return ext
 
 
 def load_vehicle(name_or_path: str | Path) -> Vehicle:

@@ -7,8 +7,11 @@ One readable ``dynamics`` in the form of the paper:
 
 with the rigid-body terms of Gertler & Hagen (CG offsets and products of inertia, seed text
 eq. 1), hydrodynamic forces in the prime system on L_ref, Feldman's crossflow-drag strip
-integral, weight and buoyancy that follow the ballast and flooded water, plus the actuator,
-shaft, MBT and flooding states. Body axes SNAME (x fwd, y stbd, z down); origin on the axis at
+integral, weight and buoyancy that follow the ballast and flooded water (and the hull's
+emergence at the free surface, strip by strip), plus the actuator, shaft, MBT and flooding
+states. Wave and free-surface hydrodynamics are not modelled: near the surface the model only
+gets the hydrostatics right, which is enough to end a rise at the surface and to see a broach.
+Body axes SNAME (x fwd, y stbd, z down); origin on the axis at
 the SUBOFF reference point; all angles in rad, depth z positive down.
 """
 
@@ -92,6 +95,7 @@ SCHEMA = {
         "I_kgm2": F("kg·m²", min=0.0), "Q_max_Nm": F("N·m", min=0.0), "P_max_W": F("W", min=0.0),
         "rpm_max": F("rpm", min=0.0), "Q_friction_Nm": F("N·m", min=0.0),
         "tau_governor_s": F("s", min=1e-3),
+        "rpm_ramp_rpmps": F("rpm/s", "drive ramp rate of the speed reference", min=0.0),
     },
     "mbt": Field("tables", item={
         "name": Field("str"), "source": Field("str", required=False),
@@ -164,8 +168,8 @@ COEFF_NAMES = (
     "Y_rdot N_vdot X_udot K_pdot K_p Y_p N_p X_wq X_vr X_qq X_rr X_ww X_vv "
     "s_max s_rate s_tau s_stall s_Xdd b_max b_rate b_tau b_stall b_Xdd Z_db M_db "
     "r_max r_rate r_tau r_stall r_Xdd Y_dr N_dr "
-    "D_prop x_prop w_wake t_ded I_shaft Q_max P_max rpm_max Q_fric tau_gov "
-    "p_reg k_escape").split()
+    "D_prop x_prop w_wake t_ded I_shaft Q_max P_max rpm_max Q_fric tau_gov rpm_ramp "
+    "p_reg k_escape strip_r_max strip_x_max").split()
 Coeffs = namedtuple("Coeffs", COEFF_NAMES)
 
 # Columns of the MBT and compartment tables.
@@ -228,8 +232,9 @@ def build_params(values: dict):
         D_prop=pr["D_m"], x_prop=pr["x_m"], w_wake=pr["wake_fraction"],
         t_ded=pr["thrust_deduction"],
         I_shaft=sh["I_kgm2"], Q_max=sh["Q_max_Nm"], P_max=sh["P_max_W"], rpm_max=sh["rpm_max"],
-        Q_fric=sh["Q_friction_Nm"], tau_gov=sh["tau_governor_s"],
+        Q_fric=sh["Q_friction_Nm"], tau_gov=sh["tau_governor_s"], rpm_ramp=sh["rpm_ramp_rpmps"],
         p_reg=num["orifice_smoothing_pa"], k_escape=num["air_escape_rate_ps"],
+        strip_r_max=float(np.max(strips[:, 1])), strip_x_max=float(np.max(np.abs(strips[:, 0]))),
     )
     c = Coeffs(*(float(v) for v in c))
     prop = np.array([pr["AT"], pr["BT"], pr["AQ"], pr["BQ"]], dtype=np.float64)
@@ -284,6 +289,40 @@ def crossflow_forces(v, w, q, r, strips, rho, C_d):
 
 
 @nb.njit(cache=True)
+def hull_submergence(z, sth, strips, r_max, x_max):
+    """Submerged fraction of the hull volume and the x shift of its centroid near the surface.
+
+    Each strip is a circle of radius r whose centre is at depth z − x·sinθ; the part below the
+    free surface is a circular segment. Returns (1, 0) when the whole hull is under water
+    (r_max, x_max: the largest strip radius and |x|, a quick test for that).
+    """
+    if z - x_max * abs(sth) > r_max:
+        return 1.0, 0.0
+    v_full = 0.0
+    m_full = 0.0
+    v_sub = 0.0
+    m_sub = 0.0
+    for i in range(strips.shape[0]):
+        x, r, dx = strips[i, 0], strips[i, 1], strips[i, 2]
+        a_full = math.pi * r * r
+        d = z - x * sth
+        if d >= r:
+            a = a_full
+        elif d <= -r:
+            a = 0.0
+        else:
+            h = r + d
+            a = r * r * math.acos((r - h) / r) - (r - h) * math.sqrt(max(2.0 * r * h - h * h, 0.0))
+        v_full += a_full * dx
+        m_full += a_full * dx * x
+        v_sub += a * dx
+        m_sub += a * dx * x
+    if v_sub <= 0.0:
+        return 0.0, 0.0
+    return v_sub / v_full, m_sub / v_sub - m_full / v_full
+
+
+@nb.njit(cache=True)
 def resistance_coefficient(u_abs, c):
     """C_T = (1 + k)·C_F,ITTC57(Re) + ΔC_A on the wetted area."""
     re = max(u_abs * c.L / c.nu, 1.0e5)
@@ -322,7 +361,7 @@ def dynamics(x, ui, p, out, scratch):
     T, Q, _beta = four_quadrant_thrust_torque((1.0 - c.w_wake) * u, n_rps, c.D_prop, rho,
                                               prop[0], prop[1], prop[2], prop[3])
     ndot, _qm = shaft_acceleration(n_rps, n_cmd, Q, c.I_shaft, c.Q_max, c.P_max, c.Q_fric,
-                                   c.tau_gov)
+                                   c.tau_gov, c.rpm_ramp / 60.0)
     out[15] = 60.0 * ndot
 
     # --- ballast tanks and flooding: mass, CG and inertia of the water on board --------
@@ -400,11 +439,15 @@ def dynamics(x, ui, p, out, scratch):
            + q2 * (c.X_vv * v * v + c.X_ww * w * w)
            + q2 * uu * (c.s_Xdd * ds_e * ds_e + c.b_Xdd * db_e * db_e + c.r_Xdd * dr_e * dr_e)
            + X_res)
-    Y_h = q3 * (c.Y_r * u * r + c.Y_p * u * pp) + q2 * c.Y_v * u * v + q2 * c.Y_dr * uu * dr_e
-    Z_h = q3 * c.Z_q * u * q + q2 * c.Z_w * u * w + q2 * uu * (c.Z_ds * ds_e + c.Z_db * db_e)
-    K_h = q4 * c.K_p * u * pp + q3 * c.K_v * u * v
-    M_h = q4 * c.M_q * u * q + q3 * c.M_w * u * w + q3 * uu * (c.M_ds * ds_e + c.M_db * db_e)
-    N_h = q4 * (c.N_r * u * r + c.N_p * u * pp) + q3 * c.N_v * u * v + q3 * c.N_dr * uu * dr_e
+    # Captive-model derivatives describe headway. In sternway the pure damping terms keep their
+    # dissipative sign (|u|); coupling terms and plane lift follow the flow direction (u, u|u|).
+    ua = abs(u)
+    Y_h = q3 * (c.Y_r * u * r + c.Y_p * u * pp) + q2 * c.Y_v * ua * v + q2 * c.Y_dr * uu * dr_e
+    Z_h = q3 * c.Z_q * u * q + q2 * c.Z_w * ua * w + q2 * uu * (c.Z_ds * ds_e + c.Z_db * db_e)
+    K_h = q4 * c.K_p * ua * pp + q3 * c.K_v * u * v
+    M_h = q4 * c.M_q * ua * q + q3 * c.M_w * u * w + q3 * uu * (c.M_ds * ds_e + c.M_db * db_e)
+    N_h = (q4 * (c.N_r * ua * r + c.N_p * u * pp) + q3 * c.N_v * u * v
+           + q3 * c.N_dr * uu * dr_e)
     Y_cf, Z_cf, M_cf, N_cf = crossflow_forces(v, w, q, r, strips, rho, c.C_d)
 
     # --- propeller ----------------------------------------------------------------------
@@ -413,13 +456,15 @@ def dynamics(x, ui, p, out, scratch):
 
     # --- weight and buoyancy --------------------------------------------------------------
     W = m * g
-    B = rho * g * c.vol
+    frac, dx_B = hull_submergence(z, sth, strips, c.strip_r_max, c.strip_x_max)
+    B = rho * g * c.vol * frac
+    x_B = c.x_B + dx_B
     X_g = -(W - B) * sth
     Y_g = (W - B) * cth * sphi
     Z_g = (W - B) * cc
     K_g = (y_G * W) * cc - (z_G * W - c.z_B * B) * cth * sphi
-    M_g = -(z_G * W - c.z_B * B) * sth - (x_G * W - c.x_B * B) * cc
-    N_g = (x_G * W - c.x_B * B) * cth * sphi + (y_G * W) * sth
+    M_g = -(z_G * W - c.z_B * B) * sth - (x_G * W - x_B * B) * cc
+    N_g = (x_G * W - x_B * B) * cth * sphi + (y_G * W) * sth
 
     # --- rigid-body velocity terms, moved to the right-hand side (seed text eq. 1) ----------
     A = scratch[:36].reshape((6, 6))
@@ -478,3 +523,40 @@ def dynamics(x, ui, p, out, scratch):
 
 
 derivative_kernel = dynamics
+
+
+def initial_state(vehicle, depth_m: float = 100.0, speed_mps: float = 0.0) -> np.ndarray:
+    """Level at depth, HP banks charged, MBTs flooded, nothing flooded, planes at zero."""
+    x = np.zeros(len(vehicle.state_names))
+    x[0] = speed_mps
+    x[8] = depth_m
+    tanks = vehicle.params[1]
+    for k in range(tanks.shape[0]):
+        x[N_BODY + 2 * k] = tanks[k, T_MB0]
+    return x
+
+
+def tank_status(params, x: np.ndarray, ui: np.ndarray) -> list[dict]:
+    """Per MBT: bank and tank pressures, air volume, blow-valve flow and regime, dry flag.
+
+    The same component functions as the kernel, evaluated at (x, u) for reports and tests.
+    """
+    c, tanks = params[0], params[1]
+    n_t = tanks.shape[0]
+    z, phi, theta = float(x[8]), float(x[9]), float(x[10])
+    sth, cc = math.sin(theta), math.cos(theta) * math.cos(phi)
+    out = []
+    for k in range(n_t):
+        m_bank, m_air = float(x[N_BODY + 2 * k]), float(x[N_BODY + 2 * k + 1])
+        V_air, p_air, dry = tank_air_volume(m_air, c.T_sea, tanks[k, T_V], tanks[k, T_H],
+                                            tanks[k, T_X], tanks[k, T_ZB], z, sth, cc,
+                                            c.rho, c.g, c.p_atm)
+        p_b, T_b = bank_state(m_bank, tanks[k, T_MB0], tanks[k, T_PB0], tanks[k, T_TB0],
+                              tanks[k, T_N])
+        blow = min(max(float(ui[4 + k]), 0.0), 1.0)
+        mdot, choked = valve_mass_flow(tanks[k, T_CVA] * blow, p_b, T_b, p_air)
+        out.append({"bank_pressure_pa": p_b, "bank_temperature_K": T_b,
+                    "tank_pressure_pa": p_air, "air_volume_m3": V_air,
+                    "water_volume_m3": tanks[k, T_V] - V_air, "blow_mass_flow_kgps": mdot,
+                    "choked": bool(choked and mdot > 0.0), "dry": bool(dry)})
+    return out

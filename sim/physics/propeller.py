@@ -47,14 +47,21 @@ def four_quadrant_thrust_torque(V_a_mps, n_rps, D_m, rho, AT, BT, AQ, BQ):
 
 
 @nb.njit(cache=True)
-def shaft_acceleration(n_rps, n_cmd_rps, Q_prop, I_kgm2, Q_max, P_max, Q_fric, tau_gov):
+def shaft_acceleration(n_rps, n_cmd_rps, Q_prop, I_kgm2, Q_max, P_max, Q_fric, tau_gov,
+                       ramp_rps2):
     """ṅ (rev/s²) from 2π·I·ṅ = Q_motor − Q − Q_friction with a torque- and power-limited drive.
 
-    The drive regulates speed: it supplies the measured load torque plus 2π·I·(n_cmd − n)/τ,
-    clipped to |Q_motor| ≤ Q_max and |Q_motor·2πn| ≤ P_max. Friction is smoothed through zero.
+    The drive regulates speed: it supplies the measured load torque plus 2π·I·ṅ_ref with
+    ṅ_ref = (n_cmd − n)/τ limited to the drive's ramp rate, then clips to |Q_motor| ≤ Q_max and
+    |Q_motor·2πn| ≤ P_max. Friction is smoothed through zero.
     """
     q_f = Q_fric * math.tanh(n_rps / 0.05)
-    q_m = Q_prop + q_f + 2.0 * math.pi * I_kgm2 * (n_cmd_rps - n_rps) / tau_gov
+    n_dot_ref = (n_cmd_rps - n_rps) / tau_gov
+    if n_dot_ref > ramp_rps2:
+        n_dot_ref = ramp_rps2
+    elif n_dot_ref < -ramp_rps2:
+        n_dot_ref = -ramp_rps2
+    q_m = Q_prop + q_f + 2.0 * math.pi * I_kgm2 * n_dot_ref
     q_lim = Q_max
     omega = 2.0 * math.pi * abs(n_rps)
     if omega * q_lim > P_max:

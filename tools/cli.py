@@ -1,0 +1,36 @@
+"""The ``subeps`` command: one subcommand per job, each registered by its own module."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# Each module provides ``register(subparsers)`` adding its subcommand(s); the handler is set
+# with ``parser.set_defaults(func=...)`` and returns an exit code.
+SUBCOMMAND_MODULES = (
+    "tools.plant_cli",
+    "tools.bench",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="subeps", description="Submarine safety-operational-envelope protection system")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in SUBCOMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
