@@ -1,0 +1,1 @@
+"""Code generated from the ICD sources; do not edit (see hil/icd/build_dialect.py)."""
