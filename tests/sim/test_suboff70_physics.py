@@ -213,7 +213,7 @@ def test_crash_stop_from_15_kn_passes_through_all_four_quadrants(v, capsys):
 def test_mbt_blow_from_100_m(v):
     t = trim_level(v, 5.0, 100.0)
     ev = [Event(5.0, {"blow_fwd": 1.0, "blow_aft": 1.0}),
-          Event(25.0, {"blow_fwd": 0.0, "blow_aft": 0.0}),
+          Event(15.0, {"blow_fwd": 0.0, "blow_aft": 0.0}),
           Event(60.0, {"blow_fwd": 1.0, "blow_aft": 1.0})]
     tr = simulate(v, t.x, t.u, DT, 400.0, ev)
     status = [tank_status(v.params, x, u)[0] for x, u in zip(tr.x, tr.u, strict=True)]
@@ -228,10 +228,10 @@ def test_mbt_blow_from_100_m(v):
     assert choked[first]                              # full bank → choked flow
     assert np.any(open_ & ~choked)                    # the emptied bank ends subsonic
     assert np.argmax(open_ & ~choked) > first
-    # valve shut from 25 s: no air enters, yet on the way up water keeps leaving as the air
+    # valve shut from 15 s: no air enters, yet on the way up water keeps leaving as the air
     # expands, until the tank is dry (before the boat reaches the surface)
     surfaced = tr.t[np.argmax(z < 5.0)]
-    shut = (tr.t > 25.5) & (tr.t < surfaced)
+    shut = (tr.t > 15.5) & (tr.t < surfaced)
     assert np.all(flow[shut] == 0.0)
     w_shut = water[shut]
     assert w_shut[0] > 10.0 and w_shut[-1] < w_shut[0] - 10.0

@@ -1,0 +1,57 @@
+"""In-process firmware-against-plant harness for tests (the SIL runs the same over links)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from firmware_py.io import COMMAND_FIELDS, SENSOR_FIELDS
+
+
+def sensor_vector(v, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """The firmware's sensor vector from the plant's true state (no noise)."""
+    si = v.state_index
+    u, vv, w = x[si["u_mps"]], x[si["v_mps"]], x[si["w_mps"]]
+    phi, th = x[si["phi_rad"]], x[si["theta_rad"]]
+    p, q, r = x[si["p_radps"]], x[si["q_radps"]], x[si["r_radps"]]
+    vals = {"depth": x[si["z_m"]],
+            "depth_rate": -u * math.sin(th) + vv * math.cos(th) * math.sin(phi)
+            + w * math.cos(th) * math.cos(phi),
+            "pitch": th, "pitch_rate": q, "roll": phi, "roll_rate": p,
+            "heading": (x[si["psi_rad"]] + math.pi) % (2 * math.pi) - math.pi,
+            "yaw_rate": r, "speed": u, "shaft_rpm": x[si["shaft_rpm"]]}
+    for i, name in enumerate(SENSOR_FIELDS):
+        out[i] = vals[name]
+    return out
+
+
+def feedback_vector(v, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+    si = v.state_index
+    out[0], out[1], out[2] = x[si["stern_plane_rad"]], x[si["sail_plane_rad"]], x[si["rudder_rad"]]
+    return out
+
+
+def apply_commands(v, cmd: np.ndarray, u: np.ndarray) -> None:
+    for i, name in enumerate(COMMAND_FIELDS):
+        u[v.input_index[name]] = cmd[i]
+
+
+def run(v, fw, x0, u0, duration_s, events=(), record=True):
+    """Fly the plant with the firmware for ``duration_s``; events are (t, callable(fw, u))."""
+    x, u = x0.copy(), u0.copy()
+    s = np.zeros(len(SENSOR_FIELDS))
+    fb = np.zeros(3)
+    dt = fw.dt
+    pending = sorted(events, key=lambda e: e[0])
+    hist = []
+    for k in range(int(round(duration_s / dt))):
+        t = k * dt
+        while pending and pending[0][0] <= t + 1e-9:
+            pending.pop(0)[1](fw, u)
+        fw.tick(t, sensor_vector(v, x, s), t, feedback_vector(v, x, fb))
+        apply_commands(v, fw.cmd, u)
+        if record:
+            hist.append((t, *x[:16], *fw.cmd, fw.mode, fw.failsafe))
+        v.step_inplace(x, u, dt, 1)
+    return x, np.array(hist)
