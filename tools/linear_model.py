@@ -7,6 +7,9 @@ small order steps, and least squares fits the closed-loop limit-parameter dynami
     pitch (rd 2):  θ̈ = a₁θ̇ + a₀θ + b₀·θ_cmd + c₀
     speed (rd 1):  U̇ = a₀U + b₀·U_order + c₀
 
+with b₀ = −a₀ and c₀ = 0 (each loop settles on its order); what the fit leaves is Δ, the
+modelling error the network learns.
+
 The table is written to ``firmware_py/data/eps_model_<vehicle>.json`` with the command that made
 it; the firmware schedules the coefficients on speed. ``python -m tools.linear_model``.
 """
@@ -57,20 +60,16 @@ def _fly(v, kn: float, depth_orders, pitch_orders, speed_orders, duration: float
     return np.array(rows)
 
 
-def _fit(y, yd, ydd_or_yd, order, rd: int) -> dict:
-    if rd == 2:
-        A = np.column_stack([yd, y, order, np.ones_like(y)])
-        coef, *_ = np.linalg.lstsq(A, ydd_or_yd, rcond=None)
-        a1, a0, b0, c0 = coef
-        pred = A @ coef
-    else:
-        A = np.column_stack([y, order, np.ones_like(y)])
-        coef, *_ = np.linalg.lstsq(A, ydd_or_yd, rcond=None)
-        a0, b0, c0 = coef
-        a1 = 0.0
-        pred = A @ coef
-    resid = ydd_or_yd - pred
-    return {"a0": float(a0), "a1": float(a1), "b0": float(b0), "c0": float(c0),
+def _fit(y, yd, rate, order, rd: int) -> dict:
+    """Least squares with b₀ = −a₀ and c₀ = 0: the loops have integral action, so the
+    parameter settles on its order; fitting the offset freely only absorbs the operating point.
+    """
+    e = y - order
+    A = np.column_stack([yd, e]) if rd == 2 else e[:, None]
+    coef, *_ = np.linalg.lstsq(A, rate, rcond=None)
+    a1, a0 = (coef[0], coef[1]) if rd == 2 else (0.0, coef[0])
+    resid = rate - A @ coef
+    return {"a0": float(a0), "a1": float(a1), "b0": float(-a0), "c0": 0.0,
             "rms_residual": float(np.sqrt(np.mean(resid ** 2)))}
 
 
