@@ -16,6 +16,17 @@ from types import TracebackType
 from hil.icd.messages import IcdMessage
 
 
+class Closing:
+    """``with`` support for anything with ``close()``: links and log writers."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()  # type: ignore[attr-defined]
+
+
 @dataclass
 class LinkStats:
     """Counters of one link end. ``tx``/``rx`` count ICD messages, ``*_frames`` wire frames;
@@ -33,7 +44,7 @@ class LinkStats:
         return sum(self.rejected.values())
 
 
-class Link(ABC):
+class Link(Closing, ABC):
     """Send and receive ICD messages over one transport.
 
     Back ends implement :meth:`send` and :meth:`_poll`, which waits up to ``timeout_s`` for one
@@ -74,13 +85,3 @@ class Link(ABC):
     def closed(self) -> bool:
         return self._closed
 
-    def __enter__(self) -> Link:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()

@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from types import TracebackType
 
 import can
 
+from hil.links.base import Closing
 
-class CanLogWriter:
+
+class CanLogWriter(Closing):
     """Record CAN frames (both directions) to a python-can log file."""
 
     def __init__(self, path: str | Path, flush_every: int = 1, channel: str = "can0") -> None:
@@ -45,13 +46,3 @@ class CanLogWriter:
     def close(self) -> None:
         self._writer.stop()
 
-    def __enter__(self) -> CanLogWriter:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()

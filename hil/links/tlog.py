@@ -14,7 +14,8 @@ import struct
 import sys
 import time
 from pathlib import Path
-from types import TracebackType
+
+from hil.links.base import Closing
 
 _STAMP = struct.Struct(">Q")
 DIALECT_NAME = "subeps_dialect"
@@ -37,7 +38,7 @@ def register_dialect() -> str:
     return DIALECT_NAME
 
 
-class TlogWriter:
+class TlogWriter(Closing):
     """Append timestamped MAVLink frames to a ``.tlog`` file."""
 
     def __init__(self, path: str | Path, flush_every: int = 1, append: bool = False) -> None:
@@ -65,13 +66,3 @@ class TlogWriter:
             self._file.flush()
             self._file.close()
 
-    def __enter__(self) -> TlogWriter:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
