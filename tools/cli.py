@@ -11,6 +11,8 @@ import sys
 SUBCOMMAND_MODULES = (
     "tools.plant_cli",
     "tools.bench",
+    "tools.sil_cli",
+    "tools.decode",
 )
 
 

@@ -5,6 +5,9 @@ Scenarios are the casualties the SOE is built from, flown open loop from a level
 sail planes full rise and blow after a delay), ``blow`` (emergency blow from depth) and
 ``flooding`` (a hole opens, no recovery). Writes ``trajectory.csv``, ``summary.json`` and
 ``plant.png`` to ``--out`` and prints the summary.
+
+With ``--link mavlink|can`` it is instead the plant *process* of a SIL run: ``--scenario`` is
+then a scenario TOML and the plant serves the firmware over the link (see ``hil.plant_process``).
 """
 
 from __future__ import annotations
@@ -101,6 +104,14 @@ def plot(tr: Trajectory, summary: dict, path: Path, title: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.link:
+        from hil.plant_process import run_cli
+
+        return run_cli(args)
+    if args.scenario not in SCENARIOS:
+        print(f"subeps plant: unknown scenario {args.scenario!r}; demos: {', '.join(SCENARIOS)} "
+              "(or give --link with a scenario file)")
+        return 2
     vehicle = load_vehicle(args.vehicle)
     trim = trim_level(vehicle, args.speed_kn, args.depth_m)
     events = scenario_events(vehicle, args.scenario, args.delay_s, args.hole_m2)
@@ -126,7 +137,8 @@ def register(sub) -> None:
     p = sub.add_parser("plant", help="run a plant scenario (crash stop, jam, blow, flooding)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--vehicle", default="suboff70", help="shipped vehicle name or .toml path")
-    p.add_argument("--scenario", choices=SCENARIOS, default="crash_stop")
+    p.add_argument("--scenario", default="crash_stop",
+                   help=f"demo: {', '.join(SCENARIOS)}; with --link: a scenario TOML")
     p.add_argument("--speed-kn", type=float, default=15.0)
     p.add_argument("--depth-m", type=float, default=100.0)
     p.add_argument("--duration-s", type=float, default=240.0)
@@ -134,4 +146,11 @@ def register(sub) -> None:
     p.add_argument("--delay-s", type=float, default=10.0, help="jam recovery delay [s]")
     p.add_argument("--hole-m2", type=float, default=0.05, help="flooding hole area [m²]")
     p.add_argument("--out", default="runs/plant", help="output folder")
+    g = p.add_argument_group("plant process (SIL)")
+    g.add_argument("--link", choices=("mavlink", "can"), default=None,
+                   help="run as the plant process of a SIL scenario over this link")
+    g.add_argument("--port", type=int, default=14560, help="firmware HIL UDP port (mavlink)")
+    g.add_argument("--interface", default="", help="python-can interface (can)")
+    g.add_argument("--channel", default="", help="CAN channel, e.g. 127.0.0.1:PORT")
+    g.add_argument("--realtime", action="store_true", help="pace with the wall clock")
     p.set_defaults(func=run)

@@ -1,0 +1,393 @@
+"""The firmware process: :class:`firmware_py.firmware.Firmware` between a HIL link and a GCS port.
+
+Per sensor frame k (outside the tick) the frame becomes the sensor and feedback vectors, pending
+operator orders go to ``set_orders``, the firmware ticks at ``now = time_usec`` (the plant's
+clock in lockstep) and ``ActuatorFrame`` k goes back (seq and time echoed). The GCS side is
+MAVLink over UDP: HEARTBEAT (MAV_TYPE_SUBMARINE) every simulated second, ATTITUDE + VFR_HUD
+telemetry at 10 Hz (its ``time_boot_ms`` is simulated time, which is how the ground station
+knows the plant's clock), SUBEPS_EPS_STATUS when the EPS runs, STATUSTEXT on mode and failsafe
+changes, COMMAND_LONG orders in (acknowledged with COMMAND_ACK).
+
+Lockstep order gate: given the scenario, the firmware holds at the tick an order is due until
+the GCS has sent it (bounded by :data:`ORDER_WAIT_S`), so a run is deterministic whatever the
+wall-clock speed of the ground station. Everything sent and received on MAVLink is written to
+``firmware.tlog`` stamped with simulated time; on CAN the HIL frames go to ``firmware_can.log``.
+
+Run: ``python -m hil.firmware_process --scenario FILE --link mavlink|can [--channel ...]
+[--gcs-port P | --gcs-peer HOST:PORT] --out DIR``; prints ``READY hil=<port> gcs=<port>``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hil.icd.messages import (
+    ActuatorFrame,
+    CommandAck,
+    ControlMode,
+    EpsLimit,
+    EpsStatus,
+    Failsafe,
+    Heartbeat,
+    OperatorOrder,
+    SensorFrame,
+    Severity,
+    StatusText,
+    VehicleTelemetry,
+    normalise_validity,
+)
+from hil.links.base import Link
+from hil.links.tlog import TlogWriter
+from hil.scenario import Order, Scenario, load_scenario
+
+ORDER_WAIT_S = 5.0
+FIRST_FRAME_WAIT_S = 30.0
+IDLE_TIMEOUT_S = 5.0
+MAV_TYPE_SUBMARINE = 12
+MAV_CMD_SUBEPS_SET_ORDER_NAME = "MAV_CMD_SUBEPS_SET_ORDER"
+MODE_NAMES = {0: "NORMAL", 1: "FAILSAFE", 2: "JAM_RECOVERY", 3: "FLOOD_RECOVERY"}
+_CONTROL_MODE = {0: ControlMode.AUTOPILOT, 1: ControlMode.SAFE, 2: ControlMode.RECOVERY,
+                 3: ControlMode.RECOVERY}
+_EPS_BITS = ((1, EpsLimit.DEPTH_HI), (2, EpsLimit.DEPTH_LO), (4, EpsLimit.PITCH_HI),
+             (8, EpsLimit.PITCH_LO), (16, EpsLimit.SPEED_HI), (32, EpsLimit.SPEED_LO))
+
+
+class SimClockTlog(TlogWriter):
+    """A .tlog whose records are stamped with the simulated time in ``now_usec``."""
+
+    now_usec = 0
+
+    def write(self, frame: bytes, time_usec: int | None = None) -> None:
+        super().write(frame, self.now_usec if time_usec is None else time_usec)
+
+
+def build_eps_or_reason(sc: Scenario):
+    """(eps, note): the EPS if the scenario asks for it and it can be built, else None + why."""
+    if not sc.eps:
+        return None, "EPS off"
+    try:
+        from firmware_py.eps import build_eps
+
+        return build_eps(sc.vehicle, sc.dt), "EPS on"
+    except (ImportError, OSError, KeyError, ValueError) as e:
+        return None, f"EPS not available ({type(e).__name__}: {e})"
+
+
+class FirmwareNode:
+    """One firmware with its links; :meth:`on_sensor` handles one frame (no exceptions out)."""
+
+    def __init__(self, sc: Scenario, hil: Link, gcs: Link | None = None,
+                 tlog: SimClockTlog | None = None, gate_orders: bool = True) -> None:
+        from firmware_py.firmware import Firmware
+        from firmware_py.io import COMMAND_FIELDS, SENSOR_FIELDS
+
+        self.sc = sc
+        self.hil, self.gcs, self.tlog = hil, gcs, tlog
+        eps, self.eps_note = build_eps_or_reason(sc)
+        self.fw = Firmware(sc.vehicle, sc.rate_hz, eps=eps)
+        self.cmd_fields = COMMAND_FIELDS
+        self.sensor = np.full(len(SENSOR_FIELDS), np.nan)
+        self.feedback = np.full(3, np.nan)
+        self.gate = gate_orders and sc.lockstep
+        self.orders_due = list(sc.orders)       # the schedule (gate / direct application)
+        self.orders_received = 0
+        self.order_timeouts = 0
+        self.events: list[dict] = []
+        self.rows: list[tuple] = []
+        self.errors = 0
+        self.last_seq = -1
+        self._mode = self.fw.mode
+        self._fs = 0
+        self._hb_every = max(1, int(round(sc.rate_hz)))
+        self._tm_every = max(1, int(round(sc.rate_hz / 10)))
+
+    # ---- conversions (outside the tick) ---------------------------------------------------
+    def to_vectors(self, f: SensorFrame) -> None:
+        f = normalise_validity(f)        # a cleared validity bit reads NaN (inproc too)
+        s = self.sensor
+        th, ph, u = f.pitch_rad, f.roll_rad, f.speed_mps
+        s[0] = f.depth_m
+        s[1] = (-u * math.sin(th) + f.v_mps * math.cos(th) * math.sin(ph)
+                + f.w_mps * math.cos(th) * math.cos(ph))
+        s[2], s[3], s[4], s[5] = th, f.q_radps, ph, f.p_radps
+        s[6], s[7], s[8], s[9] = f.yaw_rad, f.r_radps, u, f.shaft_rpm
+        self.feedback[:] = (f.stern_plane_rad, f.sail_plane_rad, f.rudder_rad)
+
+    def failsafe_flags(self) -> int:
+        from firmware_py import io
+
+        fs, bits = self.fw.failsafe, 0
+        if fs & io.FS_SENSOR_INVALID:
+            bits |= Failsafe.SENSOR_INVALID
+        if fs & io.FS_SENSOR_STALE:
+            bits |= Failsafe.SENSOR_STALE
+        if fs & io.FS_ACTUATOR_DISAGREE:
+            bits |= Failsafe.ACTUATOR_DISAGREE
+        if self.fw.mode == io.MODE_JAM_RECOVERY:
+            bits |= Failsafe.JAM_DETECTED
+        if self.fw.mode == io.MODE_FLOOD_RECOVERY:
+            bits |= Failsafe.FLOODING_DETECTED
+        return int(bits)
+
+    # ---- GCS side ---------------------------------------------------------------------------
+    def send_gcs(self, msg) -> None:
+        if self.gcs is not None:
+            try:
+                self.gcs.send(msg)
+            except Exception:  # noqa: BLE001 - the GCS link never stops the loop
+                self.errors += 1
+
+    def apply_order(self, o: OperatorOrder | Order) -> None:
+        self.fw.set_orders(o.depth_m, o.speed_kn, o.heading_deg, o.pitch_deg)
+
+    def poll_gcs(self, timeout_s: float = 0.0) -> bool:
+        """Take GCS messages; True if an order arrived."""
+        if self.gcs is None:
+            return False
+        got = False
+        msg = self.gcs.recv(timeout_s)
+        while msg is not None:
+            if isinstance(msg, OperatorOrder):
+                self.apply_order(msg)
+                self.orders_received += 1
+                self.send_gcs(CommandAck(command=_set_order_cmd(), result=0))
+                got = True
+            msg = self.gcs.recv(0.0)
+        return got
+
+    def telemetry(self, f: SensorFrame) -> None:
+        self.send_gcs(VehicleTelemetry(f.time_usec, self.sensor[0], self.sensor[1],
+                                       self.sensor[4], self.sensor[2], self.sensor[6],
+                                       self.sensor[5], self.sensor[3], self.sensor[7],
+                                       self.sensor[8]))
+        eps = self.fw.eps
+        if eps is not None:
+            st = dict(zip(_eps_fields(), eps.status.tolist(), strict=True))
+            active = sum(int(b) for bit, b in _EPS_BITS if int(st["active_bits"]) & bit)
+            self.send_gcs(EpsStatus(
+                seq=f.seq, time_usec=f.time_usec, active_limits=active,
+                speed_margin_mps=st["speed_margin_mps"], depth_margin_m=st["depth_margin_m"],
+                pitch_margin_rad=st["pitch_margin_rad"], trim_speed_mps=st["speed_trim_mps"],
+                trim_depth_m=st["depth_trim_m"], trim_pitch_rad=st["pitch_trim_rad"],
+                speed_requested_mps=self.fw.orders[1], depth_requested_m=self.fw.orders[0],
+                pitch_requested_rad=math.nan,
+                speed_limited_mps=st["speed_hi_mps"], depth_limited_m=st["depth_hi_m"],
+                pitch_limited_rad=st["pitch_lo_rad"], converged=int(st["converged_bits"]) & 7,
+                iterations=int(st["iterations"])))
+
+    # ---- one frame ---------------------------------------------------------------------------
+    def on_sensor(self, f: SensorFrame) -> None:
+        """Handle sensor frame k: orders, tick, actuator frame, telemetry. Never raises."""
+        try:
+            t = f.time_usec * 1e-6
+            if self.tlog is not None:
+                self.tlog.now_usec = f.time_usec
+            due = sum(1 for o in self.orders_due if o.t_s <= t + 1e-9)
+            if self.gcs is None:
+                while self.orders_received < due:       # in-process: straight from schedule
+                    self.apply_order(self.orders_due[self.orders_received])
+                    self.orders_received += 1
+            else:
+                self.poll_gcs(0.0)
+                if self.gate and self.orders_received < due:
+                    self.to_vectors(f)
+                    self.telemetry(f)                    # tells the GCS the time
+                    deadline = time.monotonic() + ORDER_WAIT_S
+                    while self.orders_received < due and time.monotonic() < deadline:
+                        self.poll_gcs(0.05)
+                    if self.orders_received < due:
+                        self.order_timeouts += 1
+                        self.orders_received = due       # do not wait again for them
+            self.to_vectors(f)
+            fw = self.fw
+            fw.tick(t, self.sensor, t, self.feedback)
+            c = fw.cmd
+            self.hil.send(ActuatorFrame(
+                f.seq, f.time_usec, *[float(v) for v in c],
+                control_mode=int(_CONTROL_MODE.get(fw.mode, ControlMode.SAFE)),
+                failsafe_flags=self.failsafe_flags(), lockstep=self.sc.lockstep))
+            self.after_tick(f, t)
+        except Exception as e:  # noqa: BLE001 - nothing escapes the control loop
+            self.errors += 1
+            if self.errors <= 3:
+                print(f"firmware loop error: {type(e).__name__}: {e}", file=sys.stderr)
+        self.last_seq = f.seq
+
+    def after_tick(self, f: SensorFrame, t: float) -> None:
+        fw = self.fw
+        if fw.mode != self._mode:
+            self.events.append({"t_s": t, "mode": MODE_NAMES.get(fw.mode, str(fw.mode))})
+            self.send_gcs(StatusText(int(Severity.CRITICAL if fw.mode >= 2 else
+                                         Severity.WARNING),
+                                     f"MODE {MODE_NAMES.get(fw.mode)} t={t:.2f}s"))
+            self._mode = fw.mode
+        if fw.failsafe != self._fs:
+            from firmware_py.io import FAILSAFE_NAMES
+
+            names = [n for b, n in FAILSAFE_NAMES.items() if fw.failsafe & b]
+            self.events.append({"t_s": t, "failsafe": names})
+            self.send_gcs(StatusText(int(Severity.WARNING),
+                                     f"FAILSAFE {','.join(names) or 'clear'} t={t:.2f}s"))
+            self._fs = fw.failsafe
+        if f.seq % self._hb_every == 0:
+            self.send_gcs(Heartbeat(MAV_TYPE_SUBMARINE,
+                                    int(_CONTROL_MODE.get(fw.mode, ControlMode.SAFE)), 4))
+        if f.seq % self._tm_every == 0:
+            self.telemetry(f)
+        eps = fw.eps
+        st = eps.status.tolist() if eps is not None else [math.nan] * len(_eps_fields())
+        self.rows.append((t, fw.mode, fw.failsafe, *fw.orders.tolist(), *fw.cmd.tolist(), *st))
+
+    # ---- reports ------------------------------------------------------------------------------
+    def summary(self) -> dict:
+        fw = self.fw
+        eps = fw.eps
+        return {"eps": self.eps_note, "ticks": fw.ticks, "counters": _jsonable(fw.counters()),
+                "eps_interventions": eps.interventions() if eps is not None else 0,
+                "events": self.events, "orders_received": self.orders_received,
+                "order_timeouts": self.order_timeouts, "loop_errors": self.errors,
+                "hil_rejected": dict(self.hil.stats.rejected),
+                "gcs_rejected": dict(self.gcs.stats.rejected) if self.gcs else {}}
+
+    def write(self, out: Path) -> None:
+        out.mkdir(parents=True, exist_ok=True)
+        head = ("t_s", "mode", "failsafe", "order_depth_m", "order_speed_mps",
+                "order_heading_rad", "order_pitch_rad", *self.cmd_fields,
+                *(f"eps_{n}" for n in _eps_fields()))
+        with open(out / "firmware.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(head)
+            for r in self.rows:
+                w.writerow([f"{v:.6g}" if isinstance(v, float) else v for v in r])
+        (out / "firmware_summary.json").write_text(json.dumps(self.summary(), indent=2) + "\n")
+
+
+def _eps_fields() -> tuple[str, ...]:
+    try:
+        from firmware_py.eps import STATUS_FIELDS
+    except ImportError:
+        return ()
+    return STATUS_FIELDS
+
+
+def _set_order_cmd() -> int:
+    from hil.icd.generated import subeps_dialect as mav
+
+    return int(getattr(mav, MAV_CMD_SUBEPS_SET_ORDER_NAME))
+
+
+def _jsonable(d):
+    if isinstance(d, dict):
+        return {k: _jsonable(v) for k, v in d.items()}
+    if isinstance(d, float) and not math.isfinite(d):
+        return None
+    return d
+
+
+def warm_up(sc: Scenario) -> None:
+    """Tick a throwaway firmware once so JIT compilation happens before the plant starts."""
+    from firmware_py.firmware import Firmware
+
+    fw = Firmware(sc.vehicle, sc.rate_hz)
+    sensor = np.array([sc.depth_m, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, sc.speed_kn * 0.514444,
+                       60.0])
+    for k in range(2):
+        fw.tick(k * sc.dt, sensor, k * sc.dt, np.zeros(3))
+
+
+def serve(node: FirmwareNode, steps: int, idle_heartbeat: bool = False) -> int:
+    """Answer sensor frames until step ``steps - 1`` or the plant goes quiet."""
+    hil = node.hil
+    started = False
+    last_rx = time.monotonic()
+    last_hb = 0.0
+    while node.last_seq < steps - 1:
+        msg = hil.recv(0.2)
+        now = time.monotonic()
+        if isinstance(msg, SensorFrame):
+            started, last_rx = True, now
+            node.on_sensor(msg)
+            continue
+        if not started:
+            node.poll_gcs(0.0)
+            if idle_heartbeat and now - last_hb >= 1.0:
+                node.send_gcs(Heartbeat(MAV_TYPE_SUBMARINE, int(ControlMode.SAFE), 3))
+                last_hb = now
+        wait = IDLE_TIMEOUT_S if started else FIRST_FRAME_WAIT_S
+        if now - last_rx > wait:
+            return 3
+    return 0
+
+
+def _address(text: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":")
+    return host or "127.0.0.1", int(port)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", required=True, help="scenario TOML (path or bundled name)")
+    p.add_argument("--link", choices=("mavlink", "can"), default=None)
+    p.add_argument("--port", type=int, default=0, help="HIL UDP port to bind (mavlink)")
+    p.add_argument("--interface", default="", help="python-can interface (can)")
+    p.add_argument("--channel", default="", help="CAN channel, e.g. 127.0.0.1:PORT")
+    p.add_argument("--gcs-port", type=int, default=0, help="GCS UDP port to bind")
+    p.add_argument("--gcs-peer", default=None, help="send GCS traffic to HOST:PORT (MAVProxy)")
+    p.add_argument("--no-gate", action="store_true", help="do not hold for scheduled orders")
+    p.add_argument("--idle-heartbeat", action="store_true",
+                   help="send HEARTBEAT each wall second before the plant starts")
+    p.add_argument("--out", default="runs/firmware", help="folder for logs and summaries")
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    from hil.links.mavlink_udp import MavlinkUdpLink
+
+    sc = load_scenario(args.scenario).with_link(args.link)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    tlog = SimClockTlog(out / "firmware.tlog")
+    if sc.link == "mavlink":
+        hil: Link = MavlinkUdpLink(bind=("127.0.0.1", args.port), system_id=1, component_id=1,
+                                   tlog=tlog)
+        hil_port = hil.address[1]
+    else:
+        from hil.links.can_bus import LOOPBACK_INTERFACE, CanLink
+
+        hil = CanLink.open(args.interface or LOOPBACK_INTERFACE, args.channel,
+                           log=out / "firmware_can.log")
+        hil_port = 0
+    peer = _address(args.gcs_peer) if args.gcs_peer else None
+    gcs = MavlinkUdpLink(bind=("127.0.0.1", args.gcs_port), peer=peer, system_id=1,
+                         component_id=1, target=(255, 190), tlog=tlog)
+    node = FirmwareNode(sc, hil, gcs, tlog, gate_orders=not args.no_gate)
+    warm_up(sc)
+    print(f"READY hil={hil_port} gcs={gcs.address[1]} {node.eps_note}", flush=True)
+    try:
+        rc = serve(node, sc.steps, args.idle_heartbeat)
+    except KeyboardInterrupt:
+        rc = 130
+    finally:
+        node.write(out)
+        hil.close()
+        gcs.close()
+        tlog.close()
+    print(f"DONE rc={rc} ticks={node.fw.ticks}", flush=True)
+    return rc
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m hil.firmware_process", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(p)
+    return run_cli(p.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

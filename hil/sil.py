@@ -1,0 +1,338 @@
+"""Software in the loop: plant and firmware as separate OS processes, this process the GCS.
+
+``run_sil(scenario, out)`` starts ``python -m hil.firmware_process`` and ``python -m
+hil.plant_process`` (for CAN it also runs the 127.0.0.1 :class:`LoopbackHub`), then acts as the
+ground station on the firmware's MAVLink GCS port: it reads the telemetry, whose time is the
+plant's simulated time, and sends each scenario order once that time reaches the order's
+``t_s`` (the firmware holds the lockstep at that tick until the order is in). Link ``inproc``
+runs plant and firmware in this process over queues (fast tests). Afterwards it writes
+``summary.json`` and ``sil.png`` into the out folder next to the processes' logs
+(``plant.csv``, ``firmware.csv``, ``firmware.tlog``, ``firmware_can.log``, ``gcs.tlog``).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import selectors
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hil.scenario import Scenario
+
+KNOT = 0.514444
+START_TIMEOUT_S = 60.0
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# ---------------------------------------------------------------- processes
+def _read_line(proc: subprocess.Popen, timeout_s: float) -> str:
+    with selectors.DefaultSelector() as sel:
+        sel.register(proc.stdout, selectors.EVENT_READ)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if sel.select(max(deadline - time.monotonic(), 0.0)):
+                line = proc.stdout.readline()
+                if not line:
+                    break
+                if line.startswith(("READY", "DONE")):
+                    return line.strip()
+            if proc.poll() is not None:
+                break
+    raise RuntimeError(f"{proc.args[2]} did not start (rc={proc.poll()})")
+
+
+def _spawn(module: str, args: list[str], log: Path) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.Popen([sys.executable, "-m", module, *args], stdout=subprocess.PIPE,
+                            stderr=open(log, "w"), text=True, env=env, cwd=str(ROOT))  # noqa: SIM115
+
+
+def _stop(proc: subprocess.Popen | None, timeout_s: float = 5.0) -> None:
+    if proc is None:
+        return
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=5.0)
+    for stream in (proc.stdout, proc.stderr):
+        if stream:
+            stream.close()
+
+
+def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0) -> dict:
+    """Fly ``sc`` over MAVLink or CAN with real processes; returns GCS-side facts."""
+    from hil.icd.messages import (
+        EpsStatus,
+        Heartbeat,
+        OperatorOrder,
+        StatusText,
+        VehicleTelemetry,
+    )
+    from hil.links.mavlink_udp import MavlinkUdpLink
+
+    hub = None
+    fw = plant = None
+    gcs = None
+    texts: list[str] = []
+    eps_rows: list[tuple] = []
+    heartbeats = 0
+    t_sim = -1.0
+    start = time.monotonic()
+    try:
+        common = ["--scenario", sc.path, "--link", sc.link]
+        if sc.link == "can":
+            from hil.links.can_loopback import LoopbackHub
+
+            hub = LoopbackHub().start()
+            common += ["--channel", hub.channel]
+        fw = _spawn("hil.firmware_process", [*common, "--out", str(out)], out / "firmware.err")
+        ready = dict(kv.split("=", 1) for kv in _read_line(fw, START_TIMEOUT_S).split()[1:3])
+        gcs = MavlinkUdpLink(peer=("127.0.0.1", int(ready["gcs"])), system_id=255,
+                             component_id=190, target=(1, 1), tlog=out / "gcs.tlog")
+        gcs.send(Heartbeat(mav_type=6))
+        plant = _spawn("hil.plant_process", [*common, "--port", ready["hil"], "--out", str(out)],
+                       out / "plant.err")
+        pending = list(sc.orders)
+        deadline = start + timeout_s
+        while plant.poll() is None and time.monotonic() < deadline:
+            msg = gcs.recv(0.05)
+            while msg is not None:
+                if isinstance(msg, VehicleTelemetry):
+                    t_sim = msg.time_usec * 1e-6
+                elif isinstance(msg, StatusText):
+                    texts.append(msg.text)
+                elif isinstance(msg, Heartbeat):
+                    heartbeats += 1
+                elif isinstance(msg, EpsStatus):
+                    eps_rows.append((msg.time_usec * 1e-6, msg.active_limits,
+                                     msg.depth_margin_m, msg.depth_limited_m))
+                msg = gcs.recv(0.0)
+            while pending and pending[0].t_s <= t_sim + 1e-6:
+                o = pending.pop(0)
+                gcs.send(OperatorOrder(o.depth_m, o.speed_kn, o.heading_deg, o.pitch_deg))
+        timed_out = plant.poll() is None
+        if timed_out:
+            plant.kill()
+        _stop(plant)
+        _stop(fw, 15.0)
+    finally:
+        for p in (plant, fw):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait(timeout=5.0)
+        if gcs is not None:
+            gcs.close()
+        if hub is not None:
+            hub.stop()
+    return {"statustexts": texts, "heartbeats": heartbeats, "timed_out": timed_out,
+            "wall_s": time.monotonic() - start, "firmware_rc": fw.returncode,
+            "plant_rc": plant.returncode, "eps_status_msgs": len(eps_rows)}
+
+
+def run_inproc(sc: Scenario, out: Path) -> dict:
+    """Plant and firmware in this process over queue links (orders straight from the file)."""
+    from hil.firmware_process import FirmwareNode
+    from hil.links.inproc import inproc_pair
+    from hil.plant_process import Plant, wait_for
+
+    a, b = inproc_pair()
+    plant = Plant(sc)
+    node = FirmwareNode(sc, b)
+    start = time.monotonic()
+    error = ""
+    try:
+        for k in range(sc.steps):
+            plant.apply_faults(k * plant.dt)
+            a.send(plant.sensor_frame(k))
+            msg = b.recv(0.0)
+            if msg is not None:
+                node.on_sensor(msg)
+            act = wait_for(a, k, 0.0)
+            plant.record(k, plant.command(k, act))
+            plant.step()
+    except Exception as e:  # noqa: BLE001
+        error = f"{type(e).__name__}: {e}"
+    wall = time.monotonic() - start
+    plant.write_csv(out / "plant.csv")
+    stats = {"steps": len(plant.rows), "stale_steps": plant.stale_steps,
+             "lost_frames": plant.lost_frames, "wall_s": wall,
+             "realtime_factor": len(plant.rows) * plant.dt / wall, "error": error,
+             "rejected": {}}
+    (out / "plant_stats.json").write_text(json.dumps(stats, indent=2) + "\n")
+    node.write(out)
+    return {"statustexts": [], "heartbeats": 0, "timed_out": False, "wall_s": wall,
+            "firmware_rc": 0, "plant_rc": 1 if error else 0}
+
+
+# ---------------------------------------------------------------- summary
+def read_csv(path: Path) -> dict[str, np.ndarray]:
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    head, body = rows[0], rows[1:]
+    data = np.array([[float(v) if v not in ("", "nan") else math.nan for v in r] for r in body])
+    data = data.reshape(len(body), len(head))
+    return {h: data[:, i] for i, h in enumerate(head)}
+
+
+def soe_boundary(vehicle: str):
+    """(speed_kn, z_max, z_min, note) from the firmware's SOE table, else the limit depth."""
+    p = ROOT / "firmware_py" / "data" / "soe" / f"{vehicle}.json"
+    if p.exists():
+        d = json.loads(p.read_text())
+        zmax = [(-1.0 if z is None else float(z)) for z in d["z_max_m"]]
+        zmin = [(0.0 if z is None else float(z)) for z in d["z_min_m"]]
+        return np.array(d["speed_kn"], float), np.array(zmax), np.array(zmin), f"SOE {p.name}"
+    from sim.vehicle import load_vehicle
+
+    lim = load_vehicle(vehicle).values["limits"]["test_depth_m"]
+    return (np.array([0.0, 100.0]), np.array([lim, lim]), np.array([-math.inf, -math.inf]),
+            f"no SOE table ({p.relative_to(ROOT)} absent): limit depth {lim:g} m only")
+
+
+def summarise(sc: Scenario, out: Path, facts: dict) -> dict:
+    """summary.json from the plant's truth, the firmware's report and the GCS facts."""
+    from sim.vehicle import load_vehicle
+
+    pl = read_csv(out / "plant.csv")
+    pstats = json.loads((out / "plant_stats.json").read_text())
+    fpath = out / "firmware_summary.json"
+    fsum = json.loads(fpath.read_text()) if fpath.exists() else {}
+    t, z = pl["t_s"], pl["depth_m"]
+    u_kn = pl["speed_mps"] / KNOT
+    spd, zmax_tab, zmin_tab, soe_note = soe_boundary(sc.vehicle)
+    zmax = np.interp(u_kn, spd, zmax_tab)
+    zmin = (np.interp(u_kn, spd, zmin_tab) if np.all(np.isfinite(zmin_tab))
+            else np.full_like(z, -np.inf))
+    margin = np.minimum(zmax - z, z - zmin)
+    outside = margin < 0
+    exits = [float(t[i]) for i in range(len(t)) if outside[i] and (i == 0 or not outside[i - 1])]
+    modes = [e for e in fsum.get("events", []) if "mode" in e]
+    summary = {
+        "scenario": sc.name, "vehicle": sc.vehicle, "link": sc.link, "lockstep": sc.lockstep,
+        "eps": fsum.get("eps", "EPS off" if not sc.eps else "unknown"), "seed": sc.seed,
+        "duration_s": float(t[-1] + sc.dt) if len(t) else 0.0,
+        "max_depth_m": float(z.max()), "min_depth_m": float(z.min()),
+        "final_depth_m": float(z[-1]),
+        "max_abs_pitch_deg": float(np.degrees(np.abs(pl["pitch_rad"]).max())),
+        "max_speed_kn": float(u_kn.max()), "min_speed_kn": float(u_kn.min()),
+        "limit_depth_m": float(load_vehicle(sc.vehicle).values["limits"]["test_depth_m"]),
+        "soe": soe_note, "soe_exits": exits,
+        "soe_excursion_s": float(outside.sum() * sc.dt),
+        "min_soe_margin_m": float(margin.min()),
+        "eps_interventions": fsum.get("eps_interventions", 0),
+        "failsafes": [e for e in fsum.get("events", []) if "failsafe" in e],
+        "modes": modes, "jam_recovery": any(e["mode"] == "JAM_RECOVERY" for e in modes),
+        "flood_recovery": any(e["mode"] == "FLOOD_RECOVERY" for e in modes),
+        "ticks": fsum.get("ticks", 0), "steps": pstats["steps"],
+        "dropped_frames": pstats["stale_steps"], "lost_frames": pstats["lost_frames"],
+        "rejected_frames": sum(pstats.get("rejected", {}).values())
+        + sum(fsum.get("hil_rejected", {}).values()),
+        "orders_received": fsum.get("orders_received", 0),
+        "order_timeouts": fsum.get("order_timeouts", 0),
+        "firmware_loop_errors": fsum.get("loop_errors", 0),
+        "statustexts": facts.get("statustexts", []),
+        "gcs_heartbeats": facts.get("heartbeats", 0),
+        "plant_error": pstats.get("error", ""),
+        "wall_s": facts["wall_s"], "loop_wall_s": pstats["wall_s"],
+        "realtime_factor": pstats["realtime_factor"],
+        "timed_out": facts.get("timed_out", False),
+    }
+    return summary
+
+
+DETERMINISTIC_KEYS = ("max_depth_m", "min_depth_m", "final_depth_m", "max_abs_pitch_deg",
+                      "max_speed_kn", "min_speed_kn", "soe_exits", "soe_excursion_s",
+                      "min_soe_margin_m", "eps_interventions", "failsafes", "modes", "ticks",
+                      "steps", "dropped_frames", "lost_frames")
+
+
+def format_table(summary: dict) -> str:
+    width = max(len(k) for k in summary)
+    lines = []
+    for k, v in summary.items():
+        if isinstance(v, float):
+            v = f"{v:.3f}" if math.isfinite(v) else str(v)
+        elif isinstance(v, list) and v and isinstance(v[0], dict):
+            v = "; ".join(", ".join(f"{a}={b}" for a, b in e.items()) for e in v)
+        lines.append(f"  {k:<{width}}  {v}")
+    return "\n".join(lines)
+
+
+def plot(sc: Scenario, out: Path, path: Path) -> None:
+    """Depth (with the SOE boundary at the current speed), pitch, speed and commands."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pl = read_csv(out / "plant.csv")
+    fpath = out / "firmware.csv"
+    fwd = read_csv(fpath) if fpath.exists() else None
+    t = pl["t_s"]
+    u_kn = pl["speed_mps"] / KNOT
+    spd, zmax_tab, _, note = soe_boundary(sc.vehicle)
+    fig, ax = plt.subplots(4, 1, figsize=(9, 11), sharex=True)
+    ax[0].plot(t, pl["depth_m"], label="depth")
+    ax[0].plot(t, np.interp(u_kn, spd, zmax_tab), "r--", label=f"deep boundary ({note[:30]})")
+    if fwd is not None:
+        ax[0].plot(fwd["t_s"], fwd["order_depth_m"], "k:", label="depth order (requested)")
+        if "eps_depth_hi_m" in fwd and np.isfinite(fwd["eps_depth_hi_m"]).any():
+            ax[0].plot(fwd["t_s"], fwd["eps_depth_hi_m"], "g-.", label="EPS depth limit")
+    ax[0].invert_yaxis()
+    ax[0].set_ylabel("depth [m]")
+    ax[0].legend(loc="best", fontsize=8)
+    ax[1].plot(t, np.degrees(pl["pitch_rad"]), label="pitch θ")
+    if fwd is not None and np.isfinite(fwd["order_pitch_rad"]).any():
+        ax[1].plot(fwd["t_s"], np.degrees(fwd["order_pitch_rad"]), "k:", label="pitch order")
+    ax[1].set_ylabel("pitch [deg]")
+    ax[1].legend(loc="best", fontsize=8)
+    ax[2].plot(t, u_kn, label="speed")
+    if fwd is not None:
+        ax[2].plot(fwd["t_s"], fwd["order_speed_mps"] / KNOT, "k:", label="speed order")
+        if "eps_speed_hi_mps" in fwd and np.isfinite(fwd["eps_speed_hi_mps"]).any():
+            ax[2].plot(fwd["t_s"], np.minimum(fwd["eps_speed_hi_mps"], fwd["order_speed_mps"])
+                       / KNOT, "g-.", label="speed order after EPS limit")
+    ax[2].set_ylabel("speed [kn]")
+    ax[2].legend(loc="best", fontsize=8)
+    ax[3].plot(t, np.degrees(pl["stern_plane_cmd_rad"]), label="stern plane cmd")
+    ax[3].plot(t, np.degrees(pl["sail_plane_cmd_rad"]), label="sail plane cmd")
+    ax[3].plot(t, np.degrees(pl["stern_plane_rad"]), "--", label="stern plane")
+    ax[3].set_ylabel("plane [deg] (+dive)")
+    tw = ax[3].twinx()
+    tw.plot(t, pl["rpm_cmd"], color="tab:gray", lw=0.8, label="rpm cmd")
+    tw.set_ylabel("rpm")
+    ax[3].legend(loc="upper left", fontsize=8)
+    ax[3].set_xlabel("simulated time [s]")
+    fig.suptitle(f"{sc.name}: {sc.link}, {'lockstep' if sc.lockstep else 'real time'}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def run_sil(sc: Scenario, out: str | Path, timeout_s: float = 300.0,
+            make_plot: bool = True) -> dict:
+    """Run the scenario, write summary.json (+ sil.png) into ``out`` and return the summary."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("plant.csv", "plant_stats.json", "firmware.csv", "firmware_summary.json"):
+        (out / stale).unlink(missing_ok=True)
+    if sc.link == "inproc":
+        facts = run_inproc(sc, out)
+    else:
+        facts = run_processes(sc, out, timeout_s)
+    if not (out / "plant.csv").exists():
+        err = (out / "plant.err").read_text()[-2000:] if (out / "plant.err").exists() else ""
+        raise RuntimeError(f"the plant wrote no trajectory (rc={facts['plant_rc']}): {err}")
+    summary = summarise(sc, out, facts)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if make_plot:
+        plot(sc, out, out / "sil.png")
+    return summary

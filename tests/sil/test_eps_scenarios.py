@@ -1,0 +1,32 @@
+"""The bundled EPS scenarios (in-process link, fast): with the EPS the boat stays inside the SOE,
+without it the same order takes it out. Skipped while the EPS or its SOE table is absent."""
+
+from __future__ import annotations
+
+import pytest
+
+from hil.firmware_process import build_eps_or_reason
+from hil.scenario import load_scenario
+from hil.sil import run_sil
+
+EPS, NOTE = build_eps_or_reason(load_scenario("depth_change_eps"))
+needs_eps = pytest.mark.skipif(EPS is None, reason=NOTE)
+
+
+@needs_eps
+def test_depth_change_with_and_without_eps(tmp_path) -> None:
+    on = run_sil(load_scenario("depth_change_eps").with_link("inproc"), tmp_path / "on",
+                 make_plot=False)
+    off = run_sil(load_scenario("depth_change_no_eps").with_link("inproc"), tmp_path / "off",
+                  make_plot=False)
+    assert on["eps"] == "EPS on" and on["soe"].startswith("SOE")
+    assert on["soe_exits"] == [] and on["min_soe_margin_m"] > 0 and on["eps_interventions"] > 0
+    assert off["soe_exits"] and off["min_soe_margin_m"] < -50 and off["max_depth_m"] > 280
+    assert on["max_depth_m"] < off["max_depth_m"] - 50
+
+
+@needs_eps
+def test_overspeed_at_depth_is_limited(tmp_path) -> None:
+    s = run_sil(load_scenario("overspeed_at_depth").with_link("inproc"), tmp_path,
+                make_plot=False)
+    assert s["soe_exits"] == [] and s["max_speed_kn"] < 14.0 and s["eps_interventions"] > 0
