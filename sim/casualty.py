@@ -11,11 +11,16 @@ The three casualties of the SOE (DESIGN.md "The SOE"):
 - :func:`jam_rise`: the stern planes jam towards rise near the surface; recovery by crash stop
   and sail planes full dive. The shallowest depth (broach) matters.
 
-:func:`run_batch` runs one scenario for many (speed, depth) starts at once with the vehicle's
-batch integrator and records, per row, the depth and pitch extrema and their times. Rows are
-independent: a row's result does not depend on the other rows of the batch, which is what
+The crew acts at fixed instants: the fault, the recovery and then once every ``block_s`` (a
+sampled planesman, :class:`PitchHold`, and the order to stop the shaft once a crash stop has
+taken the headway off). Between those instants the inputs are held and the vehicle's batch
+integrator advances every row.
+
+:func:`run_batch` runs one scenario for many (speed, depth) starts at once and records, per
+row, the depth and pitch extrema and their times. Rows never interact: a row's result does not
+depend on the other rows of the batch or on how the steps are split into calls, which is what
 lets the SOE builder chunk its sweep freely and still get bit-identical tables.
-:func:`history` runs one row as a recorded time history (``sim.simulate``).
+:func:`history` records one row's time history along exactly the same path.
 """
 
 from __future__ import annotations
@@ -24,12 +29,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim.simulate import Event, Trajectory, simulate
+from sim.simulate import Trajectory
 from sim.trim import KNOT, trim_level
 from sim.vehicle import Vehicle, new_extrema
 
 KINDS = ("jam_dive", "flooding", "jam_rise")
 PLANE_ORDERS = ("full_rise", "full_dive", "hold")
+PLANES = ("stern_plane", "sail_plane")
 
 
 @dataclass(frozen=True)
@@ -37,14 +43,20 @@ class PitchHold:
     """A sampled planesman: after the recovery, order the named planes to hold a pitch angle.
 
     Plane order (positive = dive) δ = clip(k_theta·(θ − pitch_rad) + k_q·q, ±max_rad), taken
-    at the start of every block of the run (``Scenario.block_s``) and held in between, as a
-    helmsman steering by the inclinometer would. Planes that are jammed do not respond.
+    at every crew instant (``Scenario.block_s``) and held in between, as a planesman steering by
+    the inclinometer would. Far below the target this is "planes full rise"; it stops the
+    boat pitching past the target. Jammed planes do not respond.
     """
 
     pitch_rad: float
     k_theta: float = 2.0
     k_q: float = 10.0
-    planes: tuple[str, ...] = ("stern_plane", "sail_plane")
+    planes: tuple[str, ...] = PLANES
+
+    def __post_init__(self):
+        bad = [p for p in self.planes if p not in PLANES]
+        if bad:
+            raise ValueError(f"pitch hold planes must be among {PLANES}, got {bad}")
 
     def as_dict(self) -> dict:
         return {"pitch_rad": self.pitch_rad, "k_theta": self.k_theta, "k_q": self.k_q,
@@ -55,9 +67,12 @@ class PitchHold:
 class Scenario:
     """A casualty and its recovery as timed input changes (input names of the vehicle).
 
-    ``fault`` inputs are set at ``onset_s``, ``recovery`` inputs at ``onset_s + delay_s``; an
-    optional ``pitch_hold`` planesman acts from the recovery on. The run lasts ``duration_s``
-    at RK4 step ``dt_s``, integrated in blocks of ``block_s`` (the planesman's sample period).
+    ``fault`` inputs are set at ``onset_s``, ``recovery`` inputs at ``onset_s + delay_s``.
+    From the recovery on, at every crew instant (every ``block_s``): an optional ``pitch_hold``
+    planesman orders its planes, and if ``stop_shaft_below_mps`` is set the shaft is stopped
+    (rpm_cmd = 0, for good) once the surge speed has fallen below it — a crash stop is "full
+    astern until the way is off", not a run astern. The run lasts ``duration_s`` at RK4 step
+    ``dt_s``.
     """
 
     name: str
@@ -70,6 +85,7 @@ class Scenario:
     dt_s: float = 0.05
     block_s: float = 1.0
     pitch_hold: PitchHold | None = None
+    stop_shaft_below_mps: float | None = None
     description: str = ""
 
     def __post_init__(self):
@@ -77,8 +93,8 @@ class Scenario:
             raise ValueError(f"scenario {self.name!r}: kind must be one of {KINDS}, "
                              f"got {self.kind!r}")
         if self.dt_s <= 0.0 or self.onset_s < 0.0 or self.delay_s < 0.0 or self.block_s <= 0:
-            raise ValueError(f"scenario {self.name!r}: dt_s > 0, block_s > 0, onset_s ≥ 0 and "
-                             "delay_s ≥ 0")
+            raise ValueError(f"scenario {self.name!r}: need dt_s > 0, block_s > 0, "
+                             "onset_s ≥ 0 and delay_s ≥ 0")
         if self.onset_s + self.delay_s > self.duration_s:
             raise ValueError(f"scenario {self.name!r}: recovery at "
                              f"{self.onset_s + self.delay_s} s is after the end of the run "
@@ -94,16 +110,18 @@ class Scenario:
         """Time at which the recovery is applied."""
         return self.onset_s + self.delay_s
 
-    def step_counts(self) -> tuple[int, int, int]:
-        """Steps in the three segments: before the fault, fault only, after the recovery."""
+    def step_marks(self) -> tuple[int, int, int, int]:
+        """(onset, recovery, end, block) in integration steps."""
         k_on = int(round(self.onset_s / self.dt_s))
         k_rec = int(round(self.recovery_s / self.dt_s))
         k_end = int(round(self.duration_s / self.dt_s))
-        return k_on, k_rec - k_on, k_end - k_rec
+        return k_on, k_rec, k_end, max(1, int(round(self.block_s / self.dt_s)))
 
-    def events(self) -> list[Event]:
-        """The scenario as ``sim.simulate`` events."""
-        return [Event(self.onset_s, dict(self.fault)), Event(self.recovery_s, dict(self.recovery))]
+    def instants(self) -> list[int]:
+        """Steps at which the crew acts (and a sweep checks for ended rows), plus the end."""
+        k_on, k_rec, k_end, block = self.step_marks()
+        ks = set(range(0, k_end, block)) | {k_on, k_rec, k_end}
+        return sorted(k for k in ks if k <= k_end)
 
     def as_dict(self) -> dict:
         return {"name": self.name, "kind": self.kind, "onset_s": self.onset_s,
@@ -111,15 +129,13 @@ class Scenario:
                 "recovery_s": self.recovery_s, "recovery": dict(self.recovery),
                 "duration_s": self.duration_s, "dt_s": self.dt_s, "block_s": self.block_s,
                 "pitch_hold": None if self.pitch_hold is None else self.pitch_hold.as_dict(),
+                "stop_shaft_below_mps": self.stop_shaft_below_mps,
                 "description": self.description}
 
 
-def _check_inputs(vehicle: Vehicle, name: str, inputs: dict[str, float]) -> None:
-    unknown = sorted(set(inputs) - set(vehicle.input_index))
-    if unknown:
-        raise KeyError(f"{vehicle.name}: scenario {name!r} sets unknown input(s) {unknown}; "
-                       f"inputs are {', '.join(vehicle.input_names)}")
-
+# ---------------------------------------------------------------------------------------------
+# The three casualties
+# ---------------------------------------------------------------------------------------------
 
 def _plane_cmd(vehicle: Vehicle, plane: str, order: str) -> dict[str, float]:
     if order not in PLANE_ORDERS:
@@ -131,7 +147,7 @@ def _plane_cmd(vehicle: Vehicle, plane: str, order: str) -> dict[str, float]:
     return {f"{plane}_cmd_rad": -max_rad if order == "full_rise" else max_rad}
 
 
-def _blow(vehicle: Vehicle, tanks: tuple[str, ...] | list[str]) -> dict[str, float]:
+def _blow(vehicle: Vehicle, tanks) -> dict[str, float]:
     names = [t["name"] for t in vehicle.values["mbt"]]
     bad = [t for t in tanks if t not in names]
     if bad:
@@ -141,7 +157,7 @@ def _blow(vehicle: Vehicle, tanks: tuple[str, ...] | list[str]) -> dict[str, flo
 
 def recovery_inputs(vehicle: Vehicle, *, crash_stop: bool = False, ahead_rpm: float | None = None,
                     sail_planes: str = "hold", stern_planes: str = "hold",
-                    blow: tuple[str, ...] | list[str] = ()) -> dict[str, float]:
+                    blow=()) -> dict[str, float]:
     """The input changes of a recovery.
 
     crash_stop: full astern (rpm_cmd = −rpm_max; the shaft drive limits torque and power).
@@ -161,57 +177,72 @@ def recovery_inputs(vehicle: Vehicle, *, crash_stop: bool = False, ahead_rpm: fl
     return rec
 
 
+def describe_recovery(rec: dict[str, float]) -> str:
+    parts = []
+    if "rpm_cmd" in rec:
+        parts.append("crash stop" if rec["rpm_cmd"] < 0 else f"ahead {rec['rpm_cmd']:g} rpm")
+    for plane in PLANES:
+        k = f"{plane}_cmd_rad"
+        if k in rec:
+            parts.append(f"{plane.replace('_', ' ')}s full {'rise' if rec[k] < 0 else 'dive'}")
+    blown = [k[5:] for k in rec if k.startswith("blow_")]
+    if blown:
+        parts.append("blow " + " and ".join(blown) + " MBTs")
+    return ", ".join(parts) or "none"
+
+
 def _finish(vehicle: Vehicle, name: str, kind: str, fault: dict, delay_s: float, rec: dict,
-            text: str, onset_s: float, duration_s: float, dt_s: float, block_s: float,
-            pitch_hold: PitchHold | None) -> Scenario:
+            text: str, *, onset_s: float = 5.0, duration_s: float = 120.0, dt_s: float = 0.05,
+            block_s: float = 1.0, pitch_hold: PitchHold | None = None,
+            stop_shaft_below_mps: float | None = None) -> Scenario:
     if pitch_hold is not None:
         for p in pitch_hold.planes:
-            if p not in ("stern_plane", "sail_plane"):
-                raise ValueError(f"pitch hold planes are stern_plane / sail_plane, got {p!r}")
             rec.pop(f"{p}_cmd_rad", None)
-        text += (f"; planesman holds {np.degrees(pitch_hold.pitch_rad):+.0f}° pitch with "
-                 + " and ".join(p.replace("_", " ") + "s" for p in pitch_hold.planes))
+        text += (f"; planes steered to hold {np.degrees(pitch_hold.pitch_rad):+.0f}° pitch ("
+                 + ", ".join(p.replace("_", " ") + "s" for p in pitch_hold.planes) + ")")
+    if stop_shaft_below_mps is not None:
+        text += f"; shaft stopped once u < {stop_shaft_below_mps:g} m/s"
     s = Scenario(name, kind, float(onset_s), fault, float(delay_s), rec, float(duration_s),
-                 float(dt_s), float(block_s), pitch_hold, text)
-    _check_inputs(vehicle, name, {**s.fault, **s.recovery})
+                 float(dt_s), float(block_s), pitch_hold,
+                 None if stop_shaft_below_mps is None else float(stop_shaft_below_mps), text)
+    unknown = sorted(k for k in {**s.fault, **s.recovery} if k not in vehicle.input_index)
+    if unknown:
+        raise KeyError(f"{vehicle.name}: scenario {name!r} sets unknown input(s) {unknown}; "
+                       f"inputs are {', '.join(vehicle.input_names)}")
     return s
 
 
 def jam_dive(vehicle: Vehicle, jam_rad: float, delay_s: float, *, crash_stop: bool = True,
-             sail_planes: str = "full_rise", blow: tuple[str, ...] | list[str] = ("fwd", "aft"),
-             pitch_hold: PitchHold | None = None, onset_s: float = 5.0,
-             duration_s: float = 120.0, dt_s: float = 0.05, block_s: float = 1.0,
-             name: str = "jam_dive") -> Scenario:
-    """Stern planes jam at ``+|jam_rad|`` (dive); after ``delay_s`` the recovery is applied:
-    crash stop (or not), sail planes ``sail_planes``, blow the ``blow`` MBT groups."""
+             sail_planes: str = "full_rise", blow=("fwd", "aft"), name: str = "jam_dive",
+             **run) -> Scenario:
+    """Stern planes jam at ``+|jam_rad|`` (dive); after ``delay_s`` the recovery: crash stop (or
+    not), sail planes ``sail_planes``, blow the ``blow`` MBT groups.
+
+    ``run``: onset_s, duration_s, dt_s, block_s, pitch_hold, stop_shaft_below_mps
+    (see :class:`Scenario`).
+    """
     fault = {"stern_plane_jammed": 1.0, "stern_plane_jam_rad": abs(float(jam_rad))}
     rec = recovery_inputs(vehicle, crash_stop=crash_stop, sail_planes=sail_planes, blow=blow)
     text = (f"stern planes jam at {np.degrees(abs(jam_rad)):.1f}° dive; after {delay_s:g} s: "
             f"{describe_recovery(rec)}")
-    return _finish(vehicle, name, "jam_dive", fault, delay_s, rec, text, onset_s, duration_s,
-                   dt_s, block_s, pitch_hold)
+    return _finish(vehicle, name, "jam_dive", fault, delay_s, rec, text, **run)
 
 
 def jam_rise(vehicle: Vehicle, jam_rad: float, delay_s: float, *, crash_stop: bool = True,
-             sail_planes: str = "full_dive", blow: tuple[str, ...] | list[str] = (),
-             pitch_hold: PitchHold | None = None, onset_s: float = 5.0,
-             duration_s: float = 90.0, dt_s: float = 0.05, block_s: float = 1.0,
-             name: str = "jam_rise") -> Scenario:
-    """Stern planes jam at ``−|jam_rad|`` (rise); after ``delay_s`` the recovery is applied:
-    crash stop (or not), sail planes ``sail_planes``, blow the ``blow`` MBT groups (none)."""
+             sail_planes: str = "full_dive", blow=(), name: str = "jam_rise",
+             **run) -> Scenario:
+    """Stern planes jam at ``−|jam_rad|`` (rise); after ``delay_s`` the recovery: crash stop (or
+    not), sail planes ``sail_planes``, blow the ``blow`` MBT groups (none by default)."""
     fault = {"stern_plane_jammed": 1.0, "stern_plane_jam_rad": -abs(float(jam_rad))}
     rec = recovery_inputs(vehicle, crash_stop=crash_stop, sail_planes=sail_planes, blow=blow)
     text = (f"stern planes jam at {np.degrees(abs(jam_rad)):.1f}° rise; after {delay_s:g} s: "
             f"{describe_recovery(rec)}")
-    return _finish(vehicle, name, "jam_rise", fault, delay_s, rec, text, onset_s, duration_s,
-                   dt_s, block_s, pitch_hold)
+    return _finish(vehicle, name, "jam_rise", fault, delay_s, rec, text, **run)
 
 
 def flooding(vehicle: Vehicle, compartment: str, hole_area_m2: float, delay_s: float, *,
-             blow: tuple[str, ...] | list[str] | None = None, planes: str = "full_rise",
-             ahead_rpm: float | None = None, pitch_hold: PitchHold | None = None,
-             onset_s: float = 5.0, duration_s: float = 180.0, dt_s: float = 0.05,
-             block_s: float = 1.0, name: str = "flooding") -> Scenario:
+             blow=None, planes: str = "full_rise", ahead_rpm: float | None = None,
+             name: str = "flooding", **run) -> Scenario:
     """A hole of ``hole_area_m2`` opens in ``compartment``; after ``delay_s`` an emergency rise.
 
     The emergency rise blows ``blow`` (default: every MBT group), puts stern and sail planes to
@@ -233,39 +264,24 @@ def flooding(vehicle: Vehicle, compartment: str, hole_area_m2: float, delay_s: f
                           stern_planes=planes, blow=blow)
     text = (f"{hole_area_m2:g} m² hole in the {compartment} compartment; after {delay_s:g} s: "
             f"{describe_recovery(rec)}")
-    return _finish(vehicle, name, "flooding", fault, delay_s, rec, text, onset_s, duration_s,
-                   dt_s, block_s, pitch_hold)
-
-
-def describe_recovery(rec: dict[str, float]) -> str:
-    parts = []
-    if "rpm_cmd" in rec:
-        parts.append("crash stop" if rec["rpm_cmd"] < 0 else f"ahead {rec['rpm_cmd']:g} rpm")
-    for plane in ("sail_plane", "stern_plane"):
-        k = f"{plane}_cmd_rad"
-        if k in rec:
-            parts.append(f"{plane.replace('_', ' ')}s full {'rise' if rec[k] < 0 else 'dive'}")
-    blown = [k[5:] for k in rec if k.startswith("blow_")]
-    if blown:
-        parts.append("blow " + " and ".join(blown) + " MBTs")
-    return ", ".join(parts) or "none"
+    return _finish(vehicle, name, "flooding", fault, delay_s, rec, text, **run)
 
 
 # ---------------------------------------------------------------------------------------------
 # Level starts
 # ---------------------------------------------------------------------------------------------
 
-_TRIMS: dict[tuple[str, str, float], tuple[np.ndarray, np.ndarray]] = {}
+_TRIMS: dict[tuple[str, float], tuple[np.ndarray, np.ndarray]] = {}
 
 
 def level_start(vehicle: Vehicle, speed_kn: float, depth_m: float) -> tuple[np.ndarray, np.ndarray]:
     """State and input of a level trim at ``speed_kn`` and ``depth_m``.
 
-    The trim is solved once per speed (at 100 m, deep enough that the hull is fully submerged
-    and the hydrostatics do not depend on depth) and the depth is then set, so every start at
-    one speed shares the same trimmed rpm and plane angles whichever depth or process asks.
+    The trim is solved once per speed at 100 m (deep enough that the hull is fully submerged;
+    deeper the hydrostatics do not depend on depth) and the depth is then set, so every start
+    at one speed shares the same trimmed rpm and plane angles whichever depth or process asks.
     """
-    key = (vehicle.sha256, vehicle.name, float(speed_kn))
+    key = (vehicle.sha256, float(speed_kn))
     if key not in _TRIMS:
         tr = trim_level(vehicle, float(speed_kn), 100.0)
         _TRIMS[key] = (tr.x.copy(), tr.u.copy())
@@ -276,11 +292,9 @@ def level_start(vehicle: Vehicle, speed_kn: float, depth_m: float) -> tuple[np.n
 
 
 def level_starts(vehicle: Vehicle, speeds_kn, depths_m) -> tuple[np.ndarray, np.ndarray]:
-    """Rows (X, U) of level trims for paired arrays of speeds (kn) and depths (m)."""
-    speeds = np.asarray(speeds_kn, dtype=float).ravel()
-    depths = np.asarray(depths_m, dtype=float).ravel()
-    if speeds.shape != depths.shape:
-        speeds, depths = np.broadcast_arrays(speeds, depths)
+    """Rows (X, U) of level trims for (broadcast) arrays of speeds (kn) and depths (m)."""
+    speeds, depths = np.broadcast_arrays(np.asarray(speeds_kn, dtype=float).ravel(),
+                                         np.asarray(depths_m, dtype=float).ravel())
     X = np.empty((speeds.size, vehicle.n_state))
     U = np.empty((speeds.size, vehicle.n_input))
     for i, (s, d) in enumerate(zip(speeds, depths, strict=True)):
@@ -342,12 +356,39 @@ def apply_inputs(vehicle: Vehicle, U: np.ndarray, inputs: dict[str, float]) -> N
         U[:, iu[k]] = v
 
 
-def _pitch_hold_inputs(vehicle: Vehicle, hold: PitchHold, X: np.ndarray, U: np.ndarray) -> None:
-    ith, iq = vehicle.state_index["theta_rad"], vehicle.state_index["q_radps"]
-    demand = hold.k_theta * (X[:, ith] - hold.pitch_rad) + hold.k_q * X[:, iq]
-    for plane in hold.planes:
-        lim = vehicle.values[plane]["max_rad"]
-        U[:, vehicle.input_index[f"{plane}_cmd_rad"]] = np.clip(demand, -lim, lim)
+def _crew(vehicle: Vehicle, s: Scenario, k: int, X: np.ndarray, U: np.ndarray) -> None:
+    """What the crew does at step k (a crew instant) to every row."""
+    k_on, k_rec, _, _ = s.step_marks()
+    if k == k_on:
+        apply_inputs(vehicle, U, s.fault)
+    if k == k_rec:
+        apply_inputs(vehicle, U, s.recovery)
+    if k < k_rec:
+        return
+    si, ui = vehicle.state_index, vehicle.input_index
+    hold = s.pitch_hold
+    if hold is not None:
+        demand = hold.k_theta * (X[:, si["theta_rad"]] - hold.pitch_rad) \
+            + hold.k_q * X[:, si["q_radps"]]
+        for plane in hold.planes:
+            lim = vehicle.values[plane]["max_rad"]
+            U[:, ui[f"{plane}_cmd_rad"]] = np.clip(demand, -lim, lim)
+    if s.stop_shaft_below_mps is not None:
+        U[X[:, si["u_mps"]] < s.stop_shaft_below_mps, ui["rpm_cmd"]] = 0.0
+
+
+def _ended(vehicle: Vehicle, X: np.ndarray, surface_m=None, z_stop_m=None,
+           pitch_stop_rad=None) -> np.ndarray:
+    """Per row: −1 (runs on) or the END_* code of why it ends now."""
+    iz, ith = vehicle.state_index["z_m"], vehicle.state_index["theta_rad"]
+    code = np.full(X.shape[0], -1, dtype=np.int64)
+    if surface_m is not None:
+        code[X[:, iz] < surface_m] = END_SURFACE
+    if pitch_stop_rad is not None:
+        code[(code < 0) & (np.abs(X[:, ith]) > pitch_stop_rad)] = END_PITCH
+    if z_stop_m is not None:
+        code[(code < 0) & (X[:, iz] > z_stop_m)] = END_DEPTH
+    return code
 
 
 def run_batch(vehicle: Vehicle, scenario: Scenario, X0: np.ndarray, U0: np.ndarray, *,
@@ -355,13 +396,11 @@ def run_batch(vehicle: Vehicle, scenario: Scenario, X0: np.ndarray, U0: np.ndarr
               pitch_stop_rad: float | None = None) -> Outcome:
     """Run ``scenario`` from every row of (X0, U0) at once; return the per-row extrema.
 
-    Integrates with ``Vehicle.step_batch_track`` in blocks of ``scenario.block_s`` (the
-    planesman of a pitch hold acts at the start of each block). After each block a row ends
-    once, after the fault's onset, its depth is above ``surface_m`` (it reached the surface:
-    what follows is on the surface, which the model does not cover), below ``z_stop_m`` or its
-    |pitch| beyond ``pitch_stop_rad`` (the outcome is decided: a sweep need not run it on).
-    Ended rows leave the batch; rows never interact, so each row's result is the same whatever
-    else is in the batch. X0 and U0 are not modified.
+    Between crew instants (:meth:`Scenario.instants`) every row advances with
+    ``Vehicle.step_batch_track``. At each instant after the fault's onset a row ends if its
+    depth is above ``surface_m`` (it has reached the surface; the model does not cover what
+    follows there), below ``z_stop_m`` or its |pitch| beyond ``pitch_stop_rad`` (its outcome is
+    decided; a sweep need not run it on). Ended rows leave the batch. X0, U0 are not modified.
     """
     X = np.ascontiguousarray(X0, dtype=np.float64).copy()
     U = np.ascontiguousarray(U0, dtype=np.float64).copy()
@@ -377,47 +416,31 @@ def run_batch(vehicle: Vehicle, scenario: Scenario, X0: np.ndarray, U0: np.ndarr
     end = np.full(n, END_DURATION, dtype=np.int64)
     t_end = np.full(n, scenario.duration_s)
     X_out, ext_out = X.copy(), ext.copy()
-
     dt = scenario.dt_s
-    block = max(1, int(round(scenario.block_s / dt)))
-    k_on, k_fault, k_rest = scenario.step_counts()
-    k_rec, k_end = k_on + k_fault, k_on + k_fault + k_rest
+    k_on = scenario.step_marks()[0]
     rows = np.arange(n)
-    k = 0
-    while k < k_end and rows.size:
-        if k == k_on:
-            apply_inputs(vehicle, U, scenario.fault)
-        if k == k_rec:
-            apply_inputs(vehicle, U, scenario.recovery)
-        if k >= k_rec and scenario.pitch_hold is not None:
-            _pitch_hold_inputs(vehicle, scenario.pitch_hold, X, U)
-        nxt = min(k_end, (k // block + 1) * block)
-        for event in (k_on, k_rec):
-            if k < event < nxt:
-                nxt = event
-        vehicle.step_batch_track(X, U, dt, nxt - k, k * dt, "z_m", "theta_rad", ext)
-        k = nxt
-        if k <= k_on:
-            continue
-        code = np.full(rows.size, -1, dtype=np.int64)
-        if surface_m is not None:
-            code[X[:, iz] < surface_m] = END_SURFACE
-        if pitch_stop_rad is not None:
-            code[(code < 0) & (np.abs(X[:, ith]) > pitch_stop_rad)] = END_PITCH
-        if z_stop_m is not None:
-            code[(code < 0) & (X[:, iz] > z_stop_m)] = END_DEPTH
-        done = code >= 0
-        if done.any():
-            ids = rows[done]
-            end[ids] = code[done]
-            t_end[ids] = k * dt
-            X_out[ids] = X[done]
-            ext_out[ids] = ext[done]
-            keep = ~done
-            rows = rows[keep]
-            X = np.ascontiguousarray(X[keep])
-            U = np.ascontiguousarray(U[keep])
-            ext = np.ascontiguousarray(ext[keep])
+    ks = scenario.instants()
+    for k, k_next in zip(ks[:-1], ks[1:], strict=True):
+        if not rows.size:
+            break
+        if k > k_on:
+            code = _ended(vehicle, X, surface_m, z_stop_m, pitch_stop_rad)
+            done = code >= 0
+            if done.any():
+                ids = rows[done]
+                end[ids] = code[done]
+                t_end[ids] = k * dt
+                X_out[ids] = X[done]
+                ext_out[ids] = ext[done]
+                keep = ~done
+                rows = rows[keep]
+                X = np.ascontiguousarray(X[keep])
+                U = np.ascontiguousarray(U[keep])
+                ext = np.ascontiguousarray(ext[keep])
+                if not rows.size:
+                    break
+        _crew(vehicle, scenario, k, X, U)
+        vehicle.step_batch_track(X, U, dt, k_next - k, k * dt, "z_m", "theta_rad", ext)
     X_out[rows] = X
     ext_out[rows] = ext
     return Outcome(z_max_m=ext_out[:, 0], t_z_max_s=ext_out[:, 1],
@@ -435,29 +458,39 @@ def run(vehicle: Vehicle, scenario: Scenario, speeds_kn, depths_m, **stops) -> O
 
 
 def history(vehicle: Vehicle, scenario: Scenario, speed_kn: float, depth_m: float,
-            record_every: int = 10, duration_s: float | None = None) -> Trajectory:
-    """A recorded time history of one run: the same start, inputs and planesman as
-    :func:`run_batch` (which it reproduces step for step), up to ``duration_s``.
-    """
+            record_every: int = 10, duration_s: float | None = None, **stops) -> Trajectory:
+    """The recorded time history of one row of :func:`run_batch` (same start, crew actions,
+    integrator calls and end conditions ``stops``), sampled every ``record_every`` steps and at
+    every crew instant, up to ``duration_s`` (default: the scenario's)."""
     x0, u0 = level_start(vehicle, speed_kn, depth_m)
+    X, U = x0[None, :].copy(), u0[None, :].copy()
     dt = scenario.dt_s
-    block = max(1, int(round(scenario.block_s / dt)))
-    k_on, k_fault, _ = scenario.step_counts()
-    k_rec = k_on + k_fault
-    hold = scenario.pitch_hold
-
-    def controller(t, x, u):
-        # simulate() keeps u between steps, so the sampled order holds until the next sample
-        k = int(round(t / dt))
-        if k >= k_rec and (k % block == 0 or k == k_rec):
-            _pitch_hold_inputs(vehicle, hold, x[None, :], u[None, :])
-
-    dur = scenario.duration_s if duration_s is None else duration_s
-    # sim.simulate re-applies event inputs after the controller; a pitch hold's planes are never
-    # among the recovery's inputs (Scenario checks), so the planesman's orders stand.
-    traj = simulate(vehicle, x0, u0, dt, dur, events=scenario.events(),
-                    controller=controller if hold is not None else None,
-                    record_every=record_every)
+    k_on, _, k_end, _ = scenario.step_marks()
+    if duration_s is not None:
+        k_end = min(k_end, int(round(duration_s / dt)))
+    ext = new_extrema(1)
+    T, Xs, Us = [0.0], [X[0].copy()], [U[0].copy()]
+    end = "duration"
+    ks = [k for k in scenario.instants() if k < k_end] + [k_end]
+    for k, k_next in zip(ks[:-1], ks[1:], strict=True):
+        if k > k_on:
+            code = _ended(vehicle, X, **stops)[0]
+            if code >= 0:
+                end = END_NAMES[code]
+                break
+        _crew(vehicle, scenario, k, X, U)
+        Us[-1] = U[0].copy()   # the input held from this sample on
+        j = k
+        while j < k_next:
+            m = min(k_next - j, record_every - j % record_every)
+            vehicle.step_batch_track(X, U, dt, m, j * dt, "z_m", "theta_rad", ext)
+            j += m
+            T.append(j * dt)
+            Xs.append(X[0].copy())
+            Us.append(U[0].copy())
+    traj = Trajectory(np.array(T), np.array(Xs), np.array(Us), vehicle.state_names,
+                      vehicle.input_names, {"vehicle": vehicle.name, "dt_s": dt})
     traj.meta.update({"scenario": scenario.as_dict(), "speed_kn": float(speed_kn),
-                      "depth_m": float(depth_m), "speed_mps": float(speed_kn) * KNOT})
+                      "depth_m": float(depth_m), "speed_mps": float(speed_kn) * KNOT,
+                      "end": end})
     return traj

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 # Benchmarks defined in other modules: name -> "module:function(args) -> results dict".
-EXTERNAL = {}
+EXTERNAL = {"sil": "tools.bench_sil:bench_sil", "soe": "tools.soe.bench:bench_soe"}
 
 
 def _stats(values: list[float]) -> dict:
@@ -194,15 +194,15 @@ def run(args: argparse.Namespace) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("bench", help="benchmarks: plant (and others as they land)",
+    p = sub.add_parser("bench", help="benchmarks: plant, firmware, soe, sil",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("which", choices=sorted(set(BENCHMARKS) | set(EXTERNAL)))
+    p.add_argument("--ticks", type=int, default=100_000, help="firmware ticks to time")
     p.add_argument("--vehicle", default="suboff70")
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--steps", type=int, default=20_000, help="single-vehicle steps per repeat")
     p.add_argument("--batch-vehicle-steps", type=float, default=200_000,
                    help="vehicle-steps per batch repeat")
-    p.add_argument("--ticks", type=int, default=100_000, help="firmware ticks to time")
     p.add_argument("--baseline", help="an earlier results JSON to compare medians with")
     p.add_argument("--out", help="results file (default bench/results/WHICH.json)")
     p.set_defaults(func=run)

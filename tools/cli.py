@@ -11,6 +11,7 @@ import sys
 SUBCOMMAND_MODULES = (
     "tools.plant_cli",
     "tools.bench",
+    "tools.soe.cli",
     "tools.sil_cli",
     "tools.decode",
 )

@@ -1,0 +1,18 @@
+"""Shared fixtures of the SOE tests: the vehicle and coarse specs that keep the suite fast."""
+
+from __future__ import annotations
+
+import pytest
+
+from sim.vehicle import load_vehicle
+from tools.soe.spec import load_spec
+
+
+@pytest.fixture(scope="session")
+def vehicle():
+    return load_vehicle("suboff70")
+
+
+@pytest.fixture(scope="session")
+def default_spec():
+    return load_spec()

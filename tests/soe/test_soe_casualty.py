@@ -1,0 +1,93 @@
+"""Casualty scenarios in batch form (sim.casualty): rows are independent, histories agree,
+and the three casualties do what their names say."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim import casualty as C
+
+JAM = math.radians(25.0)
+
+
+def test_a_row_does_not_depend_on_its_batch(vehicle):
+    """Same start → bit-identical result alone, in a batch, and in another order."""
+    s = C.jam_dive(vehicle, JAM, 5.0, duration_s=60.0)
+    speeds = np.array([8.0, 18.0, 12.0, 18.0, 4.0])
+    depths = np.array([150.0, 100.0, 60.0, 100.0, 250.0])
+    stops = {"surface_m": 10.0, "z_stop_m": 300.0}
+    batch = C.run(vehicle, s, speeds, depths, **stops)
+    alone = C.run(vehicle, s, [18.0], [100.0], **stops)
+    rev = C.run(vehicle, s, speeds[::-1], depths[::-1], **stops)
+    for k in C.Outcome.FIELDS:
+        a = getattr(batch, k)
+        assert a[1] == a[3] == getattr(alone, k)[0] == getattr(rev, k)[1], k
+        np.testing.assert_array_equal(a, getattr(rev, k)[::-1])
+
+
+def test_history_follows_the_batch_run_exactly(vehicle):
+    s = C.flooding(vehicle, "mid", 0.05, 15.0, pitch_hold=C.PitchHold(math.radians(25.0)),
+                   duration_s=200.0)
+    stops = {"surface_m": 10.0, "z_stop_m": 300.0, "pitch_stop_rad": math.radians(45.0)}
+    out = C.run(vehicle, s, [6.0], [150.0], **stops)
+    tr = C.history(vehicle, s, 6.0, 150.0, record_every=7, **stops)
+    assert tr.meta["end"] == C.END_NAMES[out.end[0]]
+    assert tr.t[-1] == pytest.approx(out.t_end_s[0])
+    assert tr["z_m"][-1] == out.z_end_m[0]            # same integrator calls: same bits
+    assert tr["z_m"].max() <= out.z_max_m[0]          # samples never exceed the tracked peak
+    # the planesman holds the up-angle: orders change in time, within the plane limits
+    cmd = tr["stern_plane_cmd_rad"]
+    assert np.ptp(cmd[tr.t > s.recovery_s]) > 0.05
+    assert np.all(np.abs(cmd) <= vehicle.values["stern_plane"]["max_rad"] + 1e-12)
+
+
+def test_jam_dive_recovery_bounds_the_excursion(vehicle):
+    """At 18 kn the jammed planes take the boat down; the recovery stops it, and without the
+    blow it goes deeper."""
+    stops = {"surface_m": 10.0}
+    rec = C.run(vehicle, C.jam_dive(vehicle, JAM, 5.0), [18.0], [100.0], **stops)
+    no_blow = C.run(vehicle, C.jam_dive(vehicle, JAM, 5.0, blow=()), [18.0], [100.0], **stops)
+    late = C.run(vehicle, C.jam_dive(vehicle, JAM, 60.0, duration_s=80.0), [18.0], [100.0])
+    assert 100.5 < rec.z_max_m[0] < no_blow.z_max_m[0] < late.z_max_m[0]
+    assert late.z_max_m[0] > 300.0                   # 60 s unchecked: far past the test depth
+    assert rec.theta_min_rad[0] < math.radians(-20.0)   # bow down
+    assert rec.recovery_s < rec.t_z_max_s[0] < rec.t_end_s[0]
+    assert C.END_NAMES[rec.end[0]] == "surface"      # the blow brings the boat up
+
+
+def test_stops_end_rows_and_say_why(vehicle):
+    s = C.jam_dive(vehicle, JAM, 30.0, duration_s=80.0)
+    out = C.run(vehicle, s, [20.0, 20.0], [250.0, 250.0], z_stop_m=280.0)
+    assert list(out.end) == [C.END_DEPTH] * 2 and np.all(out.t_end_s < 80.0)
+    out = C.run(vehicle, s, [20.0], [150.0], pitch_stop_rad=math.radians(30.0))
+    assert out.end[0] == C.END_PITCH and out.pitch_peak_rad[0] > math.radians(30.0)
+
+
+def test_flooding_without_a_blow_sinks_and_the_emergency_rise_saves(vehicle):
+    sink = C.flooding(vehicle, "mid", 0.05, 10.0, blow=(), planes="hold", ahead_rpm=0.0,
+                      duration_s=200.0)
+    rise = C.flooding(vehicle, "mid", 0.05, 10.0, duration_s=200.0)
+    a = C.run(vehicle, sink, [5.0], [150.0], surface_m=10.0)
+    b = C.run(vehicle, rise, [5.0], [150.0], surface_m=10.0)
+    assert a.z_max_m[0] > 250.0 and a.z_end_m[0] == a.z_max_m[0]   # still going down
+    assert C.END_NAMES[b.end[0]] == "surface" and b.z_max_m[0] < 160.0
+
+
+def test_jam_to_rise_records_the_shallowest_depth(vehicle):
+    s = C.jam_rise(vehicle, JAM, 5.0, stop_shaft_below_mps=0.5, duration_s=60.0)
+    out = C.run(vehicle, s, [16.0, 16.0], [15.0, 60.0], surface_m=10.0)
+    assert C.END_NAMES[out.end[0]] == "surface" and out.z_min_m[0] < 10.0   # broach
+    assert out.z_min_m[1] > 10.0 and out.z_min_m[1] < 60.0 - 5.0          # rose, held under
+    assert out.theta_max_rad[1] > math.radians(10.0)                     # bow up
+
+
+def test_scenario_checks_its_inputs(vehicle):
+    with pytest.raises(ValueError, match="compartment"):
+        C.flooding(vehicle, "galley", 0.05, 10.0)
+    with pytest.raises(ValueError, match="MBT"):
+        C.jam_dive(vehicle, JAM, 5.0, blow=("bow",))
+    with pytest.raises(ValueError, match="after the end"):
+        C.jam_dive(vehicle, JAM, 200.0, duration_s=100.0)
