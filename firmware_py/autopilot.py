@@ -49,6 +49,7 @@ class AutopilotGains:
     depth_prefilter_omega: float
     depth_prefilter_zeta: float
     depth_rate_limit_mps: float
+    depth_rate_per_speed2: float
     rpm_ff_speed_kn: tuple[float, ...]
     rpm_ff_rpm: tuple[float, ...]
 
@@ -104,8 +105,17 @@ class Autopilot:
         self.speed_pid.reset()
         self.depth_ref = depth_m
 
-    def depth_stage(self, depth_order_m: float, depth_m: float, depth_rate_mps: float) -> float:
-        """Prefilter the depth order and return the pitch command (rad) that flies it."""
+    def depth_stage(self, depth_order_m: float, depth_m: float, depth_rate_mps: float,
+                    speed_mps: float = math.nan) -> float:
+        """Prefilter the depth order and return the pitch command (rad) that flies it.
+
+        The reference's rate limit grows with U² (plane authority does), so the reference does
+        not run away from a slow boat and wind up the depth loop's integrator.
+        """
+        g = self.g
+        if math.isfinite(speed_mps):
+            self.depth_filter.rate_limit = min(g.depth_rate_limit_mps,
+                                               max(0.1, g.depth_rate_per_speed2 * speed_mps ** 2))
         ref = self.depth_filter.update(depth_order_m, self.dt)
         self.depth_ref = ref
         # deeper than the reference → bow up; descending fast → bow up (rate damping)

@@ -179,7 +179,7 @@ class Firmware:
             eps.measure(now_s, z, zd, th, q, u, dt)
             speed_order = eps.limit_speed(speed_order, z, u, dt)
             depth_order = eps.limit_depth(depth_order, z, u, dt)
-        pitch_cmd = ap.depth_stage(depth_order, z, zd)
+        pitch_cmd = ap.depth_stage(depth_order, z, zd, u)
         if math.isfinite(self.orders[3]):
             pitch_cmd = self.orders[3]
         if eps is not None:

@@ -46,7 +46,7 @@ def _fly(v, kn: float, depth_orders, pitch_orders, speed_orders, duration: float
         zd = (-x[0] * math.sin(x[10]) + x[1] * math.cos(x[10]) * math.sin(x[9])
               + x[2] * math.cos(x[10]) * math.cos(x[9]))
         z_order = depth_orders(tt)
-        th_cmd = ap.depth_stage(z_order, x[8], zd)
+        th_cmd = ap.depth_stage(z_order, x[8], zd, x[0])
         p_order = pitch_orders(tt)
         if p_order is not None:
             th_cmd = p_order

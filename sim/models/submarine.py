@@ -77,13 +77,17 @@ SCHEMA = {
         "k_x_m": F("m", min=0.0), "k_y_m": F("m", min=0.0), "k_z_m": F("m", min=0.0),
         "I_xy_kgm2": F("kg·m²"), "I_xz_kgm2": F("kg·m²"), "I_yz_kgm2": F("kg·m²"),
     },
-    "resistance": {"form_factor": F("-", min=0.0), "delta_CA": F("-")},
+    "resistance": {"form_factor": F("-", min=0.0), "delta_CA": F("-"),
+                   "sternway_factor": F("-", "resistance astern / ahead at equal speed",
+                                        min=0.5)},
     "hydro": {k: F("-") for k in (
         "Z_w M_w Z_q M_q Z_wdot M_wdot Z_qdot M_qdot Z_ds M_ds Y_v N_v Y_r N_r K_v Y_vdot N_rdot "
         "Y_rdot N_vdot X_udot K_pdot K_p Y_p N_p X_wq X_vr X_qq X_rr X_ww X_vv").split()},
     "crossflow": {"C_d": F("-", min=0.0)},
     "stern_plane": dict(_SURFACE),
-    "sail_plane": dict(_SURFACE, Z_db=F("-"), M_db=F("-")),
+    "sail_plane": dict(_SURFACE, Z_db=F("-"), M_db=F("-"),
+                       Z_w=F("-", "incidence lift of the sail planes, added to the hull's"),
+                       M_w=F("-"), Z_q=F("-"), M_q=F("-")),
     "rudder": dict(_SURFACE, Y_dr=F("-"), N_dr=F("-")),
     "propeller": {
         "D_m": F("m", min=0.0), "x_m": F("m"),
@@ -103,7 +107,7 @@ SCHEMA = {
         "volume_m3": F("m³", min=0.0), "bank_volume_m3": F("m³", min=0.0),
         "bank_pressure_pa": F("Pa", min=0.0), "bank_temperature_K": F("K", min=200.0),
         "polytropic_n": F("-", min=1.0, max=1.4), "valve_CvA_m2": F("m²", min=0.0),
-        "vent_CA_m2": F("m²", min=0.0), "flood_hole_CA_m2": F("m²", min=0.0),
+        "vent_CA_m2": F("m²", min=0.0),
     }),
     "compartment": Field("tables", item={
         "name": Field("str"), "source": Field("str", required=False),
@@ -169,11 +173,11 @@ COEFF_NAMES = (
     "s_max s_rate s_tau s_stall s_Xdd b_max b_rate b_tau b_stall b_Xdd Z_db M_db "
     "r_max r_rate r_tau r_stall r_Xdd Y_dr N_dr "
     "D_prop x_prop w_wake t_ded I_shaft Q_max P_max rpm_max Q_fric tau_gov rpm_ramp "
-    "p_reg k_escape strip_r_max strip_x_max").split()
+    "p_reg k_escape strip_r_max strip_x_max sternway_factor M_w_munk N_v_munk").split()
 Coeffs = namedtuple("Coeffs", COEFF_NAMES)
 
 # Columns of the MBT and compartment tables.
-T_X, T_ZB, T_H, T_V, T_VB, T_PB0, T_TB0, T_N, T_CVA, T_VENT, T_HOLE, T_MB0 = range(12)
+T_X, T_ZB, T_H, T_V, T_VB, T_PB0, T_TB0, T_N, T_CVA, T_VENT, T_MB0 = range(11)
 C_X, C_Z, C_VFREE, C_CD = range(4)
 
 
@@ -185,10 +189,9 @@ def build_params(values: dict):
     tanks = np.array([[t["x_m"], t["z_bottom_m"], t["height_m"], t["volume_m3"],
                        t["bank_volume_m3"], t["bank_pressure_pa"], t["bank_temperature_K"],
                        t["polytropic_n"], t["valve_CvA_m2"], t["vent_CA_m2"],
-                       t["flood_hole_CA_m2"],
                        t["bank_pressure_pa"] * t["bank_volume_m3"]
                        / (R_AIR * t["bank_temperature_K"])]
-                      for t in values["mbt"]], dtype=np.float64).reshape(-1, 12)
+                      for t in values["mbt"]], dtype=np.float64).reshape(-1, 11)
     comps = np.array([[c["x_m"], c["z_m"], c["free_volume_m3"], c["Cd"]]
                       for c in values["compartment"]], dtype=np.float64).reshape(-1, 4)
     if len(geo["strip_x_m"]) != len(geo["strip_radius_m"]):
@@ -219,10 +222,14 @@ def build_params(values: dict):
         rho=rho, g=g, p_atm=env["p_atm_pa"], T_sea=env["T_sea_K"], nu=env["nu_m2ps"],
         L=geo["L_ref_m"], S=geo["wetted_area_m2"], vol=vol, x_B=geo["x_B_m"], z_B=geo["z_B_m"],
         m_hull=m_hull, x_Gh=x_Gh, y_Gh=0.0, z_Gh=z_Gh, Ixh=Ixh, Iyh=Iyh, Izh=Izh,
-        Ixy=mass["I_xy_kgm2"], Ixz=mass["I_xz_kgm2"], Iyz=mass["I_yz_kgm2"],
+        Ixy=mass["I_xy_kgm2"], Iyz=mass["I_yz_kgm2"],
+        Ixz=mass["I_xz_kgm2"] - float((tank_mass * tanks[:, T_X] * tank_zc).sum()),
         form_factor=values["resistance"]["form_factor"], delta_CA=values["resistance"]["delta_CA"],
         C_d=values["crossflow"]["C_d"],
-        **{k: hyd[k] for k in SCHEMA["hydro"]},
+        **{k: hyd[k] for k in SCHEMA["hydro"] if k not in ("Z_w", "M_w", "Z_q", "M_q")},
+        # the SUBOFF set has no sail planes: their incidence lift is added to the hull's
+        Z_w=hyd["Z_w"] + bp["Z_w"], M_w=hyd["M_w"] + bp["M_w"],
+        Z_q=hyd["Z_q"] + bp["Z_q"], M_q=hyd["M_q"] + bp["M_q"],
         s_max=sp["max_rad"], s_rate=sp["rate_radps"], s_tau=sp["tau_s"], s_stall=sp["stall_rad"],
         s_Xdd=sp["X_dd"],
         b_max=bp["max_rad"], b_rate=bp["rate_radps"], b_tau=bp["tau_s"], b_stall=bp["stall_rad"],
@@ -235,6 +242,9 @@ def build_params(values: dict):
         Q_fric=sh["Q_friction_Nm"], tau_gov=sh["tau_governor_s"], rpm_ramp=sh["rpm_ramp_rpmps"],
         p_reg=num["orifice_smoothing_pa"], k_escape=num["air_escape_rate_ps"],
         strip_r_max=float(np.max(strips[:, 1])), strip_x_max=float(np.max(np.abs(strips[:, 0]))),
+        sternway_factor=values["resistance"]["sternway_factor"],
+        # slender-body Munk moment derivatives (inviscid: they follow u, also in sternway)
+        M_w_munk=-(hyd["Z_wdot"] - hyd["X_udot"]), N_v_munk=hyd["Y_vdot"] - hyd["X_udot"],
     )
     c = Coeffs(*(float(v) for v in c))
     prop = np.array([pr["AT"], pr["BT"], pr["AQ"], pr["BQ"]], dtype=np.float64)
@@ -358,9 +368,12 @@ def dynamics(x, ui, p, out, scratch):
     out[14] = servo_rate(d_r, ui[2], ui[i_jam + 4], ui[i_jam + 5], c.r_max, c.r_rate, c.r_tau)
     n_rps = rpm / 60.0
     n_cmd = _clip(ui[3], -c.rpm_max, c.rpm_max) / 60.0
-    T, Q, _beta = four_quadrant_thrust_torque((1.0 - c.w_wake) * u, n_rps, c.D_prop, rho,
+    # wake and thrust deduction describe a propeller behind a hull making headway
+    w_wake = c.w_wake if u > 0.0 else 0.0
+    t_ded = c.t_ded if u > 0.0 else 0.0
+    T, Q, _beta = four_quadrant_thrust_torque((1.0 - w_wake) * u, n_rps, c.D_prop, rho,
                                               prop[0], prop[1], prop[2], prop[3])
-    ndot, _qm = shaft_acceleration(n_rps, n_cmd, Q, c.I_shaft, c.Q_max, c.P_max, c.Q_fric,
+    ndot, Q_motor = shaft_acceleration(n_rps, n_cmd, Q, c.I_shaft, c.Q_max, c.P_max, c.Q_fric,
                                    c.tau_gov, c.rpm_ramp / 60.0)
     out[15] = 60.0 * ndot
 
@@ -369,6 +382,7 @@ def dynamics(x, ui, p, out, scratch):
     mx = c.m_hull * c.x_Gh
     mz = c.m_hull * c.z_Gh
     Ix, Iy, Iz = c.Ixh, c.Iyh, c.Izh
+    Ixy, Ixz, Iyz = c.Ixy, c.Ixz, c.Iyz
     sth, cth = math.sin(theta), math.cos(theta)
     sphi, cphi = math.sin(phi), math.cos(phi)
     cc = cth * cphi
@@ -406,6 +420,7 @@ def dynamics(x, ui, p, out, scratch):
         Ix += mw * zw * zw
         Iy += mw * (xt * xt + zw * zw)
         Iz += mw * xt * xt
+        Ixz += mw * xt * zw
     for k in range(n_c):
         xc, zc, V_free, Cd = comps[k, C_X], comps[k, C_Z], comps[k, C_VFREE], comps[k, C_CD]
         V_f = x[N_BODY + 2 * n_t + k]
@@ -420,10 +435,10 @@ def dynamics(x, ui, p, out, scratch):
         Ix += mw * zc * zc
         Iy += mw * (xc * xc + zc * zc)
         Iz += mw * xc * xc
+        Ixz += mw * xc * zc
     x_G = mx / m
     y_G = 0.0
     z_G = mz / m
-    Ixy, Ixz, Iyz = c.Ixy, c.Ixz, c.Iyz
 
     # --- hydrodynamic forces (Gertler–Hagen, prime system) --------------------------------
     q2 = 0.5 * rho * L * L
@@ -434,25 +449,29 @@ def dynamics(x, ui, p, out, scratch):
     ds_e = stalled(d_s, c.s_stall)
     db_e = stalled(d_b, c.b_stall)
     dr_e = stalled(d_r, c.r_stall)
-    X_res = -0.5 * rho * c.S * resistance_coefficient(abs(u), c) * uu
+    X_res = (-0.5 * rho * c.S * resistance_coefficient(abs(u), c) * uu
+             * (1.0 if u >= 0.0 else c.sternway_factor))
     X_h = (q4 * (c.X_qq * q * q + c.X_rr * r * r) + q3 * (c.X_wq * w * q + c.X_vr * v * r)
            + q2 * (c.X_vv * v * v + c.X_ww * w * w)
            + q2 * uu * (c.s_Xdd * ds_e * ds_e + c.b_Xdd * db_e * db_e + c.r_Xdd * dr_e * dr_e)
            + X_res)
     # Captive-model derivatives describe headway. In sternway the pure damping terms keep their
-    # dissipative sign (|u|); coupling terms and plane lift follow the flow direction (u, u|u|).
+    # dissipative sign (|u|); in M_w and N_v the inviscid Munk part follows u and the fins'
+    # remainder |u| (astern the fins lead: the Munk moment is no longer offset); the coupling
+    # terms Z_q, Y_r and the plane lift follow the flow direction (u, u|u|).
     ua = abs(u)
     Y_h = q3 * (c.Y_r * u * r + c.Y_p * u * pp) + q2 * c.Y_v * ua * v + q2 * c.Y_dr * uu * dr_e
     Z_h = q3 * c.Z_q * u * q + q2 * c.Z_w * ua * w + q2 * uu * (c.Z_ds * ds_e + c.Z_db * db_e)
     K_h = q4 * c.K_p * ua * pp + q3 * c.K_v * u * v
-    M_h = q4 * c.M_q * ua * q + q3 * c.M_w * u * w + q3 * uu * (c.M_ds * ds_e + c.M_db * db_e)
-    N_h = (q4 * (c.N_r * ua * r + c.N_p * u * pp) + q3 * c.N_v * u * v
-           + q3 * c.N_dr * uu * dr_e)
+    M_h = (q4 * c.M_q * ua * q + q3 * (c.M_w_munk * u + (c.M_w - c.M_w_munk) * ua) * w
+           + q3 * uu * (c.M_ds * ds_e + c.M_db * db_e))
+    N_h = (q4 * (c.N_r * ua * r + c.N_p * u * pp)
+           + q3 * (c.N_v_munk * u + (c.N_v - c.N_v_munk) * ua) * v + q3 * c.N_dr * uu * dr_e)
     Y_cf, Z_cf, M_cf, N_cf = crossflow_forces(v, w, q, r, strips, rho, c.C_d)
 
     # --- propeller ----------------------------------------------------------------------
-    X_p = (1.0 - c.t_ded) * T
-    K_p = -Q
+    X_p = (1.0 - t_ded) * T
+    K_p = -Q_motor              # the motor's reaction on the hull
 
     # --- weight and buoyancy --------------------------------------------------------------
     W = m * g

@@ -2,10 +2,13 @@
 
 MBT air: an HP bank (polytropic expansion) feeds the tank through a blow valve in choked or
 subsonic orifice flow. The tank is open to the sea through large flood holes at its bottom, so
-the tank air sits at the sea pressure of its air/water interface (the interface settles in well
-under 0.1 s for holes of about 1 m²): the air volume follows the air mass and the depth
-quasi-statically, which is what makes the rise accelerate as the air expands. Air beyond the tank
-volume bubbles out of the holes (the tank is dry); the vent valve at the top lets air out.
+the tank air sits at the sea pressure of its air/water interface: the air volume follows the
+air mass and the depth quasi-statically, which is what makes the rise accelerate as the air
+expands. The holes' own resistance is neglected: at a full blow at 100 m about 60 kPa drives
+10 m³/s through 1 m² of holes, a lag of ≈0.7 s and ≈5 % less air volume than assumed during
+the blow (slightly optimistic); modelled as a state it would make RK4 stiff at dt = 0.05 s.
+Air beyond the tank volume bubbles out of the holes (the tank is dry); the vent valve at the
+top lets air out.
 
 Flooding: an orifice of area A into a compartment whose trapped air is compressed
 isothermally by the inflow, Q = C_d·A·√(2·Δp/ρ).
@@ -61,7 +64,8 @@ def tank_air_volume(m_air, T_sea, V_tank, height, x_t, z_bottom, z, sin_theta, c
 
     The air is at the sea pressure of its interface, whose depth depends on the water left in the
     tank; three fixed-point passes from the mid-tank guess solve that weak coupling (the map
-    contracts by ≈ V·ρg·h/(p·V_tank) < 0.1). Returns (V_air, p_air, dry) where
+    contracts by ≈ V·ρg·h/(p·V_tank): < 0.1 at depth, ≈0.4 near the surface, where three
+    passes still land within 0.5 m³). Returns (V_air, p_air, dry) where
     dry means the air would fill more than the tank (the excess escapes).
     """
     cc = cos_theta_cos_phi

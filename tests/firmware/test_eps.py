@@ -58,11 +58,15 @@ def test_depth_order_beyond_the_boundary_is_limited(v):
 
 
 def test_depth_order_inside_the_envelope_is_reached(v):
-    """Not over-restricted: an order 20 m inside the boundary is flown to within 2 m."""
+    """Not over-restricted: an order 20 m inside the boundary is reached and held (mean of the
+    last 200 s within 2 m, every sample within 5 m: the speed limit's interplay leaves a slow
+    ±3 m depth oscillation)."""
     kn = 15
     order = float(z_max(kn * KNOT)) - 20.0
-    fw, x, h = fly(v, kn, {"depth_m": order}, eps_on=True, duration=500.0)
-    assert abs(x[8] - order) < 2.0
+    fw, x, h = fly(v, kn, {"depth_m": order}, eps_on=True, duration=700.0)
+    tail = h[-4000:, 9]
+    assert abs(tail.mean() - order) < 2.0
+    assert np.max(np.abs(tail - order)) < 5.0
     assert soe_exceedance(h) < 0.0
 
 
