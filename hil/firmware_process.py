@@ -8,6 +8,17 @@ telemetry at 10 Hz (its ``time_boot_ms`` is simulated time, which is how the gro
 knows the plant's clock), SUBEPS_EPS_STATUS when the EPS runs, STATUSTEXT on mode and failsafe
 changes, COMMAND_LONG orders in (acknowledged with COMMAND_ACK).
 
+Real time (``lockstep = false``): the firmware ticks on its own clock, a fixed period paced
+with ``time.monotonic()`` (sleep, then a short spin), phase-locked to the arrival of the first
+sensor frame; each tick takes the newest frame that has arrived, or the last one again if none
+did, so a link loss makes the sensors stale (the tick's validator sees ``frame_time`` stop while
+``now`` advances) and the firmware enters its failsafe. Each tick's start is compared with its
+ideal time; ``tick_jitter_us`` (p50 / p99 / max) goes into ``firmware_summary.json``. Ballast
+status (SUBEPS_BALLAST_STATUS: MBT water, HP air, valve commands) goes to the GCS at 1 Hz.
+
+GCS signing: with ``gcs_signing_key`` in the scenario the GCS link signs what it sends and
+accepts only validly signed frames; rejects are counted in ``gcs_rejected`` by reason.
+
 Lockstep order gate: given the scenario, the firmware holds at the tick an order is due until
 the GCS has sent it (bounded by :data:`ORDER_WAIT_S`), so a run is deterministic whatever the
 wall-clock speed of the ground station. Everything sent and received on MAVLink is written to
@@ -31,6 +42,7 @@ import numpy as np
 
 from hil.icd.messages import (
     ActuatorFrame,
+    BallastStatus,
     CommandAck,
     ControlMode,
     EpsLimit,
@@ -46,11 +58,14 @@ from hil.icd.messages import (
 )
 from hil.links.base import Link
 from hil.links.tlog import TlogWriter
+from hil.plant_process import drain, percentiles_us
 from hil.scenario import Order, Scenario, load_scenario
 
 ORDER_WAIT_S = 5.0
 FIRST_FRAME_WAIT_S = 30.0
 IDLE_TIMEOUT_S = 5.0
+RT_PHASE = 0.1          # real time: ticks run this fraction of a period after frame arrival
+RT_SPIN_S = 0.0005      # real time: sleep until this long before a tick, then spin
 MAV_TYPE_SUBMARINE = 12
 MAV_CMD_SUBEPS_SET_ORDER_NAME = "MAV_CMD_SUBEPS_SET_ORDER"
 MODE_NAMES = {0: "NORMAL", 1: "FAILSAFE", 2: "JAM_RECOVERY", 3: "FLOOD_RECOVERY"}
@@ -106,6 +121,11 @@ class FirmwareNode:
         self.last_seq = -1
         self._mode = self.fw.mode
         self._fs = 0
+        self.min_hp_air_bar = math.inf
+        self.tick_jitter_s = np.empty(0)      # real time: tick start − ideal, per tick
+        self.overruns = 0
+        self._tx_seq = 0
+        self._tick_no = 0
         self._hb_every = max(1, int(round(sc.rate_hz)))
         self._tm_every = max(1, int(round(sc.rate_hz / 10)))
 
@@ -184,12 +204,18 @@ class FirmwareNode:
                 iterations=int(st["iterations"])))
 
     # ---- one frame ---------------------------------------------------------------------------
-    def on_sensor(self, f: SensorFrame) -> None:
-        """Handle sensor frame k: orders, tick, actuator frame, telemetry. Never raises."""
+    def on_sensor(self, f: SensorFrame, now_s: float | None = None,
+                  tick: int | None = None) -> None:
+        """Handle sensor frame k: orders, tick, actuator frame, telemetry. Never raises.
+
+        Lockstep: the tick is at the frame's time. Real time: at ``now_s`` (same clock) with
+        ``tick`` its index, the frame being the newest one received (perhaps an old one).
+        """
         try:
-            t = f.time_usec * 1e-6
+            t = f.time_usec * 1e-6 if now_s is None else now_s
+            self._tick_no = f.seq if tick is None else tick
             if self.tlog is not None:
-                self.tlog.now_usec = f.time_usec
+                self.tlog.now_usec = int(round(t * 1e6))
             due = sum(1 for o in self.orders_due if o.t_s <= t + 1e-9)
             if self.gcs is None:
                 while self.orders_received < due:       # in-process: straight from schedule
@@ -208,10 +234,12 @@ class FirmwareNode:
                         self.orders_received = due       # do not wait again for them
             self.to_vectors(f)
             fw = self.fw
-            fw.tick(t, self.sensor, t, self.feedback)
+            fw.tick(t, self.sensor, f.time_usec * 1e-6, self.feedback)
             c = fw.cmd
+            seq = f.seq if tick is None else self._tx_seq    # real time: our own sequence
+            self._tx_seq += 1
             self.hil.send(ActuatorFrame(
-                f.seq, f.time_usec, *[float(v) for v in c],
+                seq, f.time_usec, *[float(v) for v in c],
                 control_mode=int(_CONTROL_MODE.get(fw.mode, ControlMode.SAFE)),
                 failsafe_flags=self.failsafe_flags(), lockstep=self.sc.lockstep))
             self.after_tick(f, t)
@@ -237,10 +265,17 @@ class FirmwareNode:
             self.send_gcs(StatusText(int(Severity.WARNING),
                                      f"FAILSAFE {','.join(names) or 'clear'} t={t:.2f}s"))
             self._fs = fw.failsafe
-        if f.seq % self._hb_every == 0:
+        n = self._tick_no
+        if f.hp_air_bar < self.min_hp_air_bar:
+            self.min_hp_air_bar = f.hp_air_bar
+        if n % self._hb_every == 0:
             self.send_gcs(Heartbeat(MAV_TYPE_SUBMARINE,
                                     int(_CONTROL_MODE.get(fw.mode, ControlMode.SAFE)), 4))
-        if f.seq % self._tm_every == 0:
+            c = fw.cmd
+            self.send_gcs(BallastStatus(int(round(t * 1e6)), f.mbt_fwd_water_frac,
+                                        f.mbt_aft_water_frac, f.hp_air_bar, float(c[4]),
+                                        float(c[5]), float(c[6]), float(c[7]), f.flood_alarm))
+        if n % self._tm_every == 0:
             self.telemetry(f)
         eps = fw.eps
         st = eps.status.tolist() if eps is not None else [math.nan] * len(_eps_fields())
@@ -254,8 +289,14 @@ class FirmwareNode:
                 "eps_interventions": eps.interventions() if eps is not None else 0,
                 "events": self.events, "orders_received": self.orders_received,
                 "order_timeouts": self.order_timeouts, "loop_errors": self.errors,
+                "min_hp_air_bar": (self.min_hp_air_bar if math.isfinite(self.min_hp_air_bar)
+                                   else None),
+                "realtime": not self.sc.lockstep,
+                "tick_jitter_us": _jsonable(percentiles_us(self.tick_jitter_s)),
+                "tick_overruns": self.overruns,
                 "hil_rejected": dict(self.hil.stats.rejected),
-                "gcs_rejected": dict(self.gcs.stats.rejected) if self.gcs else {}}
+                "gcs_rejected": dict(self.gcs.stats.rejected) if self.gcs else {},
+                "gcs_signing": self.sc.signing_key_path is not None}
 
     def write(self, out: Path) -> None:
         out.mkdir(parents=True, exist_ok=True)
@@ -327,6 +368,65 @@ def serve(node: FirmwareNode, steps: int, idle_heartbeat: bool = False) -> int:
     return 0
 
 
+def serve_realtime(node: FirmwareNode, steps: int) -> int:
+    """Tick at the scenario rate on this process's clock until the plant's last frame is in.
+
+    The schedule is absolute (tick i at ``t_first + (i + RT_PHASE)·dt``); a tick that starts
+    more than a period late counts an overrun and the schedule skips to the current slot.
+    """
+    hil, dt = node.hil, node.sc.dt
+    mono = time.monotonic
+    deadline = mono() + FIRST_FRAME_WAIT_S
+    frame = None
+    while frame is None:
+        msg = hil.recv(0.2)
+        if isinstance(msg, SensorFrame):
+            frame = msg
+        elif mono() > deadline:
+            return 3
+        else:
+            node.poll_gcs(0.0)
+    t_first = mono()
+    clock0 = frame.time_usec * 1e-6          # the plant's clock at t_first
+    jitter = np.full(2 * steps + 200, np.nan)
+    last_rx = t_first
+    i = 0
+    while node.last_seq < steps - 1:
+        ideal = t_first + (i + RT_PHASE) * dt
+        rem = ideal - mono()
+        if rem > RT_SPIN_S:
+            time.sleep(rem - RT_SPIN_S)
+        while mono() < ideal:
+            pass
+        begin = mono()
+        if i < jitter.size:
+            jitter[i] = begin - ideal
+        for msg in drain(hil):
+            if isinstance(msg, SensorFrame) and msg.seq > frame.seq:
+                frame, last_rx = msg, begin
+        node.on_sensor(frame, now_s=clock0 + (begin - t_first), tick=i)
+        i += 1
+        late = mono() - (t_first + (i + RT_PHASE) * dt)
+        if late > dt:
+            node.overruns += 1
+            i += int(late / dt)
+        if begin - last_rx > IDLE_TIMEOUT_S:
+            node.tick_jitter_s = jitter[: min(i, jitter.size)]
+            return 3
+    node.tick_jitter_s = jitter[: min(i, jitter.size)]
+    return 0
+
+
+def gcs_signing(sc: Scenario):
+    """The GCS link's MAVLink 2 signing (sign outgoing, require incoming), or None."""
+    path = sc.signing_key_path
+    if path is None:
+        return None
+    from hil.icd.mavlink_wire import SigningConfig
+
+    return SigningConfig.from_key_file(path, sign_outgoing=True, require_signed=True)
+
+
 def _address(text: str) -> tuple[str, int]:
     host, _, port = text.rpartition(":")
     return host or "127.0.0.1", int(port)
@@ -365,12 +465,16 @@ def run_cli(args: argparse.Namespace) -> int:
         hil_port = 0
     peer = _address(args.gcs_peer) if args.gcs_peer else None
     gcs = MavlinkUdpLink(bind=("127.0.0.1", args.gcs_port), peer=peer, system_id=1,
-                         component_id=1, target=(255, 190), tlog=tlog)
+                         component_id=1, target=(255, 190), signing=gcs_signing(sc),
+                         tlog=tlog)
     node = FirmwareNode(sc, hil, gcs, tlog, gate_orders=not args.no_gate)
     warm_up(sc)
     print(f"READY hil={hil_port} gcs={gcs.address[1]} {node.eps_note}", flush=True)
     try:
-        rc = serve(node, sc.steps, args.idle_heartbeat)
+        if sc.lockstep:
+            rc = serve(node, sc.steps, args.idle_heartbeat)
+        else:
+            rc = serve_realtime(node, sc.steps)
     except KeyboardInterrupt:
         rc = 130
     finally:

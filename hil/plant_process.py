@@ -12,7 +12,15 @@ while shaft rpm and valve commands keep their last value (a blow in progress goe
 Link loss: for its duration no sensor content reaches the firmware and no command reaches the
 plant. In lockstep the firmware's clock is the frame stream, so the plant keeps stamping frames
 but sends them with every validity bit cleared (content lost, values NaN) and discards the
-replies; the firmware sees stale sensors, the plant stale commands.
+replies; the firmware sees stale sensors, the plant stale commands. In real time nothing is sent
+during a link loss (the firmware ticks on its own clock and sees its frames go stale).
+
+Ballast: each frame carries the MBT water fraction per group (water volume / tank volume from
+:func:`sim.models.submarine.tank_status`) and the HP air pressure (the lower of the two banks, in
+bar) with the MBT and HP_AIR validity bits set.
+
+Timing (``plant_stats.json``): in lockstep ``rtt_us`` is the round trip measured here, from
+sending SensorFrame k until ActuatorFrame k arrives (p50 / p99 / max over the run).
 
 Run: ``python -m hil.plant_process --scenario FILE --link mavlink --port P`` (the firmware's HIL
 port) or ``--link can --channel 127.0.0.1:PORT`` (a :class:`LoopbackHub`).
@@ -48,7 +56,9 @@ CMD_NAMES = ("stern_plane_cmd_rad", "sail_plane_cmd_rad", "rudder_cmd_rad", "rpm
              "blow_fwd", "blow_aft", "vent_fwd", "vent_aft")
 RECORD_FIELDS = ("t_s", "depth_m", "pitch_rad", "roll_rad", "heading_rad", "speed_mps",
                  "stern_plane_rad", "sail_plane_rad", "rudder_rad", "shaft_rpm", *CMD_NAMES,
-                 "control_mode", "failsafe_flags", "stale")
+                 "control_mode", "failsafe_flags", "stale", "mbt_fwd_water_frac",
+                 "mbt_aft_water_frac", "hp_air_bar")
+PA_PER_BAR = 1e5
 
 
 class Plant:
@@ -79,6 +89,10 @@ class Plant:
         self.stale_steps = 0
         self.lost_frames = 0
         self._applied: set[int] = set()
+        self.ballast = (math.nan, math.nan, math.nan)   # fwd / aft water fraction, HP air bar
+        first = si["bank_air_kg_fwd"]                       # bank, tank air kg per MBT group
+        self._air_slice = slice(first, si["tank_air_kg_aft"] + 1)
+        self._ballast_key: tuple | None = None
         self.v.step(self.x.copy(), self.u.copy(), self.dt, 1)   # JIT warm-up before step 0
 
     def time_usec(self, k: int) -> int:
@@ -100,11 +114,33 @@ class Plant:
             elif f.kind == "flooding":
                 self.u[self.ii[f"hole_area_m2_{f.compartment}"]] = f.hole_area_m2
 
+    def ballast_state(self) -> tuple[float, float, float]:
+        """(fwd MBT water fraction, aft MBT water fraction, HP air bar) of the true state.
+
+        Cached while the bank and tank air masses stay as they were and the tanks hold no air
+        (then the tanks are full whatever the depth): the common case costs no model call.
+        """
+        air = self.x[self._air_slice]
+        key = tuple(air.tolist())
+        if key == self._ballast_key and not air[1::2].any():
+            return self.ballast
+        self._ballast_key = key
+        from sim.models.submarine import T_V, tank_status
+
+        tanks = tank_status(self.v.params, self.x, self.u)
+        vol = self.v.params[1][:, T_V]
+        frac = [float(min(max(st["water_volume_m3"] / vol[i], 0.0), 1.0))
+                for i, st in enumerate(tanks)]
+        hp = min(st["bank_pressure_pa"] for st in tanks) / PA_PER_BAR
+        self.ballast = (frac[0], frac[-1], float(hp))
+        return self.ballast
+
     def sensor_frame(self, k: int) -> SensorFrame:
         t = k * self.dt
         r = self.sensors.measure(t, self.x)
         vals = r.as_dict()
-        valid = int(SensorValid.ALL) & ~int(SensorValid.MBT | SensorValid.HP_AIR)
+        valid = int(SensorValid.ALL)
+        mbt_fwd, mbt_aft, hp_air = self.ballast_state()
         for ch, ok in zip(list(vals), r.valid.tolist(), strict=True):
             if not ok:
                 valid &= ~int(_CHANNEL_GROUP[ch])
@@ -116,8 +152,8 @@ class Plant:
             p_radps=vals["p_radps"], q_radps=vals["q_radps"], r_radps=vals["r_radps"],
             speed_mps=vals["speed_mps"], stern_plane_rad=vals["stern_plane_rad"],
             sail_plane_rad=vals["sail_plane_rad"], rudder_rad=vals["rudder_rad"],
-            shaft_rpm=vals["shaft_rpm"], mbt_fwd_water_frac=math.nan,
-            mbt_aft_water_frac=math.nan, hp_air_bar=math.nan, valid_flags=valid,
+            shaft_rpm=vals["shaft_rpm"], mbt_fwd_water_frac=mbt_fwd,
+            mbt_aft_water_frac=mbt_aft, hp_air_bar=hp_air, valid_flags=valid,
             v_mps=float(x[si["v_mps"]]), w_mps=float(x[si["w_mps"]]))
         if self.link_lost(t):
             self.lost_frames += 1
@@ -151,7 +187,8 @@ class Plant:
         self.rows.append((k * self.dt, x[si["z_m"]], x[si["theta_rad"]], x[si["phi_rad"]],
                           x[si["psi_rad"]], x[si["u_mps"]], x[si["stern_plane_rad"]],
                           x[si["sail_plane_rad"]], x[si["rudder_rad"]], x[si["shaft_rpm"]],
-                          *self.last_cmd.tolist(), self.last_mode, self.last_fs, int(stale)))
+                          *self.last_cmd.tolist(), self.last_mode, self.last_fs, int(stale),
+                          *self.ballast))
 
     def step(self) -> None:
         self.v.step_inplace(self.x, self.u, self.dt, 1)
@@ -177,18 +214,45 @@ def wait_for(link: Link, k: int, timeout_s: float) -> ActuatorFrame | None:
             return msg
 
 
+def drain(link: Link) -> list:
+    """Every complete ICD message ``link`` holds now, without waiting.
+
+    ``recv(0.0)`` reads at most one transport unit; on CAN a message spans several frames, so
+    a None only means "nothing more" once a read brought no new frame either.
+    """
+    msgs = []
+    while True:
+        before = link.stats.rx_frames
+        msg = link.recv(0.0)
+        if msg is not None:
+            msgs.append(msg)
+        elif link.stats.rx_frames == before:
+            return msgs
+
+
 def newest(link: Link) -> ActuatorFrame | None:
     got = None
-    while (msg := link.recv(0.0)) is not None:
+    for msg in drain(link):
         if isinstance(msg, ActuatorFrame):
             got = msg
     return got
+
+
+def percentiles_us(seconds: np.ndarray) -> dict:
+    """p50 / p99 / max in µs of the finite entries (NaN for none) and their count."""
+    v = seconds[np.isfinite(seconds)] * 1e6
+    if v.size == 0:
+        return {"p50": math.nan, "p99": math.nan, "max": math.nan, "n": 0}
+    return {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)),
+            "max": float(v.max()), "n": int(v.size)}
 
 
 def run_plant(sc: Scenario, link: Link, out: Path | None = None,
               reply_timeout_s: float = REPLY_TIMEOUT_S) -> dict:
     """Fly the scenario against a firmware on ``link``; returns the plant's counters."""
     plant = Plant(sc)
+    rtt = np.full(sc.steps, np.nan)
+    perf = time.perf_counter
     start = time.monotonic()
     error = ""
     k = 0
@@ -196,10 +260,16 @@ def run_plant(sc: Scenario, link: Link, out: Path | None = None,
         for k in range(sc.steps):
             t = k * plant.dt
             plant.apply_faults(t)
-            link.send(plant.sensor_frame(k))
+            frame = plant.sensor_frame(k)
             if sc.lockstep:
+                t0 = perf()
+                link.send(frame)
                 act = wait_for(link, k, reply_timeout_s)
+                if act is not None:
+                    rtt[k] = perf() - t0
             else:
+                if not plant.link_lost(t):          # a real link loss: nothing goes out
+                    link.send(frame)
                 time.sleep(max(start + (k + 1) * plant.dt - time.monotonic(), 0.0))
                 act = newest(link)
             stale = plant.command(k, act)
@@ -211,6 +281,7 @@ def run_plant(sc: Scenario, link: Link, out: Path | None = None,
     stats = {"steps": len(plant.rows), "stale_steps": plant.stale_steps,
              "lost_frames": plant.lost_frames, "wall_s": wall,
              "realtime_factor": (len(plant.rows) * plant.dt / wall) if wall > 0 else math.inf,
+             "rtt_us": percentiles_us(rtt),
              "tx": link.stats.tx, "rx": link.stats.rx,
              "rejected": dict(link.stats.rejected), "error": error}
     if out is not None:

@@ -4,6 +4,7 @@ Layout (every key below; anything else is an error naming the file and the key):
 
     vehicle = "suboff70"      duration_s = 120.0   eps = false   link = "mavlink"
     seed = 0                  lockstep = true      rate_hz = 20.0
+    gcs_signing_key = "keys/gcs.key"   # optional: MAVLink 2 signing of the GCS command link
     [initial]   depth_m = 100.0  speed_kn = 15.0  heading_deg = 0.0
     [[orders]]  t_s = 10.0  depth_m = 280.0   # + speed_kn, heading_deg, pitch_deg
     [[faults]]  t_s = 30.0  kind = "stern_plane_jam"  angle_deg = 25.0   # positive = dive
@@ -14,10 +15,16 @@ Layout (every key below; anything else is an error naming the file and the key):
 Fault kinds: stern_plane_jam, sail_plane_jam, rudder_jam (angle_deg), flooding (hole_area_m2,
 compartment fwd|mid|aft), sensor_dropout (channel of :data:`sim.sensors.CHANNELS`,
 duration_s), link_loss (duration_s).
+
+``gcs_signing_key``: a key file (64 hex digits or 32 raw bytes; a relative path is taken from
+the scenario file's folder). With it the GCS signs its orders and the firmware accepts only
+validly signed frames on its GCS port, counting the rest (``unsigned``, ``bad_signature``,
+``replay``) in ``gcs_rejected``.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from dataclasses import dataclass, field, replace
@@ -31,7 +38,7 @@ SCENARIO_DIR = Path(__file__).with_name("scenarios")
 
 _TOP = {"vehicle": str, "duration_s": float, "eps": bool, "link": str, "seed": int,
         "lockstep": bool, "rate_hz": float, "description": str, "initial": dict,
-        "orders": list, "faults": list}
+        "orders": list, "faults": list, "gcs_signing_key": str}
 _INITIAL = {"depth_m": float, "speed_kn": float, "heading_deg": float}
 _ORDER = {"t_s": float, "depth_m": float, "speed_kn": float, "heading_deg": float,
           "pitch_deg": float}
@@ -92,6 +99,15 @@ class Scenario:
     heading_deg: float = 0.0
     orders: tuple[Order, ...] = field(default_factory=tuple)
     faults: tuple[Fault, ...] = field(default_factory=tuple)
+    gcs_signing_key: str = ""
+
+    @property
+    def signing_key_path(self) -> Path | None:
+        """The GCS signing key file (relative to the scenario's folder), or None."""
+        if not self.gcs_signing_key:
+            return None
+        key = Path(self.gcs_signing_key)
+        return key if key.is_absolute() else Path(self.path).parent / key
 
     @property
     def dt(self) -> float:
@@ -183,3 +199,37 @@ def load_scenario(path: str | Path) -> Scenario:
     except (OSError, tomllib.TOMLDecodeError) as e:
         raise ScenarioError(f"{p}: {e}") from e
     return parse_scenario(raw, str(p))
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)                 # a TOML basic string
+    return repr(v)
+
+
+def to_toml(sc: Scenario) -> str:
+    """TOML text that :func:`parse_scenario` turns back into ``sc`` (e.g. a derived scenario
+    for the processes, which load their scenario from a file)."""
+    top = {k: getattr(sc, k) for k in _TOP if k not in ("initial", "orders", "faults")}
+    if sc.signing_key_path is not None:          # the derived file may live elsewhere
+        top["gcs_signing_key"] = str(sc.signing_key_path.resolve())
+    lines = [f"{k} = {_toml_value(v)}" for k, v in top.items()]
+    lines += ["", "[initial]"] + [f"{k} = {_toml_value(getattr(sc, k))}" for k in _INITIAL]
+    for o in sc.orders:
+        lines += ["", "[[orders]]"] + [f"{k} = {_toml_value(getattr(o, k))}" for k in _ORDER
+                                       if math.isfinite(getattr(o, k))]
+    for f in sc.faults:
+        keep = {"t_s", "kind", *_FAULT_NEEDS[f.kind]}
+        if math.isfinite(f.duration_s):
+            keep.add("duration_s")
+        lines += ["", "[[faults]]"] + [f"{k} = {_toml_value(getattr(f, k))}" for k in _FAULT
+                                       if k in keep]
+    return "\n".join(lines) + "\n"
+
+
+def write_scenario(sc: Scenario, path: str | Path) -> Scenario:
+    """Write ``sc`` to ``path`` and return it loaded from there (its ``path`` set)."""
+    Path(path).write_text(to_toml(sc))
+    return load_scenario(path)

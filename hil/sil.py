@@ -8,6 +8,7 @@ plant's simulated time, and sends each scenario order once that time reaches the
 runs plant and firmware in this process over queues (fast tests). Afterwards it writes
 ``summary.json`` and ``sil.png`` into the out folder next to the processes' logs
 (``plant.csv``, ``firmware.csv``, ``firmware.tlog``, ``firmware_can.log``, ``gcs.tlog``).
+With ``gcs_signing_key`` in the scenario the GCS signs its orders (MAVLink 2 signing).
 """
 
 from __future__ import annotations
@@ -69,7 +70,9 @@ def _stop(proc: subprocess.Popen | None, timeout_s: float = 5.0) -> None:
 
 def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0) -> dict:
     """Fly ``sc`` over MAVLink or CAN with real processes; returns GCS-side facts."""
+    from hil.firmware_process import gcs_signing
     from hil.icd.messages import (
+        BallastStatus,
         EpsStatus,
         Heartbeat,
         OperatorOrder,
@@ -84,6 +87,8 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0) -> dict:
     texts: list[str] = []
     eps_rows: list[tuple] = []
     heartbeats = 0
+    ballast_msgs = 0
+    min_hp_gcs = math.inf
     t_sim = -1.0
     start = time.monotonic()
     try:
@@ -96,7 +101,8 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0) -> dict:
         fw = _spawn("hil.firmware_process", [*common, "--out", str(out)], out / "firmware.err")
         ready = dict(kv.split("=", 1) for kv in _read_line(fw, START_TIMEOUT_S).split()[1:3])
         gcs = MavlinkUdpLink(peer=("127.0.0.1", int(ready["gcs"])), system_id=255,
-                             component_id=190, target=(1, 1), tlog=out / "gcs.tlog")
+                             component_id=190, target=(1, 1), signing=gcs_signing(sc),
+                             tlog=out / "gcs.tlog")
         gcs.send(Heartbeat(mav_type=6))
         plant = _spawn("hil.plant_process", [*common, "--port", ready["hil"], "--out", str(out)],
                        out / "plant.err")
@@ -111,6 +117,10 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0) -> dict:
                     texts.append(msg.text)
                 elif isinstance(msg, Heartbeat):
                     heartbeats += 1
+                elif isinstance(msg, BallastStatus):
+                    ballast_msgs += 1
+                    if msg.hp_air_bar < min_hp_gcs:
+                        min_hp_gcs = msg.hp_air_bar
                 elif isinstance(msg, EpsStatus):
                     eps_rows.append((msg.time_usec * 1e-6, msg.active_limits,
                                      msg.depth_margin_m, msg.depth_limited_m))
@@ -134,7 +144,9 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0) -> dict:
             hub.stop()
     return {"statustexts": texts, "heartbeats": heartbeats, "timed_out": timed_out,
             "wall_s": time.monotonic() - start, "firmware_rc": fw.returncode,
-            "plant_rc": plant.returncode, "eps_status_msgs": len(eps_rows)}
+            "plant_rc": plant.returncode, "eps_status_msgs": len(eps_rows),
+            "ballast_status_msgs": ballast_msgs,
+            "gcs_min_hp_air_bar": min_hp_gcs if math.isfinite(min_hp_gcs) else None}
 
 
 def run_inproc(sc: Scenario, out: Path) -> dict:
@@ -215,6 +227,7 @@ def summarise(sc: Scenario, out: Path, facts: dict) -> dict:
     outside = margin < 0
     exits = [float(t[i]) for i in range(len(t)) if outside[i] and (i == 0 or not outside[i - 1])]
     modes = [e for e in fsum.get("events", []) if "mode" in e]
+    water = np.minimum(pl["mbt_fwd_water_frac"], pl["mbt_aft_water_frac"])
     summary = {
         "scenario": sc.name, "vehicle": sc.vehicle, "link": sc.link, "lockstep": sc.lockstep,
         "eps": fsum.get("eps", "EPS off" if not sc.eps else "unknown"), "seed": sc.seed,
@@ -231,11 +244,16 @@ def summarise(sc: Scenario, out: Path, facts: dict) -> dict:
         "failsafes": [e for e in fsum.get("events", []) if "failsafe" in e],
         "modes": modes, "jam_recovery": any(e["mode"] == "JAM_RECOVERY" for e in modes),
         "flood_recovery": any(e["mode"] == "FLOOD_RECOVERY" for e in modes),
+        "min_hp_air_bar": float(np.nanmin(pl["hp_air_bar"])),
+        "min_mbt_water_frac": float(np.nanmin(water)),
+        "ballast_status_msgs": facts.get("ballast_status_msgs", 0),
         "ticks": fsum.get("ticks", 0), "steps": pstats["steps"],
         "dropped_frames": pstats["stale_steps"], "lost_frames": pstats["lost_frames"],
         "rejected_frames": sum(pstats.get("rejected", {}).values())
         + sum(fsum.get("hil_rejected", {}).values()),
         "orders_received": fsum.get("orders_received", 0),
+        "gcs_signing": fsum.get("gcs_signing", False),
+        "gcs_rejected": fsum.get("gcs_rejected", {}),
         "order_timeouts": fsum.get("order_timeouts", 0),
         "firmware_loop_errors": fsum.get("loop_errors", 0),
         "statustexts": facts.get("statustexts", []),
@@ -243,6 +261,9 @@ def summarise(sc: Scenario, out: Path, facts: dict) -> dict:
         "plant_error": pstats.get("error", ""),
         "wall_s": facts["wall_s"], "loop_wall_s": pstats["wall_s"],
         "realtime_factor": pstats["realtime_factor"],
+        "rtt_us": pstats.get("rtt_us", {}),
+        "tick_jitter_us": fsum.get("tick_jitter_us", {}),
+        "tick_overruns": fsum.get("tick_overruns", 0),
         "timed_out": facts.get("timed_out", False),
     }
     return summary

@@ -57,3 +57,27 @@ def test_unknown_key_in_file(tmp_path) -> None:
     p.write_text('vehicle = "suboff70"\nspeed = 3\n')
     with pytest.raises(ScenarioError, match=r"bad\.toml.*'speed'"):
         load_scenario(p)
+
+
+@pytest.mark.parametrize("path", sorted(SCENARIO_DIR.glob("*.toml")), ids=lambda p: p.stem)
+def test_to_toml_round_trips(path, tmp_path) -> None:
+    from dataclasses import replace
+
+    from hil.scenario import write_scenario
+
+    sc = load_scenario(path)
+    again = write_scenario(sc, tmp_path / path.name)
+    assert replace(again, path=sc.path) == sc
+
+
+def test_signing_key_path_is_relative_to_the_scenario(tmp_path) -> None:
+    from hil.scenario import write_scenario
+
+    p = tmp_path / "signed.toml"
+    p.write_text('gcs_signing_key = "keys/gcs.key"\n')
+    sc = load_scenario(p)
+    assert sc.signing_key_path == tmp_path / "keys" / "gcs.key"
+    (tmp_path / "other").mkdir()
+    moved = write_scenario(sc, tmp_path / "other" / "signed.toml")
+    assert moved.signing_key_path == (tmp_path / "keys" / "gcs.key").resolve()
+    assert load_scenario(SCENARIO_DIR / "jam_at_speed.toml").signing_key_path is None

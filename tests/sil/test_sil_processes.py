@@ -48,6 +48,8 @@ def test_mavlink_lockstep_sil(short_scenario, tmp_path) -> None:
     assert counts["HIL_ACTUATOR_CONTROLS"] == STEPS and counts["SUBEPS_HIL_PLANT"] == STEPS
     assert counts["COMMAND_LONG"] == 1 and counts["COMMAND_ACK"] == 1
     assert sub_hb == STEPS // 20
+    assert counts["SUBEPS_BALLAST_STATUS"] == STEPS // 20          # 1 Hz
+    assert s["ballast_status_msgs"] == STEPS // 20 and s["min_hp_air_bar"] == 250.0
     from tools.decode import decode
 
     files = {f.name: f for f in decode(tmp_path / "run" / "firmware.tlog", tmp_path / "dec")}
@@ -105,3 +107,14 @@ def test_link_loss_and_sensor_dropout_inproc(tmp_path) -> None:
     fs_modes = [e["t_s"] for e in s["modes"] if e["mode"] == "FAILSAFE"]
     assert len(fs_modes) == 2 and abs(fs_modes[0] - 20.5) < 0.2 and abs(fs_modes[1] - 40.5) < 0.2
     assert (tmp_path / "sil.png").stat().st_size > 10_000
+
+
+def test_flooding_blow_shows_in_ballast_fields(tmp_path) -> None:
+    s = run_sil(load_scenario("flooding_at_depth").with_link("inproc"), tmp_path,
+                make_plot=False)
+    assert s["flood_recovery"]
+    assert s["min_mbt_water_frac"] < 0.1 and s["min_hp_air_bar"] < 200.0   # blown with HP air
+    from hil.sil import read_csv
+
+    pl = read_csv(tmp_path / "plant.csv")
+    assert pl["mbt_fwd_water_frac"][0] == 1.0 and pl["hp_air_bar"][0] == 250.0
