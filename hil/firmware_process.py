@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import gc
 import json
 import math
 import sys
@@ -469,6 +470,10 @@ def run_cli(args: argparse.Namespace) -> int:
                          tlog=tlog)
     node = FirmwareNode(sc, hil, gcs, tlog, gate_orders=not args.no_gate)
     warm_up(sc)
+    # everything built so far lives for the whole run: move it out of the collector's sight so
+    # collections stay short (the tick itself allocates nothing; the I/O around it does)
+    gc.collect()
+    gc.freeze()
     print(f"READY hil={hil_port} gcs={gcs.address[1]} {node.eps_note}", flush=True)
     try:
         if sc.lockstep:

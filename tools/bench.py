@@ -113,7 +113,14 @@ def bench_firmware(args: argparse.Namespace) -> dict:
     orders = {0: dict(depth_m=280.0), 6000: dict(speed_kn=18.0), 12000: dict(heading_deg=90.0),
               18000: dict(depth_m=60.0, speed_kn=8.0)}
     perf = time.perf_counter_ns
+    import gc
     import math
+    # as the firmware process does: the tick allocates nothing, so the cyclic collector has
+    # nothing to find and is switched off (its pauses would be the worst ticks)
+    gc.collect()
+    gc.freeze()
+    gc_was = gc.isenabled()
+    gc.disable()
     for k in range(n_ticks):
         if k % 24000 in orders:
             fw.set_orders(**orders[k % 24000])
@@ -131,6 +138,8 @@ def bench_firmware(args: argparse.Namespace) -> dict:
         times[k] = perf() - t0
         u[cmd_idx] = fw.cmd
         v.step_inplace(x, u, 0.05, 1)
+    if gc_was:
+        gc.enable()
     us = times[1000:] / 1000.0
     tracemalloc.start()
     base = tracemalloc.get_traced_memory()[0]
