@@ -53,10 +53,12 @@ class CasualtyConfig:
     servo_rate_radps: float
     servo_max_rad: float
     jam_threshold_rad: float
+    jam_min_angle_rad: float
     jam_persist_s: float
     flood_sink_rate_mps: float
     flood_depth_error_m: float
     flood_persist_s: float
+    flood_grace_s: float
     rpm_max: float
     sail_max_rad: float
     stern_max_rad: float
@@ -107,6 +109,7 @@ class Firmware:
         self.flood_detected_at = math.nan
         self._jam_timer = 0.0
         self._flood_timer = 0.0
+        self._since_start = 0.0
         self._started = False
         self._last_now = -math.inf
 
@@ -164,6 +167,7 @@ class Firmware:
             ap.reset(z, u)
             for i in range(3):
                 self.servo_model[i] = feedback[i] if math.isfinite(feedback[i]) else 0.0
+            self._since_start = 0.0
             if not math.isfinite(self.orders[0]):
                 self.orders[0] = z
             if not math.isfinite(self.orders[1]):
@@ -216,11 +220,23 @@ class Firmware:
             fs |= FS_ACTUATOR_DISAGREE
         else:
             self._jam_timer = 0.0
-        if self.mode == MODE_NORMAL and self._jam_timer >= cc.jam_persist_s and fb > 0.0:
+        # a jam to dive holds the plane well over to dive; a plane at zero against its command
+        # is the plant's stale-command behaviour (actuator frames lost), not a jam
+        if (self.mode == MODE_NORMAL and self._jam_timer >= cc.jam_persist_s
+                and fb > cc.jam_min_angle_rad):
             self.mode = MODE_JAM_RECOVERY
             self.jam_detected_at = now_s
-        sinking = (zd > cc.flood_sink_rate_mps
-                   and z > self.autopilot.depth_ref + cc.flood_depth_error_m)
+        # heaviness: sinking well below the reference although the depth loop already asks for
+        # its full bow-up angle or the planes are at full rise;
+        # not judged in the grace period after a (re)start, when the reference was just reset
+        # to a depth the boat may still be passing through at speed
+        self._since_start += dt
+        ap = self.autopilot
+        full_rise = (self.cmd[0] <= -0.9 * cc.stern_max_rad
+                     or ap.pitch_cmd >= 0.9 * ap.g.pitch_cmd_max_rad)
+        sinking = (zd > cc.flood_sink_rate_mps and full_rise
+                   and z > self.autopilot.depth_ref + cc.flood_depth_error_m
+                   and self._since_start > cc.flood_grace_s)
         self._flood_timer = self._flood_timer + dt if sinking else 0.0
         if self.mode == MODE_NORMAL and self._flood_timer >= cc.flood_persist_s:
             self.mode = MODE_FLOOD_RECOVERY
