@@ -24,6 +24,30 @@ the GCS has sent it (bounded by :data:`ORDER_WAIT_S`), so a run is deterministic
 wall-clock speed of the ground station. Everything sent and received on MAVLink is written to
 ``firmware.tlog`` stamped with simulated time; on CAN the HIL frames go to ``firmware_can.log``.
 
+Logs as the run goes: ``firmware.csv`` gets one row per tick and is flushed once per simulated
+second (:data:`FLUSH_EVERY_S`), and ``firmware_summary.json`` is rewritten at the same cadence
+(temp file + ``os.replace``, so a reader never sees a torn file): a ``kill -9`` loses at most
+the last simulated second, and memory does not grow with the run.
+
+Sensor frames out of order: lockstep ``serve`` ticks each seq once; a frame with seq <= the last
+one (a duplicate or a late reordered frame) is skipped and counted (``duplicate_frames``). Real
+time ticks on the newest frame; older or repeated frames are counted (``reordered_frames``,
+``duplicate_frames``).
+
+Plant silent (killed, or the sensor link down). Real time: the firmware keeps ticking on its own
+clock with the last frame, so its validator sees the sensors go stale and it commands the safe
+state (planes 0, slow ahead) ≈ 0.5 s after the last frame; it goes on ticking (and resumes when
+frames return) until its clock reaches the run's end + :data:`RT_END_GRACE_S`, bounded by
+:data:`RT_OVERALL_GRACE_S` of wall time past the run's length. Lockstep: the plant waits
+``--reply-timeout`` (the plant's ``REPLY_TIMEOUT_S`` = 2 s by default) per missing actuator
+frame, so silence up to that long is a lost frame; after :func:`lockstep_idle_s` = max(2.5 ×
+reply timeout, 1 s) of silence (5 s for the stock 2 s; 1 s for the 50 ms reliability runs) the
+plant is taken as lost and the firmware ticks on its own clock at the scenario rate from the
+last frame's time (stale sensors → the safe state after 0.5 s, sent to the HIL peer with the
+last answered seq, so a live lockstep plant ignores it); a returning frame is ticked at
+max(its time, the firmware's clock) and lockstep resumes; after :data:`LOST_RUN_S` more wall
+seconds of silence the process exits (rc 3).
+
 Run: ``python -m hil.firmware_process --scenario FILE --link mavlink|can [--channel ...]
 [--gcs-port P | --gcs-peer HOST:PORT] --out DIR``; prints ``READY hil=<port> gcs=<port>``.
 """
@@ -35,6 +59,7 @@ import csv
 import gc
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -59,12 +84,14 @@ from hil.icd.messages import (
 )
 from hil.links.base import Link
 from hil.links.tlog import TlogWriter
-from hil.plant_process import drain, percentiles_us
+from hil.plant_process import FLUSH_EVERY_S, REPLY_TIMEOUT_S, drain, percentiles_us
 from hil.scenario import Order, Scenario, load_scenario
 
 ORDER_WAIT_S = 5.0
 FIRST_FRAME_WAIT_S = 30.0
-IDLE_TIMEOUT_S = 5.0
+LOST_RUN_S = 5.0        # lockstep: wall seconds of own-clock (safe state) ticking before exit
+RT_END_GRACE_S = 1.0    # real time: keep ticking this long past the run's end for the last frame
+RT_OVERALL_GRACE_S = 30.0   # real time: wall bound past the run's length
 RT_PHASE = 0.1          # real time: ticks run this fraction of a period after frame arrival
 RT_SPIN_S = 0.0005      # real time: sleep until this long before a tick, then spin
 MAV_TYPE_SUBMARINE = 12
@@ -117,7 +144,15 @@ class FirmwareNode:
         self.orders_received = 0
         self.order_timeouts = 0
         self.events: list[dict] = []
-        self.rows: list[tuple] = []
+        self.rows: list[tuple] = []         # only without open logs (in-process, unit tests)
+        self.n_rows = 0
+        self._out: Path | None = None
+        self._log = None
+        self._csv = None
+        self._flush_every = max(1, int(round(FLUSH_EVERY_S * sc.rate_hz)))
+        self.duplicate_frames = 0
+        self.reordered_frames = 0
+        self.lost_ticks = 0                  # lockstep: own-clock ticks with the plant silent
         self.errors = 0
         self.last_seq = -1
         self._mode = self.fw.mode
@@ -206,7 +241,7 @@ class FirmwareNode:
 
     # ---- one frame ---------------------------------------------------------------------------
     def on_sensor(self, f: SensorFrame, now_s: float | None = None,
-                  tick: int | None = None) -> None:
+                  tick: int | None = None, seq: int | None = None) -> None:
         """Handle sensor frame k: orders, tick, actuator frame, telemetry. Never raises.
 
         Lockstep: the tick is at the frame's time. Real time: at ``now_s`` (same clock) with
@@ -237,7 +272,8 @@ class FirmwareNode:
             fw = self.fw
             fw.tick(t, self.sensor, f.time_usec * 1e-6, self.feedback)
             c = fw.cmd
-            seq = f.seq if tick is None else self._tx_seq    # real time: our own sequence
+            if seq is None:
+                seq = f.seq if tick is None else self._tx_seq    # real time: our own sequence
             self._tx_seq += 1
             self.hil.send(ActuatorFrame(
                 seq, f.time_usec, *[float(v) for v in c],
@@ -280,7 +316,15 @@ class FirmwareNode:
             self.telemetry(f)
         eps = fw.eps
         st = eps.status.tolist() if eps is not None else [math.nan] * len(_eps_fields())
-        self.rows.append((t, fw.mode, fw.failsafe, *fw.orders.tolist(), *fw.cmd.tolist(), *st))
+        row = (t, fw.mode, fw.failsafe, *fw.orders.tolist(), *fw.cmd.tolist(), *st)
+        self.n_rows += 1
+        if self._csv is None:
+            self.rows.append(row)
+            return
+        self._csv.writerow(_fmt_row(row))
+        if self.n_rows % self._flush_every == 0:
+            self._log.flush()
+            self.write_summary()
 
     # ---- reports ------------------------------------------------------------------------------
     def summary(self) -> dict:
@@ -295,21 +339,55 @@ class FirmwareNode:
                 "realtime": not self.sc.lockstep,
                 "tick_jitter_us": _jsonable(percentiles_us(self.tick_jitter_s)),
                 "tick_overruns": self.overruns,
+                "duplicate_frames": self.duplicate_frames,
+                "reordered_frames": self.reordered_frames, "lost_ticks": self.lost_ticks,
                 "hil_rejected": dict(self.hil.stats.rejected),
                 "gcs_rejected": dict(self.gcs.stats.rejected) if self.gcs else {},
                 "gcs_signing": self.sc.signing_key_path is not None}
 
-    def write(self, out: Path) -> None:
-        out.mkdir(parents=True, exist_ok=True)
-        head = ("t_s", "mode", "failsafe", "order_depth_m", "order_speed_mps",
+    def csv_head(self) -> tuple[str, ...]:
+        return ("t_s", "mode", "failsafe", "order_depth_m", "order_speed_mps",
                 "order_heading_rad", "order_pitch_rad", *self.cmd_fields,
                 *(f"eps_{n}" for n in _eps_fields()))
+
+    def open_logs(self, out: Path) -> None:
+        """Write ``firmware.csv`` and ``firmware_summary.json`` into ``out`` as the run goes."""
+        out.mkdir(parents=True, exist_ok=True)
+        self._out = out
+        self._log = open(out / "firmware.csv", "w", newline="")  # noqa: SIM115 - see write
+        self._csv = csv.writer(self._log)
+        self._csv.writerow(self.csv_head())
+        self._log.flush()
+        self.write_summary()
+
+    def write_summary(self) -> None:
+        """Atomically replace ``firmware_summary.json`` (temp file + os.replace)."""
+        if self._out is None:
+            return
+        path = self._out / "firmware_summary.json"
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(self.summary(), indent=2) + "\n")
+        os.replace(tmp, path)
+
+    def write(self, out: Path) -> None:
+        """End of run: close the live logs (or write the in-memory ones) and the summary."""
+        if self._log is not None:
+            self._log.close()
+            self._log = self._csv = None
+            self.write_summary()
+            return
+        out.mkdir(parents=True, exist_ok=True)
         with open(out / "firmware.csv", "w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(head)
+            w.writerow(self.csv_head())
             for r in self.rows:
-                w.writerow([f"{v:.6g}" if isinstance(v, float) else v for v in r])
-        (out / "firmware_summary.json").write_text(json.dumps(self.summary(), indent=2) + "\n")
+                w.writerow(_fmt_row(r))
+        self._out = out
+        self.write_summary()
+
+
+def _fmt_row(row) -> list:
+    return [f"{v:.6g}" if isinstance(v, float) else v for v in row]
 
 
 def _eps_fields() -> tuple[str, ...]:
@@ -345,27 +423,71 @@ def warm_up(sc: Scenario) -> None:
         fw.tick(k * sc.dt, sensor, k * sc.dt, np.zeros(3))
 
 
-def serve(node: FirmwareNode, steps: int, idle_heartbeat: bool = False) -> int:
-    """Answer sensor frames until step ``steps - 1`` or the plant goes quiet."""
-    hil = node.hil
+def lockstep_idle_s(reply_timeout_s: float = REPLY_TIMEOUT_S) -> float:
+    """Lockstep silence after which the plant is taken as lost: well over one plant reply
+    timeout (one lost frame either way is exactly that long a gap), at least 1 s."""
+    return max(2.5 * reply_timeout_s, 1.0)
+
+
+def serve(node: FirmwareNode, steps: int, idle_heartbeat: bool = False,
+          reply_timeout_s: float = REPLY_TIMEOUT_S) -> int:
+    """Answer sensor frames until step ``steps - 1``; with the plant silent, fail safe.
+
+    Each seq is ticked once (a frame with seq <= the last is a duplicate or a late reorder:
+    skipped and counted). After :func:`lockstep_idle_s` of silence the firmware ticks on its own
+    clock with the last frame (stale → safe state) for :data:`LOST_RUN_S`, then returns 3.
+    """
+    hil, dt = node.hil, node.sc.dt
+    idle_s = lockstep_idle_s(reply_timeout_s)
     started = False
     last_rx = time.monotonic()
     last_hb = 0.0
+    last: SensorFrame | None = None
+    lost_since = math.nan        # wall time the own-clock ticking began
+    lost_now = -math.inf         # the firmware's own clock while (and after) the plant is lost
+    lost_i = 0
     while node.last_seq < steps - 1:
-        msg = hil.recv(0.2)
+        timeout = 0.2
+        if not math.isnan(lost_since):
+            timeout = max(lost_since + (lost_i + 1) * dt - time.monotonic(), 0.0)
+        msg = hil.recv(timeout)
         now = time.monotonic()
         if isinstance(msg, SensorFrame):
-            started, last_rx = True, now
-            node.on_sensor(msg)
+            if msg.seq <= node.last_seq:
+                node.duplicate_frames += 1
+                continue
+            started, last_rx, last = True, now, msg
+            if math.isnan(lost_since) and lost_now == -math.inf:
+                node.on_sensor(msg)
+            else:                     # back after a loss: tick at max(frame time, own clock)
+                lost_since = math.nan
+                t = msg.time_usec * 1e-6
+                node.on_sensor(msg, now_s=max(t, lost_now), tick=msg.seq, seq=msg.seq)
+                if t >= lost_now:
+                    lost_now = -math.inf
             continue
         if not started:
             node.poll_gcs(0.0)
             if idle_heartbeat and now - last_hb >= 1.0:
                 node.send_gcs(Heartbeat(MAV_TYPE_SUBMARINE, int(ControlMode.SAFE), 3))
                 last_hb = now
-        wait = IDLE_TIMEOUT_S if started else FIRST_FRAME_WAIT_S
-        if now - last_rx > wait:
+            if now - last_rx > FIRST_FRAME_WAIT_S:
+                return 3
+            continue
+        if now - last_rx <= idle_s:
+            continue
+        if math.isnan(lost_since):            # the plant is lost: own clock from here
+            lost_since, lost_i = now, 0
+            lost_now = max(lost_now, last.time_usec * 1e-6)
+        if now - last_rx > idle_s + LOST_RUN_S:
             return 3
+        if now >= lost_since + (lost_i + 1) * dt:
+            lost_i += 1
+            lost_now += dt
+            node.lost_ticks += 1
+            gate, node.gate = node.gate, False    # no order gate without the plant
+            node.on_sensor(last, now_s=lost_now, tick=last.seq + lost_i, seq=last.seq)
+            node.gate = gate
     return 0
 
 
@@ -374,6 +496,8 @@ def serve_realtime(node: FirmwareNode, steps: int) -> int:
 
     The schedule is absolute (tick i at ``t_first + (i + RT_PHASE)·dt``); a tick that starts
     more than a period late counts an overrun and the schedule skips to the current slot.
+    Without frames it keeps ticking on the last one (stale sensors → the safe state) until its
+    clock passes the run's end + :data:`RT_END_GRACE_S` (then returns 3), wall-bounded.
     """
     hil, dt = node.hil, node.sc.dt
     mono = time.monotonic
@@ -389,8 +513,9 @@ def serve_realtime(node: FirmwareNode, steps: int) -> int:
             node.poll_gcs(0.0)
     t_first = mono()
     clock0 = frame.time_usec * 1e-6          # the plant's clock at t_first
+    end_s = steps * dt + RT_END_GRACE_S
+    wall_end = t_first + steps * dt + RT_OVERALL_GRACE_S
     jitter = np.full(2 * steps + 200, np.nan)
-    last_rx = t_first
     i = 0
     while node.last_seq < steps - 1:
         ideal = t_first + (i + RT_PHASE) * dt
@@ -403,16 +528,22 @@ def serve_realtime(node: FirmwareNode, steps: int) -> int:
         if i < jitter.size:
             jitter[i] = begin - ideal
         for msg in drain(hil):
-            if isinstance(msg, SensorFrame) and msg.seq > frame.seq:
-                frame, last_rx = msg, begin
-        node.on_sensor(frame, now_s=clock0 + (begin - t_first), tick=i)
+            if isinstance(msg, SensorFrame):
+                if msg.seq > frame.seq:
+                    frame = msg
+                elif msg.seq == frame.seq:
+                    node.duplicate_frames += 1
+                else:
+                    node.reordered_frames += 1
+        now_s = clock0 + (begin - t_first)
+        node.tick_jitter_s = jitter[: min(i + 1, jitter.size)]
+        node.on_sensor(frame, now_s=now_s, tick=i)
         i += 1
         late = mono() - (t_first + (i + RT_PHASE) * dt)
         if late > dt:
             node.overruns += 1
             i += int(late / dt)
-        if begin - last_rx > IDLE_TIMEOUT_S:
-            node.tick_jitter_s = jitter[: min(i, jitter.size)]
+        if now_s > end_s or mono() > wall_end:
             return 3
     node.tick_jitter_s = jitter[: min(i, jitter.size)]
     return 0
@@ -445,6 +576,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--idle-heartbeat", action="store_true",
                    help="send HEARTBEAT each wall second before the plant starts")
     p.add_argument("--out", default="runs/firmware", help="folder for logs and summaries")
+    p.add_argument("--reply-timeout", type=float, default=REPLY_TIMEOUT_S,
+                   help="the plant's lockstep reply timeout; sets the idle timeout "
+                   "(default %(default)s)")
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -456,6 +590,7 @@ def run_cli(args: argparse.Namespace) -> int:
     tlog = SimClockTlog(out / "firmware.tlog")
     if sc.link == "mavlink":
         hil: Link = MavlinkUdpLink(bind=("127.0.0.1", args.port), system_id=1, component_id=1,
+                                   pin_peer=True,
                                    tlog=tlog)
         hil_port = hil.address[1]
     else:
@@ -469,6 +604,7 @@ def run_cli(args: argparse.Namespace) -> int:
                          component_id=1, target=(255, 190), signing=gcs_signing(sc),
                          tlog=tlog)
     node = FirmwareNode(sc, hil, gcs, tlog, gate_orders=not args.no_gate)
+    node.open_logs(out)
     warm_up(sc)
     # everything built so far lives for the whole run: move it out of the collector's sight so
     # collections stay short (the tick itself allocates nothing; the I/O around it does)
@@ -477,7 +613,7 @@ def run_cli(args: argparse.Namespace) -> int:
     print(f"READY hil={hil_port} gcs={gcs.address[1]} {node.eps_note}", flush=True)
     try:
         if sc.lockstep:
-            rc = serve(node, sc.steps, args.idle_heartbeat)
+            rc = serve(node, sc.steps, args.idle_heartbeat, args.reply_timeout)
         else:
             rc = serve_realtime(node, sc.steps)
     except KeyboardInterrupt:

@@ -19,6 +19,11 @@ Ballast: each frame carries the MBT water fraction per group (water volume / tan
 :func:`sim.models.submarine.tank_status`) and the HP air pressure (the lower of the two banks, in
 bar) with the MBT and HP_AIR validity bits set.
 
+Logs: with a log open (``open_log``, as ``run_plant`` and ``run_inproc`` do) each step's row goes
+straight to ``plant.csv`` and the file is flushed once per simulated second
+(:data:`FLUSH_EVERY_S`), so a ``kill -9`` loses at most the last second of rows and memory does not
+grow with the run; without one (unit tests) the rows stay in ``Plant.rows``.
+
 Timing (``plant_stats.json``): in lockstep ``rtt_us`` is the round trip measured here, from
 sending SensorFrame k until ActuatorFrame k arrives (p50 / p99 / max over the run).
 
@@ -43,7 +48,8 @@ from hil.links.base import Link
 from hil.scenario import Scenario, load_scenario
 
 STALE_HOLD_S = 0.5
-REPLY_TIMEOUT_S = 2.0
+REPLY_TIMEOUT_S = 2.0      # lockstep: wait per actuator frame (the firmware's idle timeout agrees)
+FLUSH_EVERY_S = 1.0        # simulated seconds between log flushes
 
 _CHANNEL_GROUP = {"depth_m": SensorValid.DEPTH, "roll_rad": SensorValid.ATTITUDE,
                   "pitch_rad": SensorValid.ATTITUDE, "yaw_rad": SensorValid.ATTITUDE,
@@ -85,7 +91,11 @@ class Plant:
         self.last_cmd_t = 0.0
         self.last_mode = 2
         self.last_fs = 0
-        self.rows: list[tuple] = []
+        self.rows: list[tuple] = []         # only without an open log (unit tests)
+        self.n_rows = 0
+        self._log = None
+        self._csv = None
+        self._flush_every = max(1, int(round(FLUSH_EVERY_S * sc.rate_hz)))
         self.stale_steps = 0
         self.lost_frames = 0
         self._applied: set[int] = set()
@@ -182,13 +192,32 @@ class Plant:
             self.u[self.ii[n]] = self.last_cmd[i]
         return stale
 
+    def open_log(self, path: Path) -> None:
+        """Write rows to ``path`` as the run goes (header now, flushed each simulated second)."""
+        self._log = open(path, "w", newline="")  # noqa: SIM115 - closed by close_log
+        self._csv = csv.writer(self._log)
+        self._csv.writerow(RECORD_FIELDS)
+        self._log.flush()
+
+    def close_log(self) -> None:
+        if self._log is not None:
+            self._log.close()
+            self._log = self._csv = None
+
     def record(self, k: int, stale: bool) -> None:
         x, si = self.x, self.si
-        self.rows.append((k * self.dt, x[si["z_m"]], x[si["theta_rad"]], x[si["phi_rad"]],
-                          x[si["psi_rad"]], x[si["u_mps"]], x[si["stern_plane_rad"]],
-                          x[si["sail_plane_rad"]], x[si["rudder_rad"]], x[si["shaft_rpm"]],
-                          *self.last_cmd.tolist(), self.last_mode, self.last_fs, int(stale),
-                          *self.ballast))
+        row = (k * self.dt, x[si["z_m"]], x[si["theta_rad"]], x[si["phi_rad"]],
+               x[si["psi_rad"]], x[si["u_mps"]], x[si["stern_plane_rad"]],
+               x[si["sail_plane_rad"]], x[si["rudder_rad"]], x[si["shaft_rpm"]],
+               *self.last_cmd.tolist(), self.last_mode, self.last_fs, int(stale),
+               *self.ballast)
+        self.n_rows += 1
+        if self._csv is None:
+            self.rows.append(row)
+            return
+        self._csv.writerow(_fmt_row(row))
+        if self.n_rows % self._flush_every == 0:
+            self._log.flush()
 
     def step(self) -> None:
         self.v.step_inplace(self.x, self.u, self.dt, 1)
@@ -200,7 +229,11 @@ class Plant:
             w = csv.writer(f)
             w.writerow(RECORD_FIELDS)
             for row in self.rows:
-                w.writerow([f"{v:.6g}" if isinstance(v, float) else v for v in row])
+                w.writerow(_fmt_row(row))
+
+
+def _fmt_row(row) -> list:
+    return [f"{v:.6g}" if isinstance(v, float) else v for v in row]
 
 
 def wait_for(link: Link, k: int, timeout_s: float) -> ActuatorFrame | None:
@@ -251,6 +284,9 @@ def run_plant(sc: Scenario, link: Link, out: Path | None = None,
               reply_timeout_s: float = REPLY_TIMEOUT_S) -> dict:
     """Fly the scenario against a firmware on ``link``; returns the plant's counters."""
     plant = Plant(sc)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        plant.open_log(out / "plant.csv")
     rtt = np.full(sc.steps, np.nan)
     perf = time.perf_counter
     start = time.monotonic()
@@ -277,16 +313,16 @@ def run_plant(sc: Scenario, link: Link, out: Path | None = None,
             plant.step()
     except Exception as e:  # noqa: BLE001 - report, do not die silently
         error = f"{type(e).__name__}: {e}"
+    finally:
+        plant.close_log()
     wall = time.monotonic() - start
-    stats = {"steps": len(plant.rows), "stale_steps": plant.stale_steps,
+    stats = {"steps": plant.n_rows, "stale_steps": plant.stale_steps,
              "lost_frames": plant.lost_frames, "wall_s": wall,
-             "realtime_factor": (len(plant.rows) * plant.dt / wall) if wall > 0 else math.inf,
+             "realtime_factor": (plant.n_rows * plant.dt / wall) if wall > 0 else math.inf,
              "rtt_us": percentiles_us(rtt),
              "tx": link.stats.tx, "rx": link.stats.rx,
              "rejected": dict(link.stats.rejected), "error": error}
     if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        plant.write_csv(out / "plant.csv")
         (out / "plant_stats.json").write_text(json.dumps(stats, indent=2) + "\n")
     return stats
 
@@ -295,7 +331,8 @@ def open_link(args: argparse.Namespace) -> Link:
     if args.link == "mavlink":
         from hil.links.mavlink_udp import MavlinkUdpLink
 
-        return MavlinkUdpLink(peer=("127.0.0.1", args.port), system_id=2, component_id=1)
+        return MavlinkUdpLink(peer=("127.0.0.1", args.port), system_id=2, component_id=1,
+                              pin_peer=True)
     from hil.links.can_bus import LOOPBACK_INTERFACE, CanLink
 
     return CanLink.open(args.interface or LOOPBACK_INTERFACE, args.channel)
@@ -309,6 +346,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--channel", default="", help="CAN channel, e.g. 127.0.0.1:PORT")
     p.add_argument("--out", default=None, help="folder for plant.csv / plant_stats.json")
     p.add_argument("--realtime", action="store_true", help="pace with the wall clock")
+    p.add_argument("--reply-timeout", type=float, default=REPLY_TIMEOUT_S,
+                   help="lockstep: seconds to wait for each actuator frame (default %(default)s)")
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -318,7 +357,7 @@ def run_cli(args: argparse.Namespace) -> int:
 
         sc = replace(sc, lockstep=False)
     with open_link(args) as link:
-        stats = run_plant(sc, link, Path(args.out) if args.out else None)
+        stats = run_plant(sc, link, Path(args.out) if args.out else None, args.reply_timeout)
     print("DONE " + json.dumps(stats), flush=True)
     return 1 if stats["error"] else 0
 

@@ -9,6 +9,12 @@ runs plant and firmware in this process over queues (fast tests). Afterwards it 
 ``summary.json`` and ``sil.png`` into the out folder next to the processes' logs
 (``plant.csv``, ``firmware.csv``, ``firmware.tlog``, ``firmware_can.log``, ``gcs.tlog``).
 With ``gcs_signing_key`` in the scenario the GCS signs its orders (MAVLink 2 signing).
+
+``run_processes(..., plant_via=hook)`` routes the plant through a proxy: ``hook(hil_port)``
+gets the firmware's HIL port and returns the port the plant should send to (e.g.
+:class:`NetemRoute`, a :class:`hil.netem.NetemProxy` in front of the firmware); if the hook has
+``report()`` its counters go into the facts / ``summary.json`` as ``proxy``, and its ``stop()``
+is called when the run ends.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ import selectors
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -68,8 +75,36 @@ def _stop(proc: subprocess.Popen | None, timeout_s: float = 5.0) -> None:
             stream.close()
 
 
-def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0) -> dict:
-    """Fly ``sc`` over MAVLink or CAN with real processes; returns GCS-side facts."""
+class NetemRoute:
+    """A ``plant_via`` hook: a NetemProxy (``hil/netem.py``) between the plant and firmware."""
+
+    def __init__(self, up=None, down=None, seed: int = 0, max_run_s: float = 600.0) -> None:
+        self.up, self.down, self.seed, self.max_run_s = up, down, seed, max_run_s
+        self.proxy = None
+
+    def __call__(self, hil_port: int) -> int:
+        from hil.netem import NetemProxy
+
+        self.proxy = NetemProxy(("127.0.0.1", hil_port), self.up, self.down, self.seed,
+                                idle_stop_s=self.max_run_s, max_run_s=self.max_run_s).start()
+        return int(self.proxy.listen[1])
+
+    def stop(self) -> None:
+        if self.proxy is not None:
+            self.proxy.stop()
+
+    def report(self) -> dict:
+        return self.proxy.report() if self.proxy is not None else {}
+
+
+def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
+                  plant_via: Callable[[int], int] | None = None,
+                  reply_timeout_s: float | None = None) -> dict:
+    """Fly ``sc`` over MAVLink or CAN with real processes; returns GCS-side facts.
+
+    ``plant_via``: see the module docstring (MAVLink only). ``reply_timeout_s``: the plant's
+    lockstep reply timeout, given to both processes (default: the plant's 2 s).
+    """
     from hil.firmware_process import gcs_signing
     from hil.icd.messages import (
         BallastStatus,
@@ -93,6 +128,8 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0) -> dict:
     start = time.monotonic()
     try:
         common = ["--scenario", sc.path, "--link", sc.link]
+        if reply_timeout_s is not None:
+            common += ["--reply-timeout", str(reply_timeout_s)]
         if sc.link == "can":
             from hil.links.can_loopback import LoopbackHub
 
@@ -104,7 +141,10 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0) -> dict:
                              component_id=190, target=(1, 1), signing=gcs_signing(sc),
                              tlog=out / "gcs.tlog")
         gcs.send(Heartbeat(mav_type=6))
-        plant = _spawn("hil.plant_process", [*common, "--port", ready["hil"], "--out", str(out)],
+        port = int(ready["hil"])
+        if plant_via is not None:
+            port = plant_via(port)
+        plant = _spawn("hil.plant_process", [*common, "--port", str(port), "--out", str(out)],
                        out / "plant.err")
         pending = list(sc.orders)
         deadline = start + timeout_s
@@ -142,11 +182,16 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0) -> dict:
             gcs.close()
         if hub is not None:
             hub.stop()
-    return {"statustexts": texts, "heartbeats": heartbeats, "timed_out": timed_out,
+        if plant_via is not None and hasattr(plant_via, "stop"):
+            plant_via.stop()
+    facts = {"statustexts": texts, "heartbeats": heartbeats, "timed_out": timed_out,
             "wall_s": time.monotonic() - start, "firmware_rc": fw.returncode,
             "plant_rc": plant.returncode, "eps_status_msgs": len(eps_rows),
             "ballast_status_msgs": ballast_msgs,
             "gcs_min_hp_air_bar": min_hp_gcs if math.isfinite(min_hp_gcs) else None}
+    if plant_via is not None and hasattr(plant_via, "report"):
+        facts["proxy"] = plant_via.report()
+    return facts
 
 
 def run_inproc(sc: Scenario, out: Path) -> dict:
@@ -158,6 +203,8 @@ def run_inproc(sc: Scenario, out: Path) -> dict:
     a, b = inproc_pair()
     plant = Plant(sc)
     node = FirmwareNode(sc, b)
+    plant.open_log(out / "plant.csv")
+    node.open_logs(out)
     start = time.monotonic()
     error = ""
     try:
@@ -172,11 +219,12 @@ def run_inproc(sc: Scenario, out: Path) -> dict:
             plant.step()
     except Exception as e:  # noqa: BLE001
         error = f"{type(e).__name__}: {e}"
+    finally:
+        plant.close_log()
     wall = time.monotonic() - start
-    plant.write_csv(out / "plant.csv")
-    stats = {"steps": len(plant.rows), "stale_steps": plant.stale_steps,
+    stats = {"steps": plant.n_rows, "stale_steps": plant.stale_steps,
              "lost_frames": plant.lost_frames, "wall_s": wall,
-             "realtime_factor": len(plant.rows) * plant.dt / wall, "error": error,
+             "realtime_factor": plant.n_rows * plant.dt / wall, "error": error,
              "rejected": {}}
     (out / "plant_stats.json").write_text(json.dumps(stats, indent=2) + "\n")
     node.write(out)
@@ -265,7 +313,10 @@ def summarise(sc: Scenario, out: Path, facts: dict) -> dict:
         "tick_jitter_us": fsum.get("tick_jitter_us", {}),
         "tick_overruns": fsum.get("tick_overruns", 0),
         "timed_out": facts.get("timed_out", False),
+        "firmware_rc": facts.get("firmware_rc"), "plant_rc": facts.get("plant_rc"),
     }
+    if "proxy" in facts:
+        summary["proxy"] = facts["proxy"]
     return summary
 
 
@@ -339,7 +390,8 @@ def plot(sc: Scenario, out: Path, path: Path) -> None:
 
 
 def run_sil(sc: Scenario, out: str | Path, timeout_s: float = 300.0,
-            make_plot: bool = True) -> dict:
+            make_plot: bool = True, plant_via: Callable[[int], int] | None = None,
+            reply_timeout_s: float | None = None) -> dict:
     """Run the scenario, write summary.json (+ sil.png) into ``out`` and return the summary."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -348,7 +400,7 @@ def run_sil(sc: Scenario, out: str | Path, timeout_s: float = 300.0,
     if sc.link == "inproc":
         facts = run_inproc(sc, out)
     else:
-        facts = run_processes(sc, out, timeout_s)
+        facts = run_processes(sc, out, timeout_s, plant_via, reply_timeout_s)
     if not (out / "plant.csv").exists():
         err = (out / "plant.err").read_text()[-2000:] if (out / "plant.err").exists() else ""
         raise RuntimeError(f"the plant wrote no trajectory (rc={facts['plant_rc']}): {err}")

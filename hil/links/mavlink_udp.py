@@ -3,7 +3,10 @@
 One ICD message is sent as one datagram holding its MAVLink frames (e.g. HIL_STATE_QUATERNION
 + SUBEPS_HIL_PLANT for a sensor frame), so multi-part messages arrive whole or not at all.
 With ``peer=None`` the link behaves like mavutil's ``udpin``: it answers whoever last sent it a
-valid (and, when signing is required, validly signed) frame.
+valid (and, when signing is required, validly signed) frame. With ``pin_peer=True`` it keeps
+the first such sender (or the ``peer`` it was given) for good and rejects datagrams from any
+other address, counted as ``foreign_sender``: on the unsigned HIL link another local process
+cannot take over the actuator or sensor stream.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ class MavlinkUdpLink(Link):
         target: tuple[int, int] = (1, 1),
         signing: SigningConfig | None = None,
         tlog: str | Path | TlogWriter | None = None,
+        pin_peer: bool = False,
     ) -> None:
         super().__init__()
         self.wire = MavlinkWire(system_id, component_id, signing)
@@ -49,6 +53,7 @@ class MavlinkUdpLink(Link):
         self._sock.setblocking(False)
         self.peer = peer
         self._learn_peer = peer is None
+        self._pin_peer = pin_peer
         self._owns_tlog = not isinstance(tlog, TlogWriter)
         self.tlog = TlogWriter(tlog) if isinstance(tlog, str | Path) else tlog
         self.codec.rejected = self.wire.rejected  # one counter for wire and codec rejects
@@ -90,9 +95,14 @@ class MavlinkUdpLink(Link):
         except OSError:  # e.g. ICMP port unreachable reported on a later call
             self.stats.rejected["rx_error"] += 1
             return True
+        if self._pin_peer and self.peer is not None and sender != self.peer:
+            self.stats.rejected["foreign_sender"] += 1
+            return True
         msgs = self.wire.parse(data)
         if msgs and self._learn_peer:
             self.peer = sender
+            if self._pin_peer:
+                self._learn_peer = False
         for m in msgs:
             self.stats.rx_frames += 1
             if self.tlog is not None:
