@@ -75,36 +75,43 @@ class ChannelLimiter:
     def update(self, request: float, lo: float, hi: float, dt: float,
                override: bool = False) -> float:
         """Limit ``request`` to ``[lo, hi]`` for one tick of ``dt`` s; return the command."""
+        command = self.command
         if not math.isfinite(request):
             self.faults += 1
-            request = self.command
+            request = command
         if math.isfinite(lo) and math.isfinite(hi):
             if lo > hi:
                 self.faults += 1
                 lo = hi = 0.5 * (lo + hi)
             umin = self.u_min
             umax = self.u_max
-            self.lo = lo if lo > umin else umin
-            self.lo = self.lo if self.lo < umax else umax
-            self.hi = hi if hi < umax else umax
-            self.hi = self.hi if self.hi > umin else umin
+            lo = lo if lo > umin else umin
+            lo = lo if lo < umax else umax
+            hi = hi if hi < umax else umax
+            hi = hi if hi > umin else umin
+            self.lo = lo
+            self.hi = hi
         else:
             self.faults += 1
-        lo = self.lo
-        hi = self.hi
+            lo = self.lo
+            hi = self.hi
         h = self.hysteresis
 
         # active-limit flag with hysteresis, judged on the request
-        if self.active:
-            if self.side > 0 and request < lo:
-                self.side = -1
-            elif self.side < 0 and request > hi:
-                self.side = 1
-            if (self.side > 0 and request < hi - h) or (self.side < 0 and request > lo + h):
-                self.active = False
-                self.side = 0
+        active = self.active
+        if active:
+            side = self.side
+            if side > 0 and request < lo:
+                side = -1
+            elif side < 0 and request > hi:
+                side = 1
+            if (side > 0 and request < hi - h) or (side < 0 and request > lo + h):
+                active = False
+                side = 0
+            self.active = active
+            self.side = side
         elif request > hi or request < lo:
-            self.active = True
+            active = self.active = True
             self.side = 1 if request > hi else -1
             self.interventions += 1
         margin = hi - request
@@ -112,30 +119,32 @@ class ChannelLimiter:
             margin = request - lo
         self.margin = margin
         if self.advisory:
-            self.advisory = margin < self.advisory_margin + h
+            advisory = self.advisory = margin < self.advisory_margin + h
         else:
-            self.advisory = margin < self.advisory_margin
+            advisory = self.advisory = margin < self.advisory_margin
 
-        self.overridden = bool(override) and not self.hard and self.active
-        if self.overridden:
+        hard = self.hard
+        overridden = self.overridden = bool(override) and not hard and active
+        if overridden:
             lo = self.u_min
             hi = self.u_max
         target = request if request < hi else hi
         target = target if target > lo else lo
-        if self.active:
+        if active:
             self.limited_ticks += 1
-            self.tier = TIER_HARD if self.hard else TIER_SOFT
+            self.tier = TIER_HARD if hard else TIER_SOFT
         else:
-            self.tier = TIER_ADVISORY if self.advisory else TIER_NONE
+            self.tier = TIER_ADVISORY if advisory else TIER_NONE
 
         # rate limit on the limited command
         if dt > 0.0 and math.isfinite(dt):
             step = self.rate_limit * dt
-            du = target - self.command
+            du = target - command
             du = du if du < step else step
             du = du if du > -step else -step
-            self.command += du
-        return self.command
+            command += du
+            self.command = command
+        return command
 
 
 class CommandLimiter:

@@ -51,7 +51,17 @@ import numpy as np
 
 from firmware_py.command_limiter import ChannelLimiter
 from firmware_py.estimator import LimitParameterEstimator
-from firmware_py.nn import OnlineNetwork, QuantisedNetwork, WeightsFileError, load_weights
+from firmware_py.nn import (
+    _N_CFG,
+    _N_RES,
+    OnlineNetwork,
+    QuantisedNetwork,
+    WeightsFileError,
+    _model_error,
+    _prior_pair,
+    _solve_trim,
+    load_weights,
+)
 from firmware_py.schedule import SpeedSchedule
 
 DATA_DIR = Path(__file__).with_name("data")
@@ -99,6 +109,11 @@ class ModelErrorNetwork:
     Δ̂₀(x) = ν_q(x) − ν_q(x₀) with x₀ = (y, 0, y, U); ``online`` an :class:`OnlineNetwork` (or
     None). It has the interface the estimator uses (``forward``, ``predict``, ``step``,
     ``n_inputs``, ``n_outputs``); learning (``step``) changes Δ̂₁ only. No allocation per call.
+
+    Each call is one compiled kernel (``nn._model_error``: both quantised evaluations of the
+    prior and the online part), and ``solve_trim`` runs a whole dynamic-trim solve in one
+    compiled call (``nn._solve_trim``); both are bit-identical to the Python definitions
+    (tests/firmware/test_compiled_eps.py).
     """
 
     def __init__(self, prior: QuantisedNetwork | None, online: OnlineNetwork | None, *,
@@ -108,14 +123,72 @@ class ModelErrorNetwork:
                 raise ValueError("model-error network: parts need 4 inputs and one output")
         self.prior = prior
         self.online = online
+        self._lims = np.zeros(2)     # prior_limit, online_limit (read by the kernels)
+        self._parts = np.zeros(2)    # Δ̂₀, Δ̂₁ of the last forward/step
         self.prior_limit = float(prior_limit)
         self.online_limit = float(online_limit)
         self.n_inputs, self.n_outputs = 4, 1
-        self.delta_prior = 0.0       # the parts of the last forward/step, for monitoring
-        self.delta_online = 0.0
         self._x0 = np.zeros(4)
-        self._trim_y = self._trim_speed = math.nan     # cache of ν_q at the last trim point
-        self._trim_value = 0.0
+        self._xs = np.zeros(4)                          # the compiled solve's trim input
+        self._has_prior = prior is not None
+        self._has_online = online is not None
+        # buffers handed to the compiled kernels (dummies for a missing part: never read)
+        if prior is not None:
+            self._q = (prior._f64, prior._i8, prior._i32, prior._i16,
+                       np.array([prior.n_inputs, prior.n_hidden, prior.n_outputs],
+                                dtype=np.int64), int(prior.shift1), float(prior.out_scale))
+        else:
+            self._q = (np.zeros(1), np.zeros(1, np.int8), np.zeros(1, np.int32),
+                       np.zeros(1, np.int16), np.array([4, 1, 1], dtype=np.int64), 0, 0.0)
+        if online is not None:
+            self._o = (online._buf, np.array([online._n_in, online._n_h, online._n_out],
+                                             dtype=np.int64))
+        else:
+            self._o = (np.zeros(1), np.array([4, 1, 1], dtype=np.int64))
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load from cache) the kernels on scratch copies of the buffers, so that
+        the first tick is not a compile and no state changes."""
+        qf, q8, q32, q16, qd, shift1, out_scale = self._q
+        qf, q8, q32, q16 = qf.copy(), q8.copy(), q32.copy(), q16.copy()
+        ob, od = self._o[0].copy(), self._o[1]
+        x = np.zeros(4)
+        for mode in (0, 1, 2):
+            _model_error(x, np.zeros(4), qf, q8, q32, q16, qd, shift1, out_scale,
+                         self._has_prior, ob, od, self._has_online, self._lims.copy(),
+                         np.zeros(2), mode, math.nan, 0.0)
+        cfg = np.zeros(_N_CFG)
+        cfg[:] = (1.0, -1.0, 1.0, 1e-3, 4.0, 0.05, 3.0, 1e-12)
+        _solve_trim(np.zeros(4), np.zeros(4), qf, q8, q32, q16, qd, shift1, out_scale,
+                    self._has_prior, ob, od, self._has_online, self._lims.copy(), cfg,
+                    np.zeros(_N_RES), 0.0, -1.0, 1.0, 0.0, 1.0, 0.0, 0.0)
+
+    @property
+    def prior_limit(self) -> float:
+        return float(self._lims[0])
+
+    @prior_limit.setter
+    def prior_limit(self, v: float) -> None:
+        self._lims[0] = v
+
+    @property
+    def online_limit(self) -> float:
+        return float(self._lims[1])
+
+    @online_limit.setter
+    def online_limit(self, v: float) -> None:
+        self._lims[1] = v
+
+    @property
+    def delta_prior(self) -> float:
+        """Δ̂₀ of the last forward/step, for monitoring."""
+        return float(self._parts[0])
+
+    @property
+    def delta_online(self) -> float:
+        """Δ̂₁ of the last forward/step, for monitoring."""
+        return float(self._parts[1])
 
     @staticmethod
     def _clip(d: float, lim: float) -> float:
@@ -124,43 +197,76 @@ class ModelErrorNetwork:
         return d if -lim <= d <= lim else (lim if d > 0.0 else -lim)
 
     def prior_value(self, x: np.ndarray) -> float:
-        """Δ̂₀(x), clipped (quantised, trim-referenced)."""
-        q = self.prior
-        if q is None:
+        """Δ̂₀(x), clipped (quantised, trim-referenced; both evaluations in one compiled call)."""
+        if self.prior is None:
             return 0.0
-        y = x[0]
-        speed = x[3]
-        if y != self._trim_y or speed != self._trim_speed:   # the solver repeats (y_lim, U)
-            x0 = self._x0
-            x0[0] = y
-            x0[1] = 0.0
-            x0[2] = y
-            x0[3] = speed
-            self._trim_value = q.predict(x0)
-            self._trim_y = y
-            self._trim_speed = speed
-        return self._clip(q.predict(x) - self._trim_value, self.prior_limit)
+        qf, q8, q32, q16, qd, shift1, out_scale = self._q
+        return self._clip(_prior_pair(x, self._x0, qf, q8, q32, q16, qd, shift1, out_scale),
+                          self.prior_limit)
+
+    def solver_buffers(self, solver, delta_limit: float) -> tuple[np.ndarray, np.ndarray]:
+        """(cfg, res) for :meth:`solve_trim` with ``solver``'s constants (set-up time)."""
+        cfg = np.zeros(_N_CFG)
+        cfg[:] = (delta_limit, solver.u_min, solver.u_max,
+                  solver.tolerance, solver.max_iterations, solver.min_relaxation,
+                  solver.patience, solver._min_du)
+        return cfg, np.zeros(_N_RES)
+
+    def solve_trim(self, solver, cfg: np.ndarray, res: np.ndarray, y_lim: float, a0: float,
+                   b0: float, c0: float, speed: float, u_start: float, u_safe: float) -> float:
+        """``solver.solve`` with Δ̂ = clip(this network at (y_lim, 0, u, U), delta_limit), in
+        one compiled call (same arithmetic, bit-identical); the status goes into ``solver``."""
+        qf, q8, q32, q16, qd, shift1, out_scale = self._q
+        ob, od = self._o
+        _solve_trim(self._xs, self._x0, qf, q8, q32, q16, qd, shift1, out_scale,
+                    self._has_prior, ob, od, self._has_online, self._lims, cfg, res, y_lim, a0,
+                    b0, c0, speed, u_start, u_safe)
+        u = float(res[0])
+        solver.u_lim = u
+        solver.converged = bool(res[1] != 0.0)
+        solver.status = int(res[2])
+        solver.iterations = int(res[3])
+        solver.residual = float(res[4])
+        solver.slope = float(res[5])
+        solver.relaxation = float(res[6])
+        if res[7] != 0.0:
+            solver.failures += 1
+        return u
 
     def forward(self, x: np.ndarray) -> float:
-        d1 = self.online.forward(x) if self.online is not None else 0.0
-        self.delta_online = self._clip(d1, self.online_limit)
-        self.delta_prior = self.prior_value(x)
-        return self.delta_prior + self.delta_online
+        qf, q8, q32, q16, qd, shift1, out_scale = self._q
+        ob, od = self._o
+        return _model_error(x, self._x0, qf, q8, q32, q16, qd, shift1, out_scale,
+                            self._has_prior, ob, od, self._has_online, self._lims, self._parts,
+                            0, 0.0, 0.0)
 
     def predict(self, x: np.ndarray) -> float:
-        d1 = self.online.predict(x) if self.online is not None else 0.0
-        return self.prior_value(x) + self._clip(d1, self.online_limit)
+        qf, q8, q32, q16, qd, shift1, out_scale = self._q
+        ob, od = self._o
+        return _model_error(x, self._x0, qf, q8, q32, q16, qd, shift1, out_scale,
+                            self._has_prior, ob, od, self._has_online, self._lims, self._parts,
+                            1, 0.0, 0.0)
 
     def step(self, x: np.ndarray, xi: float, dt: float) -> float:
-        d1 = self.online.step(x, xi, dt) if self.online is not None else 0.0
-        self.delta_online = self._clip(d1, self.online_limit)
-        self.delta_prior = self.prior_value(x)
-        return self.delta_prior + self.delta_online
+        qf, q8, q32, q16, qd, shift1, out_scale = self._q
+        ob, od = self._o
+        return _model_error(x, self._x0, qf, q8, q32, q16, qd, shift1, out_scale,
+                            self._has_prior, ob, od, self._has_online, self._lims, self._parts,
+                            2, xi, dt)
 
 
 def _schedule(model: dict, channel: str) -> SpeedSchedule:
     rows = model[channel]
     cols = {k: [r[k] for r in rows] for k in ("a0", "a1", "b0", "c0")}
+    return SpeedSchedule([s * KNOT for s in model["speed_kn"]], cols)
+
+
+def _shared_schedule(model: dict) -> SpeedSchedule:
+    """One schedule of all three channels' models (columns ``<channel>_a0`` …): the channels
+    are scheduled on the same speed, so it is interpolated once per tick, not once per
+    channel."""
+    cols = {f"{ch}_{k}": [r[k] for r in model[ch]]
+            for ch in ("depth", "pitch", "speed") for k in ("a0", "a1", "b0", "c0")}
     return SpeedSchedule([s * KNOT for s in model["speed_kn"]], cols)
 
 
@@ -179,6 +285,13 @@ class Eps:
                                       {"z_max": soe["z_max_m"], "z_min": soe["z_min_m"]})
         self._speeds = tuple(s * KNOT for s in soe["speed_kn"])
         self._zmax = tuple(soe["z_max_m"])
+        best = 0                     # the row whose deep boundary is deepest (first of ties)
+        for i in range(len(self._zmax)):
+            if self._zmax[i] > self._zmax[best]:
+                best = i
+        self._sl_deepest = self._speeds[best]
+        self._sl_margin = math.nan   # _speed_limits' thresholds z_max − margin, made on first use
+        self._sl_th: tuple[float, ...] = ()
         model = json.loads((DATA_DIR / f"eps_model_{vehicle}.json").read_text())
         self.model = model
         c = cfg
@@ -196,24 +309,26 @@ class Eps:
                                      prior_limit=c[f"{channel}_prior_limit"],
                                      online_limit=c[f"{channel}_delta_limit"])
 
+        self.model_schedule = _shared_schedule(model)
+
         def limit(channel):
             return c[f"{channel}_prior_limit"] + c[f"{channel}_delta_limit"]
 
         self.depth = LimitParameterEstimator(
-            _schedule(model, "depth"), relative_degree=2, gain_y=c["depth_gain_y"],
+            self.model_schedule, columns="depth_", relative_degree=2, gain_y=c["depth_gain_y"],
             gain_rate=c["depth_gain_rate"], rate_weight=c["depth_rate_weight"],
             u_min=0.0, u_max=c["depth_order_max_m"], delta_limit=limit("depth"),
             network=net("depth", [150.0, 0.0, 150.0, 5.0], [100.0, 1.0, 100.0, 5.0]),
             learn=learn, tolerance=c["depth_tolerance_m"], max_iterations=c["max_iterations"])
         self.pitch = LimitParameterEstimator(
-            _schedule(model, "pitch"), relative_degree=2, gain_y=c["pitch_gain_y"],
+            self.model_schedule, columns="pitch_", relative_degree=2, gain_y=c["pitch_gain_y"],
             gain_rate=c["pitch_gain_rate"], rate_weight=c["pitch_rate_weight"],
             u_min=-c["pitch_cmd_range_rad"], u_max=c["pitch_cmd_range_rad"],
             delta_limit=limit("pitch"),
             network=net("pitch", [0.0, 0.0, 0.0, 5.0], [0.3, 0.05, 0.3, 5.0]), learn=learn,
             tolerance=c["pitch_tolerance_rad"], max_iterations=c["max_iterations"])
         self.speed = LimitParameterEstimator(
-            _schedule(model, "speed"), relative_degree=1, gain_y=c["speed_gain_y"],
+            self.model_schedule, columns="speed_", relative_degree=1, gain_y=c["speed_gain_y"],
             u_min=0.0, u_max=c["speed_order_max_mps"], delta_limit=limit("speed"),
             network=net("speed", [5.0, 0.0, 5.0, 5.0], [5.0, 0.2, 5.0, 5.0]), learn=learn,
             tolerance=c["speed_tolerance_mps"], max_iterations=c["max_iterations"])
@@ -256,20 +371,29 @@ class Eps:
         self.status[17] = self.boundary.values[1]
 
     def _speed_limits(self, z: float) -> tuple[float, float]:
-        """Speeds whose deep boundary lies at or below z: [lo, hi] around the present speed."""
-        sp, zm = self._speeds, self._zmax
+        """Speeds whose deep boundary lies at or below z: [lo, hi] around the present speed.
+
+        The table's speeds increase strictly, so lo and hi are the speeds of the first and the
+        last row with z_max − margin ≥ z (thresholds precomputed: the same floats).
+        """
         margin = self.cfg["depth_margin_m"]
-        lo, hi = math.inf, -math.inf
-        for i in range(len(sp)):
-            if zm[i] - margin >= z:
-                lo = sp[i] if sp[i] < lo else lo
-                hi = sp[i] if sp[i] > hi else hi
-        if hi < lo:      # nowhere safe at this depth: hold the speed whose boundary is deepest
-            best = 0
-            for i in range(len(sp)):
-                if zm[i] > zm[best]:
-                    best = i
-            return sp[best], sp[best]
+        if margin != self._sl_margin:
+            self._sl_margin = margin
+            self._sl_th = tuple(zm - margin for zm in self._zmax)
+        th = self._sl_th
+        sp = self._speeds
+        n = len(th)
+        i = 0
+        while i < n and not th[i] >= z:
+            i += 1
+        if i == n:       # nowhere safe at this depth: hold the speed whose boundary is deepest
+            v = self._sl_deepest
+            return v, v
+        k = n - 1
+        while not th[k] >= z:
+            k -= 1
+        lo = sp[i]
+        hi = sp[k]
         if hi >= sp[-1]:
             hi = self.cfg["speed_order_max_mps"]
         if lo <= sp[0]:
@@ -325,21 +449,29 @@ class Eps:
         s[5], s[6] = u_hi, u_lo
         s[7] = self.cfg["pitch_max_rad"] - abs(th)
         s[8] = self.pitch.dynamic_trim()
+        dl, pl, sl = self.depth_limiter, self.pitch_limiter, self.speed_limiter
         bits = 0
-        for k, lim_ in enumerate((self.depth_limiter, self.pitch_limiter, self.speed_limiter)):
-            if lim_.active:
-                bits |= (1 << (2 * k)) if lim_.side > 0 else (2 << (2 * k))
+        if dl.active:
+            bits |= 1 if dl.side > 0 else 2
+        if pl.active:
+            bits |= 4 if pl.side > 0 else 8
+        if sl.active:
+            bits |= 16 if sl.side > 0 else 32
         s[0] = bits
+        du, dlo = self.depth.upper, self.depth.lower
+        pu, plo = self.pitch.upper, self.pitch.lower
+        su, slo = self.speed.upper, self.speed.lower
         conv = 0
-        its = 0
-        for k, est in enumerate((self.depth, self.pitch, self.speed)):
-            if est.upper.converged and est.lower.converged:
-                conv |= 1 << k
-            its += est.upper.iterations + est.lower.iterations
+        if du.converged and dlo.converged:
+            conv |= 1
+        if pu.converged and plo.converged:
+            conv |= 2
+        if su.converged and slo.converged:
+            conv |= 4
         s[13] = conv
-        s[14] = its
-        s[15] = (self.depth_limiter.interventions + self.pitch_limiter.interventions
-                 + self.speed_limiter.interventions)
+        s[14] = (du.iterations + dlo.iterations + pu.iterations + plo.iterations
+                 + su.iterations + slo.iterations)
+        s[15] = dl.interventions + pl.interventions + sl.interventions
         return out
 
     def interventions(self) -> int:

@@ -50,17 +50,19 @@ class LimitParameterEstimator:
     may be None for a purely linear estimator. ``delta_limit`` bounds |Δ̂| as used in the model.
     ``u_min``/``u_max`` is the range of the order, which the limit commands stay in;
     ``tolerance`` and ``max_iterations`` configure the two dynamic-trim solvers ``upper`` and
-    ``lower`` (their attributes give each solve's status).
+    ``lower`` (their attributes give each solve's status). ``columns`` prefixes the column names
+    (a schedule shared by several estimators, e.g. ``"depth_a0"``; it interpolates once per x).
     """
 
     def __init__(self, schedule: SpeedSchedule, *, relative_degree: int, gain_y: float,
                  u_min: float, u_max: float, gain_rate: float = 0.0, rate_weight: float = 0.0,
                  network: OnlineNetwork | None = None, learn: bool = True,
                  delta_limit: float = math.inf, tolerance: float = 1e-6,
-                 max_iterations: int = 12, initial: float = 0.0):
+                 max_iterations: int = 12, initial: float = 0.0, columns: str = ""):
         if relative_degree not in (1, 2):
             raise ValueError("estimator: relative_degree must be 1 or 2")
-        needed = ("a0", "b0", "c0") + (("a1",) if relative_degree == 2 else ())
+        needed = tuple(columns + n for n in ("a0", "b0", "c0")
+                       + (("a1",) if relative_degree == 2 else ()))
         missing = [n for n in needed if n not in schedule.names]
         if missing:
             raise ValueError(f"estimator: schedule lacks column(s) {missing}")
@@ -82,10 +84,10 @@ class LimitParameterEstimator:
         self.network = network
         self.learn = learn
         self.delta_limit = float(delta_limit)
-        self._i_a0 = schedule.index("a0")
-        self._i_b0 = schedule.index("b0")
-        self._i_c0 = schedule.index("c0")
-        self._i_a1 = schedule.index("a1") if relative_degree == 2 else -1
+        self._i_a0 = schedule.index(columns + "a0")
+        self._i_b0 = schedule.index(columns + "b0")
+        self._i_c0 = schedule.index(columns + "c0")
+        self._i_a1 = schedule.index(columns + "a1") if relative_degree == 2 else -1
         self.a0 = self.a1 = self.b0 = self.c0 = 0.0
         self.y_hat = float(initial)
         self.rate_hat = 0.0
@@ -97,6 +99,12 @@ class LimitParameterEstimator:
         self._x = np.zeros(len(NETWORK_INPUTS))
         self._x_trim = np.zeros(len(NETWORK_INPUTS))
         self._delta_at_trim_fn = self._delta_at_trim  # bound once: no allocation per solve
+        # a network with a compiled dynamic-trim solve (eps.ModelErrorNetwork) is solved in one
+        # compiled call per solve, bit-identical to DynamicTrimSolver.solve with _delta_at_trim
+        self._compiled = network is not None and hasattr(network, "solve_trim")
+        if self._compiled:
+            self._upper_buf = network.solver_buffers(self.upper, self.delta_limit)
+            self._lower_buf = network.solver_buffers(self.lower, self.delta_limit)
         self._coefficients(0.0)
 
     def reset(self, y: float, rate: float = 0.0) -> None:
@@ -130,20 +138,31 @@ class LimitParameterEstimator:
             return self.y_hat
         if math.isfinite(speed):
             self.speed = speed
-        self._coefficients(self.speed)
+        speed = self.speed
+        # _coefficients(speed), inlined (the schedule is shared: interpolated once per speed)
+        sch = self.schedule
+        sch.at(speed)
+        v = sch.values
+        a0 = self.a0 = v[self._i_a0]
+        b0 = self.b0 = v[self._i_b0]
+        c0 = self.c0 = v[self._i_c0]
+        a1 = self.a1 = v[self._i_a1] if self._i_a1 >= 0 else 0.0
         if math.isfinite(u):
             self.command = u
-        u = self.command
+        else:
+            u = self.command
         rd2 = self.relative_degree == 2
+        y_hat = self.y_hat
         measured = math.isfinite(y) and (math.isfinite(y_rate) or not rd2)
         if measured:
-            e = self.y_hat - y
-            self.xi = (self.rate_hat - y_rate) + self.rate_weight * e if rd2 else e
+            e = y_hat - y
+            xi = self.xi = (self.rate_hat - y_rate) + self.rate_weight * e if rd2 else e
             ky = self.gain_y
             kv = self.gain_rate
         else:
             self.faults += 1
-            y = self.y_hat
+            xi = self.xi
+            y = y_hat
             y_rate = self.rate_hat
             ky = kv = 0.0
         net = self.network
@@ -152,26 +171,34 @@ class LimitParameterEstimator:
             x[0] = y
             x[1] = y_rate if math.isfinite(y_rate) else 0.0
             x[2] = u
-            x[3] = self.speed
+            x[3] = speed
             if measured and self.learn:
                 # learn from ξ at the inputs of the last tick, then evaluate at this tick's
-                d = net.step(x, self.xi, dt)
+                d = net.step(x, xi, dt)
             else:
                 d = net.forward(x)
-            self.delta = self._clip_delta(d)
-        force = self.b0 * u + self.c0 + self.delta
+            lim = self.delta_limit          # _clip_delta, inlined
+            if not math.isfinite(d):
+                d = 0.0
+            elif not -lim <= d <= lim:
+                d = lim if d > 0.0 else -lim
+            self.delta = d
+        force = b0 * u + c0 + self.delta
         if rd2:
-            den = 1.0 - dt * (self.a1 - kv)
+            den = 1.0 - dt * (a1 - kv)
             den = den if den > 0.0 else 1.0
-            accel = self.a0 * self.y_hat + force + kv * y_rate
-            self.rate_hat = (self.rate_hat + dt * accel) / den
-            self.y_hat = (self.y_hat + dt * (self.rate_hat + ky * y)) / (1.0 + dt * ky)
+            accel = a0 * y_hat + force + kv * y_rate
+            rate_hat = (self.rate_hat + dt * accel) / den
+            self.rate_hat = rate_hat
+            y_hat = (y_hat + dt * (rate_hat + ky * y)) / (1.0 + dt * ky)
+            self.y_hat = y_hat
         else:
-            den = 1.0 - dt * (self.a0 - ky)
+            den = 1.0 - dt * (a0 - ky)
             den = den if den > 0.0 else 1.0
-            self.y_hat = (self.y_hat + dt * (force + ky * y)) / den
-            self.rate_hat = self.a0 * self.y_hat + force
-        return self.y_hat
+            y_hat = (y_hat + dt * (force + ky * y)) / den
+            self.y_hat = y_hat
+            self.rate_hat = a0 * y_hat + force
+        return y_hat
 
     def dynamic_trim(self) -> float:
         """y_DT: where y settles under the present order with Δ̂ held (NaN if a₀ = 0)."""
@@ -191,8 +218,12 @@ class LimitParameterEstimator:
         x[3] = speed
         return self._clip_delta(net.predict(x))
 
-    def _solve(self, solver: DynamicTrimSolver, y_limit: float, u_safe: float) -> float:
+    def _solve(self, solver: DynamicTrimSolver, y_limit: float, u_safe: float,
+               buffers=None) -> float:
         start = solver.u_lim if solver.converged else self.command
+        if buffers is not None:
+            return self.network.solve_trim(solver, buffers[0], buffers[1], y_limit, self.a0,
+                                           self.b0, self.c0, self.speed, start, u_safe)
         return solver.solve(y_limit, self.a0, self.b0, self.c0, self._delta_at_trim_fn,
                             self.speed, start, u_safe)
 
@@ -202,8 +233,10 @@ class LimitParameterEstimator:
         ``u_safe`` is returned if the fixed-point iteration fails (e.g. the most conservative
         order for this limit); ``upper`` holds the solve's status.
         """
-        return self._solve(self.upper, y_max, u_safe)
+        return self._solve(self.upper, y_max, u_safe,
+                           self._upper_buf if self._compiled else None)
 
     def lower_limit_command(self, y_min: float, u_safe: float) -> float:
         """As :meth:`upper_limit_command`, for the lower limit ``y_min`` (status in ``lower``)."""
-        return self._solve(self.lower, y_min, u_safe)
+        return self._solve(self.lower, y_min, u_safe,
+                           self._lower_buf if self._compiled else None)

@@ -89,7 +89,12 @@ class DynamicTrimSolver:
 
     def solve(self, y_lim: float, a0: float, b0: float, c0: float, delta: ModelError,
               x_slow: Any, u_start: float, u_safe: float) -> float:
-        """Solve for the limit command; return ``u_lim`` (also in ``self.u_lim``)."""
+        """Solve for the limit command; return ``u_lim`` (also in ``self.u_lim``).
+
+        ``firmware_py.nn._solve_trim`` is this iteration compiled with the EPS's Δ̂ (used by
+        ``LimitParameterEstimator`` with an ``eps.ModelErrorNetwork``); a change here must be
+        made there too (tests/firmware/test_compiled_eps.py checks they agree bit for bit).
+        """
         self.iterations = 0
         self.relaxation = 1.0
         self.slope = 0.0

@@ -301,6 +301,173 @@ def _quantised_predict(x, f64, i8, i32, i16, n_in, n_h, n_out, shift1, out_scale
                            acc1, zq, sq, acc2, output)
 
 
+# --------------------------------------------------------------------------- compiled Δ̂ and solve
+# One compiled call per Δ̂ evaluation (prior pair + online part) and one per dynamic-trim solve:
+# the Python per-call overhead (attribute lookups, several small numba calls per evaluation) was
+# most of the tick. The arithmetic is the Python path's, operation for operation (no fastmath),
+# so the results are bit-identical; tests/firmware/test_eps.py checks that against the
+# pure-Python DynamicTrimSolver.
+
+# lims (float64): the prior's and the online part's clip limits (the network's); cfg (float64,
+# one per solver): the estimator's limit on the sum, then the solver's constants
+_C_DELTA_LIM = 0
+_C_UMIN, _C_UMAX, _C_TOL, _C_MAXIT, _C_MINREL, _C_PATIENCE, _C_MINDU = 1, 2, 3, 4, 5, 6, 7
+_N_CFG = 8
+# res layout (float64): u_lim, converged, status, iterations, residual, slope, relaxation,
+# failures added
+_N_RES = 8
+
+
+@nb.njit(cache=True, nogil=True)
+def _clip_nb(d, lim):
+    if not math.isfinite(d):
+        return 0.0
+    return d if -lim <= d <= lim else (lim if d > 0.0 else -lim)
+
+
+@nb.njit(cache=True, nogil=True)
+def _prior_pair(x, x0, qf, q8, q32, q16, q_dims, shift1, out_scale):
+    """ν_q(x) − ν_q(x₀) with x₀ = (y, 0, y, U): the trim-referenced prior (unclipped)."""
+    x0[0] = x[0]
+    x0[1] = 0.0
+    x0[2] = x[0]
+    x0[3] = x[3]
+    t = _quantised_predict(x0, qf, q8, q32, q16, q_dims[0], q_dims[1], q_dims[2], shift1,
+                           out_scale)
+    return _quantised_predict(x, qf, q8, q32, q16, q_dims[0], q_dims[1], q_dims[2], shift1,
+                              out_scale) - t
+
+
+@nb.njit(cache=True, nogil=True)
+def _model_error(x, x0, qf, q8, q32, q16, q_dims, shift1, out_scale, has_prior, ob, o_dims,
+                 has_online, lims, parts, mode, xi, dt):
+    """Δ̂ = clip(Δ̂₀(x), lims[0]) + clip(Δ̂₁(x), lims[1]) in one call; ``mode`` 0: forward,
+    1: predict (scratch activations), 2: step (one update with ξ over dt, then forward).
+    Forward and step put the two parts in ``parts``."""
+    d1 = 0.0
+    if has_online:
+        if mode == 2:
+            (_, _, _, _, _, _, _, _, _, _, _, _, _, error, _,
+             _) = _network_layout(ob, o_dims[0], o_dims[1], o_dims[2])
+            # a non-finite error makes the kernel skip the update step (as OnlineNetwork.step)
+            error[0] = xi if dt > 0.0 and math.isfinite(dt) else math.nan
+            d1 = _network_step(x, ob, o_dims[0], o_dims[1], o_dims[2], dt)
+        else:
+            d1 = _network_forward(x, ob, o_dims[0], o_dims[1], o_dims[2], mode == 1)
+    d1 = _clip_nb(d1, lims[1])
+    d0 = 0.0
+    if has_prior:
+        d0 = _clip_nb(_prior_pair(x, x0, qf, q8, q32, q16, q_dims, shift1, out_scale), lims[0])
+    if mode != 1:
+        parts[0] = d0
+        parts[1] = d1
+    return d0 + d1
+
+
+@nb.njit(cache=True, nogil=True)
+def _delta_trim(x, x0, qf, q8, q32, q16, q_dims, shift1, out_scale, has_prior, ob, o_dims,
+                has_online, lims, cfg):
+    """The estimator's Δ̂ at x: clip(clip(Δ̂₀) + clip(Δ̂₁)) (predict: no learning state)."""
+    d0 = 0.0
+    if has_prior:
+        d0 = _clip_nb(_prior_pair(x, x0, qf, q8, q32, q16, q_dims, shift1, out_scale),
+                      lims[0])
+    d1 = 0.0
+    if has_online:
+        d1 = _network_forward(x, ob, o_dims[0], o_dims[1], o_dims[2], True)
+    return _clip_nb(d0 + _clip_nb(d1, lims[1]), cfg[_C_DELTA_LIM])
+
+
+@nb.njit(cache=True, nogil=True)
+def _solve_trim(x, x0, qf, q8, q32, q16, q_dims, shift1, out_scale, has_prior, ob, o_dims,
+                has_online, lims, cfg, res, y_lim, a0, b0, c0, speed, u_start, u_safe):
+    """``DynamicTrimSolver.solve`` with Δ̂ = ``_delta_trim`` at (y_lim, 0, u, U), compiled."""
+    umin = cfg[_C_UMIN]
+    umax = cfg[_C_UMAX]
+    tol = cfg[_C_TOL]
+    max_it = int(cfg[_C_MAXIT])
+    min_rel = cfg[_C_MINREL]
+    patience = int(cfg[_C_PATIENCE])
+    min_du = cfg[_C_MINDU]
+    res[3] = 0.0
+    res[6] = 1.0
+    res[5] = 0.0
+    res[7] = 0.0
+    status = -1
+    if not math.isfinite(y_lim + a0 + b0 + c0 + u_start):
+        status = 4                                   # NON_FINITE
+    elif abs(b0) < 1e-12:
+        status = 5                                   # NO_AUTHORITY
+    else:
+        base = a0 * y_lim + c0
+        u = u_start if u_start < umax else umax
+        u = u if u > umin else umin
+        omega = 1.0
+        prev_u = u
+        prev_g = 0.0
+        prev_du = math.inf
+        growing = 0
+        k = 0
+        x[0] = y_lim
+        x[1] = 0.0
+        x[3] = speed
+        while k < max_it:
+            k += 1
+            res[3] = k
+            x[2] = u
+            d = _delta_trim(x, x0, qf, q8, q32, q16, q_dims, shift1, out_scale, has_prior, ob,
+                            o_dims, has_online, lims, cfg)
+            g = -(base + d) / b0
+            if not math.isfinite(g):
+                status = 4
+                break
+            if k > 1 and abs(u - prev_u) > min_du:
+                s = (g - prev_g) / (u - prev_u)
+                res[5] = s
+                if abs(s) < 1.0:
+                    omega = 1.0
+                elif s < 1.0:
+                    omega = 1.0 / (1.0 - s)
+                    omega = omega if omega > min_rel else min_rel
+                else:
+                    status = 3                       # DIVERGED
+                    break
+                res[6] = omega
+            raw = u + omega * (g - u)
+            un = raw if raw < umax else umax
+            un = un if un > umin else umin
+            du = abs(un - u)
+            if du <= tol:
+                res[0] = u
+                res[4] = b0 * (u - g)
+                res[1] = 1.0
+                res[2] = 0.0 if un == raw else 1.0   # CONVERGED / SATURATED
+                return u
+            if du > prev_du:
+                growing += 1
+                if growing >= patience:
+                    status = 3
+                    break
+            else:
+                growing = 0
+            prev_du = du
+            prev_u = u
+            prev_g = g
+            u = un
+        if status < 0:
+            status = 2                               # MAX_ITERATIONS
+    # fallback
+    u = u_safe if math.isfinite(u_safe) else 0.5 * (umin + umax)
+    u = u if u < umax else umax
+    u = u if u > umin else umin
+    res[0] = u
+    res[1] = 0.0
+    res[2] = status
+    res[4] = math.nan
+    res[7] = 1.0
+    return u
+
+
 # --------------------------------------------------------------------------- float reference
 
 

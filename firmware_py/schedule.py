@@ -45,7 +45,14 @@ class SpeedSchedule:
         self._table: tuple[tuple[float, ...], ...] = tuple(zip(*rows, strict=True))
         self._n = len(self.names)
         self._index = {n: i for i, n in enumerate(self.names)}
+        # _diff[k][j] = table[k][j] − table[k−1][j] (k ≥ 1): the same float the interpolation
+        # would compute each call
+        self._diff: tuple[tuple[float, ...], ...] = ((),) + tuple(
+            tuple(b - a for a, b in zip(r0, r1, strict=True))
+            for r0, r1 in zip(self._table, self._table[1:], strict=False))
         self.values: list[float] = list(self._table[0])
+        self._x = math.nan       # the x of the last interpolation: ``at(x)`` again is a no-op
+        self._k = 1              # segment of the last interpolation (search starts there)
 
     def index(self, name: str) -> int:
         """Position of column ``name`` in ``values`` (set-up time)."""
@@ -56,28 +63,37 @@ class SpeedSchedule:
         return self.values[self._index[name]]
 
     def at(self, x: float) -> None:
-        """Interpolate every column at ``x`` into ``values``."""
-        if not math.isfinite(x):
+        """Interpolate every column at ``x`` into ``values``.
+
+        Schedules shared by several users at the same x (the EPS channels at the present speed)
+        interpolate once: a repeated x returns at once, the values being a function of x only.
+        """
+        if x == self._x or not math.isfinite(x):
             return
+        self._x = x
         bp = self.breakpoints
-        tab = self._table
         vals = self.values
         if x <= bp[0] or len(bp) == 1:
-            row = tab[0]
+            row = self._table[0]
             for j in range(self._n):
                 vals[j] = row[j]
             return
         last = len(bp) - 1
         if x >= bp[last]:
-            row = tab[last]
+            row = self._table[last]
             for j in range(self._n):
                 vals[j] = row[j]
             return
-        k = 1
+        # the k with bp[k−1] < x ≤ bp[k] (as the linear search from 1 finds it), from the last k
+        k = self._k
+        while k > 1 and bp[k - 1] >= x:
+            k -= 1
         while bp[k] < x:
             k += 1
-        w = (x - bp[k - 1]) / (bp[k] - bp[k - 1])
-        r0 = tab[k - 1]
-        r1 = tab[k]
+        self._k = k
+        b0 = bp[k - 1]
+        w = (x - b0) / (bp[k] - b0)
+        r0 = self._table[k - 1]
+        d = self._diff[k]
         for j in range(self._n):
-            vals[j] = r0[j] + w * (r1[j] - r0[j])
+            vals[j] = r0[j] + w * d[j]
