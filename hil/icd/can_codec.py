@@ -10,6 +10,12 @@ id order. Every frame carries, besides its scaled signals (names = ICD field nam
   ``max_counter_jump`` (a repeat is a stale/duplicated frame); across the frames of one
   message it is the key that groups them, and the header's full ``seq`` must agree with it.
 
+The hot path packs and unpacks bits with codecs compiled at load time FROM the DBC's signal
+objects (start bit, length, byte order, signedness, scale, offset, choices), so the DBC stays
+the single source of truth; the result is bit-exact with cantools (tested), which remains the
+reference (``CanCodec(fast=False)``) and serves logs and ``cantools decode``. Frames whose layout
+the fast path does not cover (big-endian, multiplexed, float signals) fall back to cantools.
+
 Signals with an ``NA`` value (raw minimum of signed, raw maximum of unsigned signals) carry NaN;
 other out-of-range values saturate. Rejected frames are counted in ``rejected`` by reason.
 """
@@ -116,16 +122,127 @@ class _SignalPlan:
         return min(max(v, self.lo), self.hi)
 
 
+class _FastFrame:
+    """One DBC frame compiled to straight-line integer code (little-endian, non-float signals).
+
+    ``encode(msg, counter)`` returns the 8 data bytes with counter and CRC filled in;
+    ``decode(data)`` returns ``{field: typed ICD value}`` (NaN for the ``NA`` choice). The code
+    is generated from the cantools signal objects once, at load time; every constant in it is
+    the ``repr`` of a DBC number, so it rounds and scales exactly as cantools does.
+    """
+
+    def __init__(self, frame: DbcMessage, signals: tuple[_SignalPlan, ...]) -> None:
+        self.frame_id = frame.frame_id
+        by_name = {sig.name: sig for sig in frame.signals}
+        counter = by_name[COUNTER_SIGNAL]
+        lo_id, hi_id = frame.frame_id.to_bytes(2, "little")
+        crc_init = _CRC8[_CRC8[0xFF ^ lo_id] ^ hi_id]  # the id part of the CRC is constant
+        enc = [
+            "def encode(msg, counter):",
+            f"    w = (counter & {(1 << counter.length) - 1}) << {counter.start}",
+        ]
+        dec = ["def decode(data):", "    w = int.from_bytes(data, 'little')", "    out = {}"]
+        for i, plan in enumerate(signals):
+            sig = by_name[plan.name]
+            identity = sig.scale == 1 and sig.offset == 0
+            mask, shift = (1 << sig.length) - 1, sig.start
+            scale, offset = repr(sig.scale), repr(sig.offset)
+            if identity:
+                to_raw = "v"
+            elif isinstance(sig.scale, int) and isinstance(sig.offset, int):
+                to_raw = f"_scaled_to_raw(v, {scale}, {offset})"
+            else:  # cantools LinearConversion
+                to_raw = f"round((v - ({offset})) / ({scale}))"
+            get = f"msg.{plan.name}"
+            if plan.kind != "float":
+                lo, hi = int(plan.lo), int(plan.hi)
+                enc += [
+                    f"    v = int({get})",
+                    f"    v = {lo} if v < {lo} else {hi} if v > {hi} else v",
+                    f"    w |= ({to_raw} & {mask}) << {shift}",
+                ]
+            else:
+                lo, hi = repr(plan.lo), repr(plan.hi)
+                raw = "int(v)" if identity else to_raw
+                if plan.has_na:
+                    na_raw = sig.conversion.choice_to_number(NA)
+                    nan_lines = [f"        w |= {na_raw & mask} << {shift}"]
+                else:  # NaN → 0.0, as the cantools path sends it
+                    nan_lines = ["        v = 0.0", f"        w |= ({raw} & {mask}) << {shift}"]
+                enc += [f"    v = float({get})", "    if v != v:", *nan_lines, "    else:"]
+                if plan.wrap:
+                    enc.append("        v = _wrap_pi(v)")
+                enc += [
+                    f"        v = {lo} if v < {lo} else {hi} if v > {hi} else v",
+                    f"        w |= ({raw} & {mask}) << {shift}",
+                ]
+            dec.append(f"    r{i} = (w >> {shift}) & {mask}")
+            if sig.is_signed:
+                dec.append(f"    if r{i} & {1 << (sig.length - 1)}: r{i} -= {mask + 1}")
+            scaled = f"r{i}" if identity else f"r{i} * ({scale}) + ({offset})"
+            conv = {"bool": "bool", "int": "int"}.get(plan.kind, "float")
+            choices = sorted(int(k) for k in sig.choices) if sig.choices else []
+            if choices:
+                dec.append(
+                    f"    out[{plan.name!r}] = _nan if r{i} in {tuple(choices)!r} "
+                    f"else {conv}({scaled})"
+                )
+            else:
+                dec.append(f"    out[{plan.name!r}] = {conv}({scaled})")
+        crc = [f"    c = {crc_init}"] + [
+            f"    c = _T[c ^ ((w >> {8 * k}) & 255)]" for k in range(1, 8)
+        ]
+        enc += crc + [
+            "    w |= c ^ 255",
+            "    return bytearray(w.to_bytes(8, 'little'))",
+        ]
+        dec.append("    return out")
+        crc_fn = ["def crc(data):", "    w = int.from_bytes(data, 'little')"] + crc
+        crc_fn.append("    return c ^ 255")
+        namespace = {"_T": _CRC8, "_nan": math.nan, "_wrap_pi": wrap_pi,
+                     "_scaled_to_raw": _scaled_to_raw}
+        source = "\n".join(enc + [""] + dec + [""] + crc_fn) + "\n"
+        exec(compile(source, f"<dbc {frame.name}>", "exec"), namespace)  # noqa: S102
+        self.source = source
+        self.encode = namespace["encode"]
+        self.decode = namespace["decode"]
+        self.crc = namespace["crc"]
+
+    @staticmethod
+    def supports(frame: DbcMessage) -> bool:
+        return (
+            not frame.is_multiplexed()
+            and frame.length == 8
+            and all(s.byte_order == "little_endian" and not s.is_float for s in frame.signals)
+            and all(
+                type(s.conversion).__name__
+                in ("IdentityConversion", "LinearConversion", "LinearIntegerConversion",
+                    "NamedSignalConversion")
+                for s in frame.signals
+            )
+        )
+
+
+def _scaled_to_raw(value: float, scale: float, offset: float) -> int:
+    """cantools' scaled → raw for integer signals (Linear/LinearInteger conversions)."""
+    if isinstance(scale, int) and isinstance(offset, int) and isinstance(value, int):
+        q, r = divmod(value - offset, scale)
+        return q if r == 0 else round((value - offset) / scale)
+    return round((value - offset) / scale)
+
+
 @dataclass
 class _Partial:
     counter: int
-    parts: dict[int, dict[str, object]]
+    parts: dict[int, dict[str, object]]  # frame id → typed ICD field values
 
 
 class CanCodec:
     """Encodes ICD messages to CAN frames and reassembles received frames, counting rejects."""
 
-    def __init__(self, dbc_path: str | Path = DBC_PATH, max_counter_jump: int = 3) -> None:
+    def __init__(
+        self, dbc_path: str | Path = DBC_PATH, max_counter_jump: int = 3, fast: bool = True
+    ) -> None:
         if not 1 <= max_counter_jump <= 15:
             raise ValueError("max_counter_jump must be 1..15")
         self.db = load_dbc(dbc_path)
@@ -146,6 +263,23 @@ class CanCodec:
                 raise ValueError(f"{dbc_path}: signals of {cls.__name__} do not match its fields")
             self._plans[cls] = [(f, self._plan(f, self._types[cls])) for f in frames]
         self._by_id = {m.frame_id: m for m in self.db.messages}
+        # Compiled codecs (None: this frame goes through cantools).
+        self.fast = fast
+        self._fast_plans: dict[type, list[tuple[DbcMessage, _FastFrame | None]]] = {
+            cls: [(f, _FastFrame(f, sigs) if fast and _FastFrame.supports(f) else None)
+                  for f, sigs in plans]
+            for cls, plans in self._plans.items()
+        }
+        # Types whose frames are all compiled: encoded without touching cantools at all.
+        self._fast_only: dict[type, tuple[_FastFrame, ...]] = {
+            cls: tuple(ff for _, ff in plans if ff is not None)
+            for cls, plans in self._fast_plans.items()
+            if all(ff is not None for _, ff in plans)
+        }
+        self._fast_by_id = {
+            f.frame_id: ff for plans in self._fast_plans.values() for f, ff in plans
+            if ff is not None
+        }
         self._last_counter: dict[int, int] = {}
         self._partial: dict[type, _Partial] = {}
 
@@ -156,14 +290,25 @@ class CanCodec:
     # ---------------------------------------------------------------- encode
     def encode(self, msg: IcdMessage) -> list[can.Message]:
         """The CAN frames of ``msg`` in transmission order."""
-        plans = self._plans.get(type(msg))
-        if plans is None:
+        fast_plans = self._fast_plans.get(type(msg))
+        if fast_plans is None:
             raise TypeError(f"{type(msg).__name__} is not carried on CAN")
         if isinstance(msg, SensorFrame):
             msg = normalise_validity(msg)
         counter = msg.seq & 0xF
+        fast_only = self._fast_only.get(type(msg))
+        if fast_only is not None:
+            return [
+                can.Message(arbitration_id=ff.frame_id, is_extended_id=False,
+                            data=ff.encode(msg, counter), check=False)
+                for ff in fast_only
+            ]
         out = []
-        for frame, signals in plans:
+        for (frame, signals), (_, ff) in zip(self._plans[type(msg)], fast_plans, strict=True):
+            if ff is not None:
+                out.append(can.Message(arbitration_id=ff.frame_id, is_extended_id=False,
+                                       data=ff.encode(msg, counter), check=False))
+                continue
             values: dict[str, object] = {CRC_SIGNAL: 0, COUNTER_SIGNAL: counter}
             for plan in signals:
                 values[plan.name] = plan.to_raw(getattr(msg, plan.name))
@@ -197,11 +342,17 @@ class CanCodec:
             return None
         fid = frame.arbitration_id
         counter = frame.data[1] & 0x0F
-        signals = self._by_id[fid].decode(bytes(frame.data), decode_choices=True)
         cls = self._group_of.get(fid)
         if cls is None:  # defined in the DBC but part of no ICD message
             self.rejected["unmapped_id"] += 1
             return None
+        ff = self._fast_by_id.get(fid)
+        if ff is not None:
+            signals: dict[str, object] = ff.decode(frame.data)
+        else:
+            types = self._types[cls]
+            raw = self._by_id[fid].decode(bytes(frame.data), decode_choices=True)
+            signals = {k: _from_signal(types[k], v) for k, v in raw.items() if k in types}
         partial = self._partial.get(cls)
         if partial is None or partial.counter != counter:
             if partial is not None and partial.parts:
@@ -221,7 +372,9 @@ class CanCodec:
         data = frame.data
         if frame.dlc != 8 or len(data) != 8 or frame.is_fd:
             return "bad_length"
-        if frame_crc(frame.arbitration_id, data) != data[0]:
+        ff = self._fast_by_id.get(frame.arbitration_id)
+        crc = ff.crc(data) if ff is not None else frame_crc(frame.arbitration_id, data)
+        if crc != data[0]:
             return "bad_crc"
         counter = data[1] & 0x0F
         last = self._last_counter.get(frame.arbitration_id)
@@ -238,12 +391,9 @@ class CanCodec:
     def _assemble(
         self, cls: type, counter: int, parts: dict[int, dict[str, object]]
     ) -> IcdMessage | None:
-        types = self._types[cls]
         kwargs: dict[str, object] = {}
         for signals in parts.values():
-            for name, value in signals.items():
-                if name in types:
-                    kwargs[name] = _from_signal(types[name], value)
+            kwargs.update(signals)
         if kwargs["seq"] & 0x0F != counter:  # type: ignore[operator]
             self.rejected["counter_mismatch"] += 1
             return None

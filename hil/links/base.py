@@ -77,6 +77,21 @@ class Link(Closing, ABC):
         self.stats.rx += 1
         return self._pending.popleft()
 
+    def drain(self, max_units: int = 100_000) -> list[IcdMessage]:
+        """Every complete ICD message available now, without waiting.
+
+        Reads transport units until one read brings nothing (a CAN message spans several
+        frames, so an empty ``recv(0.0)`` alone does not mean the link is drained); at most
+        ``max_units`` reads, so a transport that keeps erroring cannot hold the caller.
+        """
+        for _ in range(max_units):
+            if not self._poll(0.0):
+                break
+        msgs = list(self._pending)
+        self._pending.clear()
+        self.stats.rx += len(msgs)
+        return msgs
+
     def close(self) -> None:
         """Release the transport; idempotent."""
         self._closed = True

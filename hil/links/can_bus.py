@@ -8,6 +8,7 @@ it, and ``subeps_loopback`` (:mod:`hil.links.can_loopback`, several processes ov
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +56,7 @@ class CanLink(Link):
         self.stats.rejected = self.codec.rejected
         self._owns_log = not isinstance(log, CanLogWriter)
         self.log = CanLogWriter(log) if isinstance(log, str | Path) else log
+        self._log_queue: list[can.Message] = []
 
     @classmethod
     def open(
@@ -67,37 +69,84 @@ class CanLink(Link):
         """Open a bus by python-can interface name and wrap it."""
         return cls(open_bus(interface, channel, **kwargs), log=log)
 
+    # Log frames are queued on the hot path and written once the frames that matter have left
+    # or before the link waits (after a send, before a blocking read, every LOG_BATCH frames
+    # and on close), so logging costs no latency: it runs while the peer computes.
+    LOG_BATCH = 256
+
     def send(self, msg: IcdMessage) -> None:
-        for frame in self.codec.encode(msg):
+        frames = self.codec.encode(msg)
+        if self.log is not None:
+            stamp = time.time()  # the stamp on the wire record and in the log
+            for frame in frames:
+                frame.timestamp = stamp
+        send_many = getattr(self.bus, "send_many", None)
+        if send_many is not None:  # all frames of the message in one write, same frames
             try:
-                self.bus.send(frame)
+                send_many(frames)
             except can.CanError:
                 self.stats.rejected["tx_error"] += 1
+                self.flush_log()
                 return
-            self.stats.tx_frames += 1
-            if self.log is not None:
+            sent = frames
+        else:
+            sent = []
+            for frame in frames:
+                try:
+                    self.bus.send(frame)
+                except can.CanError:
+                    self.stats.rejected["tx_error"] += 1
+                    break
+                sent.append(frame)
+        self.stats.tx_frames += len(sent)
+        if self.log is not None:
+            for frame in sent:
                 frame.is_rx = False
-                self.log.write(frame)
-        self.stats.tx += 1
+            self._log_queue.extend(sent)
+            self.flush_log()
+        if len(sent) == len(frames):
+            self.stats.tx += 1
 
     def _poll(self, timeout_s: float) -> bool:
+        """Read one frame (waiting up to ``timeout_s``) plus every frame the bus holds already."""
         try:
-            frame = self.bus.recv(timeout_s)
+            frame = self.bus.recv(0.0)
+            if frame is None and timeout_s > 0:
+                self.flush_log()  # nothing to do until input comes: write the log now
+                frame = self.bus.recv(timeout_s)
         except can.CanError:
             self.stats.rejected["rx_error"] += 1
             return False
         if frame is None:
             return False
+        self._take(frame)
+        take_buffered = getattr(self.bus, "take_buffered", None)
+        if take_buffered is not None:
+            for frame in take_buffered():
+                self._take(frame)
+        if len(self._log_queue) >= self.LOG_BATCH:
+            self.flush_log()
+        return True
+
+    def _take(self, frame: can.Message) -> None:
         self.stats.rx_frames += 1
         if self.log is not None:
-            self.log.write(frame)
+            self._log_queue.append(frame)
         decoded = self.codec.decode(frame)
         if decoded is not None:
             self._pending.append(decoded)
-        return True
+
+    def flush_log(self) -> None:
+        """Write the queued log frames (in bus order) to the log."""
+        if self.log is None or not self._log_queue:
+            return
+        queue, self._log_queue = self._log_queue, []
+        for frame in queue:
+            self.log.write(frame)
 
     def close(self) -> None:
         if not self._closed:
+            self.flush_log()
             self.bus.shutdown()
             if self.log is not None and self._owns_log:
                 self.log.close()

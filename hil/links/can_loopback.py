@@ -75,9 +75,26 @@ def split_records(buf: bytearray) -> list[bytes]:
     return out
 
 
+def complete_records(buf: bytearray) -> tuple[int, int]:
+    """(number, total length) of the complete records at the start of ``buf``."""
+    count = pos = 0
+    size, end = _HEADER.size, len(buf)
+    while end - pos >= size:
+        length = size + buf[pos + size - 1]
+        if end - pos < length:
+            break
+        pos += length
+        count += 1
+    return count, pos
+
+
 def unpack_frame(record: bytes, channel: str) -> can.Message:
     """Inverse of :func:`pack_frame`."""
     stamp, arbitration_id, flags, dlc, _ = _HEADER.unpack_from(record)
+    if not flags:  # the common case: a classic data frame with an 11-bit id
+        return can.Message(timestamp=stamp, arbitration_id=arbitration_id,
+                           is_extended_id=False, dlc=dlc, data=record[_HEADER.size :],
+                           channel=channel, is_rx=True, check=False)
     return can.Message(
         timestamp=stamp,
         arbitration_id=arbitration_id,
@@ -172,11 +189,12 @@ class LoopbackHub:
             return
         inbuf = self._clients[sock][0]
         inbuf.extend(data)
-        records = split_records(inbuf)
-        if not records:
+        count, end = complete_records(inbuf)  # relay whole records, as received, in one go
+        if not count:
             return
-        blob = b"".join(records)
-        self.frames_relayed += len(records)
+        blob = bytes(inbuf[:end])
+        del inbuf[:end]
+        self.frames_relayed += count
         for other, (_, outbuf) in list(self._clients.items()):
             if other is not sock:
                 was_empty = not outbuf
@@ -265,6 +283,27 @@ class LoopbackBus(BusABC):
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         record = pack_frame(msg)
+        self._send_bytes(record, timeout)
+        if self._receive_own:
+            self._rx.append(unpack_frame(record, self.channel))
+
+    def send_many(self, msgs: list[can.Message], timeout: float | None = None) -> None:
+        """Send ``msgs`` in order as one write: the same records (frames) as one ``send``
+        each, but one syscall and one TCP segment, so the hub relays them in one go."""
+        records = [pack_frame(m) for m in msgs]
+        self._send_bytes(b"".join(records), timeout)
+        if self._receive_own:
+            self._rx.extend(unpack_frame(r, self.channel) for r in records)
+
+    def take_buffered(self) -> list[can.Message]:
+        """Frames already received and buffered (no syscall, no wait), filters applied."""
+        if not self._rx:
+            return []
+        out = [m for m in self._rx if self._matches_filters(m)]
+        self._rx.clear()
+        return out
+
+    def _send_bytes(self, record: bytes, timeout: float | None) -> None:
         view = memoryview(record)
         while view:
             try:
@@ -275,8 +314,6 @@ class LoopbackBus(BusABC):
                 raise CanOperationError(f"loopback send failed: {exc}") from exc
             if view and not select.select([], [self._sock], [], timeout)[1]:
                 raise CanOperationError("loopback send timed out")
-        if self._receive_own:
-            self._rx.append(unpack_frame(record, self.channel))
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         deadline = None if timeout is None else time.monotonic() + timeout
@@ -287,23 +324,36 @@ class LoopbackBus(BusABC):
         return self._rx.popleft(), False
 
     def _fill(self, timeout: float | None) -> bool:
-        """Read what the socket has (waiting up to ``timeout``); True if bytes arrived."""
-        if timeout is None or timeout > 0:
+        """Read what the socket has (waiting up to ``timeout``); True if bytes arrived.
+
+        Everything the socket holds comes in one ``recv``; only when it holds nothing does
+        the bus wait in ``select`` (so a frame already there costs one syscall, not two).
+        """
+        data = self._recv_now()
+        if data is None:
+            if timeout is not None and timeout <= 0:
+                return False
             ready, _, _ = select.select([self._sock], [], [], timeout)
             if not ready:
                 return False
-        try:
-            data = self._sock.recv(1 << 16)
-        except (BlockingIOError, InterruptedError):
-            return False
-        except OSError as exc:
-            raise CanOperationError(f"loopback receive failed: {exc}") from exc
+            data = self._recv_now()
+            if data is None:
+                return False
         if not data:
             raise CanOperationError("loopback hub closed the connection")
         self._buf.extend(data)
         for record in split_records(self._buf):
             self._rx.append(unpack_frame(record, self.channel))
         return True
+
+    def _recv_now(self) -> bytes | None:
+        """Non-blocking read of all the socket holds; None if it holds nothing."""
+        try:
+            return self._sock.recv(1 << 16)
+        except (BlockingIOError, InterruptedError):
+            return None
+        except OSError as exc:
+            raise CanOperationError(f"loopback receive failed: {exc}") from exc
 
     def shutdown(self) -> None:
         if not self._is_shutdown:
