@@ -197,8 +197,9 @@ def build_params(values: dict):
     if len(geo["strip_x_m"]) != len(geo["strip_radius_m"]):
         raise ValueError(f"{values['name']}: geometry.strip_x_m and strip_radius_m "
                          "differ in length")
-    strips = np.column_stack([geo["strip_x_m"], geo["strip_radius_m"],
-                              np.full(len(geo["strip_x_m"]), geo["strip_dx_m"])])
+    # rows x, r, dx (structure of arrays: the crossflow loop vectorises over strips)
+    strips = np.array([geo["strip_x_m"], geo["strip_radius_m"],
+                       np.full(len(geo["strip_x_m"]), geo["strip_dx_m"])], dtype=np.float64)
 
     # Neutral and level with the MBTs flooded: total CG directly below CB by BG.
     m_total = rho * vol
@@ -241,7 +242,7 @@ def build_params(values: dict):
         I_shaft=sh["I_kgm2"], Q_max=sh["Q_max_Nm"], P_max=sh["P_max_W"], rpm_max=sh["rpm_max"],
         Q_fric=sh["Q_friction_Nm"], tau_gov=sh["tau_governor_s"], rpm_ramp=sh["rpm_ramp_rpmps"],
         p_reg=num["orifice_smoothing_pa"], k_escape=num["air_escape_rate_ps"],
-        strip_r_max=float(np.max(strips[:, 1])), strip_x_max=float(np.max(np.abs(strips[:, 0]))),
+        strip_r_max=float(np.max(strips[1])), strip_x_max=float(np.max(np.abs(strips[0]))),
         sternway_factor=values["resistance"]["sternway_factor"],
         # slender-body Munk moment derivatives (inviscid: they follow u, also in sternway)
         M_w_munk=-(hyd["Z_wdot"] - hyd["X_udot"]), N_v_munk=hyd["Y_vdot"] - hyd["X_udot"],
@@ -285,12 +286,13 @@ def crossflow_forces(v, w, q, r, strips, rho, C_d):
     Z = 0.0
     M = 0.0
     N = 0.0
-    for i in range(strips.shape[0]):
-        x = strips[i, 0]
+    xs, rs, dxs = strips[0], strips[1], strips[2]
+    for i in range(xs.shape[0]):
+        x = xs[i]
         v_l = v + x * r
         w_l = w - x * q
         U_cf = math.sqrt(v_l * v_l + w_l * w_l)
-        f = 0.5 * rho * C_d * 2.0 * strips[i, 1] * strips[i, 2] * U_cf
+        f = 0.5 * rho * C_d * 2.0 * rs[i] * dxs[i] * U_cf
         Y -= f * v_l
         Z -= f * w_l
         M += f * w_l * x
@@ -312,8 +314,8 @@ def hull_submergence(z, sth, strips, r_max, x_max):
     m_full = 0.0
     v_sub = 0.0
     m_sub = 0.0
-    for i in range(strips.shape[0]):
-        x, r, dx = strips[i, 0], strips[i, 1], strips[i, 2]
+    for i in range(strips.shape[1]):
+        x, r, dx = strips[0, i], strips[1, i], strips[2, i]
         a_full = math.pi * r * r
         d = z - x * sth
         if d >= r:
