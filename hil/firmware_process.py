@@ -84,7 +84,7 @@ from hil.icd.messages import (
 )
 from hil.links.base import Link
 from hil.links.tlog import TlogWriter
-from hil.plant_process import FLUSH_EVERY_S, REPLY_TIMEOUT_S, drain, percentiles_us
+from hil.plant_process import FLUSH_EVERY_S, REPLY_TIMEOUT_S, percentiles_us
 from hil.scenario import Order, Scenario, load_scenario
 
 ORDER_WAIT_S = 5.0
@@ -527,7 +527,7 @@ def serve_realtime(node: FirmwareNode, steps: int) -> int:
         begin = mono()
         if i < jitter.size:
             jitter[i] = begin - ideal
-        for msg in drain(hil):
+        for msg in hil.drain():
             if isinstance(msg, SensorFrame):
                 if msg.seq > frame.seq:
                     frame = msg

@@ -247,25 +247,9 @@ def wait_for(link: Link, k: int, timeout_s: float) -> ActuatorFrame | None:
             return msg
 
 
-def drain(link: Link) -> list:
-    """Every complete ICD message ``link`` holds now, without waiting.
-
-    ``recv(0.0)`` reads at most one transport unit; on CAN a message spans several frames, so
-    a None only means "nothing more" once a read brought no new frame either.
-    """
-    msgs = []
-    while True:
-        before = link.stats.rx_frames
-        msg = link.recv(0.0)
-        if msg is not None:
-            msgs.append(msg)
-        elif link.stats.rx_frames == before:
-            return msgs
-
-
 def newest(link: Link) -> ActuatorFrame | None:
     got = None
-    for msg in drain(link):
+    for msg in link.drain():
         if isinstance(msg, ActuatorFrame):
             got = msg
     return got
