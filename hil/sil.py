@@ -40,7 +40,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 # ---------------------------------------------------------------- processes
-def _read_line(proc: subprocess.Popen, timeout_s: float) -> str:
+def read_line(proc: subprocess.Popen, prefixes: str | tuple[str, ...] = ("READY", "DONE"),
+              timeout_s: float = 60.0) -> str:
+    """The child's first stdout line starting with one of ``prefixes`` (its READY/DONE
+    handshake); RuntimeError if it exits or ``timeout_s`` passes first."""
     with selectors.DefaultSelector() as sel:
         sel.register(proc.stdout, selectors.EVENT_READ)
         deadline = time.monotonic() + timeout_s
@@ -49,11 +52,11 @@ def _read_line(proc: subprocess.Popen, timeout_s: float) -> str:
                 line = proc.stdout.readline()
                 if not line:
                     break
-                if line.startswith(("READY", "DONE")):
+                if line.startswith(prefixes):
                     return line.strip()
             if proc.poll() is not None:
                 break
-    raise RuntimeError(f"{proc.args[2]} did not start (rc={proc.poll()})")
+    raise RuntimeError(f"{proc.args[1:3]}: no {prefixes} line (rc={proc.poll()})")
 
 
 def _spawn(module: str, args: list[str], log: Path) -> subprocess.Popen:
@@ -136,7 +139,8 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
             hub = LoopbackHub().start()
             common += ["--channel", hub.channel]
         fw = _spawn("hil.firmware_process", [*common, "--out", str(out)], out / "firmware.err")
-        ready = dict(kv.split("=", 1) for kv in _read_line(fw, START_TIMEOUT_S).split()[1:3])
+        line = read_line(fw, timeout_s=START_TIMEOUT_S)
+        ready = dict(kv.split("=", 1) for kv in line.split()[1:3])
         gcs = MavlinkUdpLink(peer=("127.0.0.1", int(ready["gcs"])), system_id=255,
                              component_id=190, target=(1, 1), signing=gcs_signing(sc),
                              tlog=out / "gcs.tlog")

@@ -25,7 +25,6 @@ import json
 import math
 import os
 import random
-import selectors
 import signal
 import subprocess
 import sys
@@ -36,6 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hil.netem import Impairment, NetemProxy
+from hil.sil import read_line
 
 ROOT = Path(__file__).resolve().parents[1]
 RATE_HZ = 20.0
@@ -99,20 +99,6 @@ def spawn(args: list[str], err: Path) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, *args], stdout=subprocess.PIPE,
                             stderr=open(err, "w"), text=True, env=_env(),  # noqa: SIM115
                             cwd=str(ROOT), start_new_session=True)
-
-
-def read_line(proc: subprocess.Popen, prefix: str, timeout_s: float = 60.0) -> str:
-    with selectors.DefaultSelector() as sel:
-        sel.register(proc.stdout, selectors.EVENT_READ)
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if sel.select(max(deadline - time.monotonic(), 0.0)):
-                line = proc.stdout.readline()
-                if not line:
-                    break
-                if line.startswith(prefix):
-                    return line.strip()
-    raise RuntimeError(f"{proc.args[1:3]}: no {prefix} line (rc={proc.poll()})")
 
 
 def kill_tree(proc: subprocess.Popen | None) -> None:
