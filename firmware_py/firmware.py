@@ -12,8 +12,10 @@ Order of a tick (DESIGN.md "The firmware loop"):
 2. the operator's orders (depth, speed, heading, or a pitch order that replaces the depth loop);
 3. EPS on the speed and depth orders (limits from the SOE table at the current speed);
 4. depth stage of the autopilot → pitch command; EPS on the pitch command; attitude stage;
-5. casualty logic: a plane jam (feedback against a model of the servo) or flooding (sinking
-   against full rise planes) starts the recovery the SOE assumed, which overrides all else;
+5. casualty logic: a plane jam (feedback against a model of the servo) or flooding (a growing
+   heaviness the heave model cannot explain, :mod:`firmware_py.heave`; or, as a backstop,
+   sinking against full-rise planes) starts the recovery the SOE assumed, which overrides all
+   else;
 6. failsafe: with stale sensors the planes go to zero and the shaft to slow ahead.
 """
 
@@ -27,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from firmware_py.autopilot import KNOT, Autopilot, load_gains
+from firmware_py.heave import HeavinessObserver, load_heave_model
 from firmware_py.io import (
     COMMAND_FIELDS,
     FEEDBACK_FIELDS,
@@ -55,6 +58,12 @@ class CasualtyConfig:
     jam_threshold_rad: float
     jam_min_angle_rad: float
     jam_persist_s: float
+    flood_observer_bandwidth_radps: float
+    flood_heaviness_t: float
+    flood_heaviness_rate_tps: float
+    flood_heavy_persist_s: float
+    flood_observer_settle_s: float
+    flood_min_depth_m: float
     flood_sink_rate_mps: float
     flood_depth_error_m: float
     flood_persist_s: float
@@ -91,10 +100,13 @@ class Firmware:
         self.casualty = load_casualty_config(vehicle)
         self.validator = SensorValidator(SENSOR_FIELDS)
         self.eps = eps
+        self.heaviness = HeavinessObserver(load_heave_model(vehicle),
+                                           self.casualty.flood_observer_bandwidth_radps)
         v = self.validator
         self._iz, self._izd = v.index("depth"), v.index("depth_rate")
         self._ith, self._iq = v.index("pitch"), v.index("pitch_rate")
         self._ipsi, self._ir = v.index("heading"), v.index("yaw_rate")
+        self._iphi = v.index("roll")
         self._iu = v.index("speed")
         self.cmd = np.zeros(len(COMMAND_FIELDS))
         self.orders = np.full(4, np.nan)          # depth m, speed m/s, heading rad, pitch rad
@@ -109,6 +121,7 @@ class Firmware:
         self.flood_detected_at = math.nan
         self._jam_timer = 0.0
         self._flood_timer = 0.0
+        self._heavy_timer = 0.0
         self._since_start = 0.0
         self._started = False
         self._last_now = -math.inf
@@ -165,6 +178,8 @@ class Firmware:
             self.mode = MODE_NORMAL
         if not self._started:
             ap.reset(z, u)
+            self.heaviness.reset()
+            self._heavy_timer = self._flood_timer = 0.0
             for i in range(3):
                 self.servo_model[i] = feedback[i] if math.isfinite(feedback[i]) else 0.0
             self._since_start = 0.0
@@ -198,6 +213,7 @@ class Firmware:
         c[3] = ap.rpm_cmd
         c[4] = c[5] = c[6] = c[7] = 0.0
 
+        self.heaviness.update(dt, u, zd, th, h[self._iphi], q, feedback[0], feedback[1])
         fs |= self._casualty(now_s, z, zd, feedback, dt)
         self._apply_recovery()
         self.failsafe = fs
@@ -205,7 +221,8 @@ class Firmware:
 
     def _casualty(self, now_s: float, z: float, zd: float, feedback: np.ndarray,
                   dt: float) -> int:
-        """Jam: stern-plane feedback departs from the servo model; flooding: sinking while the
+        """Jam: stern-plane feedback departs from the servo model; flooding: a heaviness that
+        is large and growing (the observer's residual of the heave model), or sinking while the
         depth loop already asks for full rise. Returns failsafe bits."""
         cc = self.casualty
         fs = 0
@@ -226,11 +243,19 @@ class Firmware:
                 and fb > cc.jam_min_angle_rad):
             self.mode = MODE_JAM_RECOVERY
             self.jam_detected_at = now_s
-        # heaviness: sinking well below the reference although the depth loop already asks for
-        # its full bow-up angle or the planes are at full rise;
-        # not judged in the grace period after a (re)start, when the reference was just reset
-        # to a depth the boat may still be passing through at speed
+        # flooding, first sign: weight the heave model cannot explain, large and still growing
+        # (a sensor bias gives an offset without growth); judged once the observer has
+        # settled after a (re)start and below the depth where surface effects enter
         self._since_start += dt
+        hv = self.heaviness
+        heavy = (hv.heaviness_t > cc.flood_heaviness_t
+                 and hv.heaviness_rate_tps > cc.flood_heaviness_rate_tps
+                 and z > cc.flood_min_depth_m and self._since_start > cc.flood_observer_settle_s)
+        self._heavy_timer = self._heavy_timer + dt if heavy else 0.0
+        # backstop, the depth-rate trend: sinking well below the reference although the depth
+        # loop already asks for its full bow-up angle or the planes are at full rise; not judged
+        # in the grace period after a (re)start, when the reference was just reset to a depth
+        # the boat may still be passing through at speed
         ap = self.autopilot
         full_rise = (self.cmd[0] <= -0.9 * cc.stern_max_rad
                      or ap.pitch_cmd >= 0.9 * ap.g.pitch_cmd_max_rad)
@@ -238,7 +263,8 @@ class Firmware:
                    and z > self.autopilot.depth_ref + cc.flood_depth_error_m
                    and self._since_start > cc.flood_grace_s)
         self._flood_timer = self._flood_timer + dt if sinking else 0.0
-        if self.mode == MODE_NORMAL and self._flood_timer >= cc.flood_persist_s:
+        if self.mode == MODE_NORMAL and (self._flood_timer >= cc.flood_persist_s
+                                         or self._heavy_timer >= cc.flood_heavy_persist_s):
             self.mode = MODE_FLOOD_RECOVERY
             self.flood_detected_at = now_s
         return fs
@@ -273,4 +299,7 @@ class Firmware:
                 "internal_errors": self.internal_errors,
                 "jam_detected_at_s": self.jam_detected_at,
                 "flood_detected_at_s": self.flood_detected_at,
+                "heaviness_t": self.heaviness.heaviness_t,
+                "heaviness_rate_tps": self.heaviness.heaviness_rate_tps,
+                "heaviness_rejected": self.heaviness.rejected,
                 "validator": self.validator.counts()}

@@ -26,6 +26,18 @@ def sensor_vector(v, x: np.ndarray, out: np.ndarray) -> np.ndarray:
     return out
 
 
+def noisy_vectors(reading, x: np.ndarray, v, s: np.ndarray, fb: np.ndarray) -> None:
+    """Sensor and feedback vectors from a ``SensorModel`` reading, as the firmware process
+    builds them from a sensor frame (depth rate from the noisy attitude and log speed and the
+    frame's velocities)."""
+    r, si = reading.as_dict(), v.state_index
+    th, ph, u = r["pitch_rad"], r["roll_rad"], r["speed_mps"]
+    s[:] = (r["depth_m"], -u * math.sin(th) + x[si["v_mps"]] * math.cos(th) * math.sin(ph)
+            + x[si["w_mps"]] * math.cos(th) * math.cos(ph), th, r["q_radps"], ph, r["p_radps"],
+            (r["yaw_rad"] + math.pi) % (2 * math.pi) - math.pi, r["r_radps"], u, r["shaft_rpm"])
+    fb[:] = r["stern_plane_rad"], r["sail_plane_rad"], r["rudder_rad"]
+
+
 def feedback_vector(v, x: np.ndarray, out: np.ndarray) -> np.ndarray:
     si = v.state_index
     out[0], out[1], out[2] = x[si["stern_plane_rad"]], x[si["sail_plane_rad"]], x[si["rudder_rad"]]
@@ -37,8 +49,9 @@ def apply_commands(v, cmd: np.ndarray, u: np.ndarray) -> None:
         u[v.input_index[name]] = cmd[i]
 
 
-def run(v, fw, x0, u0, duration_s, events=(), record=True):
-    """Fly the plant with the firmware for ``duration_s``; events are (t, callable(fw, u))."""
+def run(v, fw, x0, u0, duration_s, events=(), record=True, sensors=None):
+    """Fly the plant with the firmware for ``duration_s``; events are (t, callable(fw, u)).
+    ``sensors``: a ``sim.sensors.SensorModel`` for noisy readings (default: the true state)."""
     x, u = x0.copy(), u0.copy()
     s = np.zeros(len(SENSOR_FIELDS))
     fb = np.zeros(3)
@@ -49,7 +62,12 @@ def run(v, fw, x0, u0, duration_s, events=(), record=True):
         t = k * dt
         while pending and pending[0][0] <= t + 1e-9:
             pending.pop(0)[1](fw, u)
-        fw.tick(t, sensor_vector(v, x, s), t, feedback_vector(v, x, fb))
+        if sensors is None:
+            sensor_vector(v, x, s)
+            feedback_vector(v, x, fb)
+        else:
+            noisy_vectors(sensors.measure(t, x), x, v, s, fb)
+        fw.tick(t, s, t, fb)
         apply_commands(v, fw.cmd, u)
         if record:
             hist.append((t, *x[:16], *fw.cmd, fw.mode, fw.failsafe))

@@ -1,0 +1,156 @@
+"""Flooding detection: the heaviness observer sees the water come in, normal manoeuvres do not
+look like flooding, and the detection is early enough for the SOE's assumption (15 s)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import harness
+import numpy as np
+import pytest
+
+from firmware_py.firmware import Firmware
+from firmware_py.heave import DATA_DIR, HeavinessObserver, load_heave_model
+from firmware_py.io import MODE_FLOOD_RECOVERY, MODE_NORMAL
+from sim.sensors import SensorFault, SensorModel
+from sim.trim import trim_level
+from sim.vehicle import load_vehicle
+from tools.soe.spec import load_spec
+
+HOLE_T = 20.0
+
+
+@pytest.fixture(scope="module")
+def v():
+    return load_vehicle("suboff70")
+
+
+def _fly(v, kn, z0, duration, events=(), seed=3, faults=()):
+    """Firmware flies the plant from a level trim with noisy sensors; rows of
+    (t, depth m, water in the mid compartment t, heaviness t, heaviness rate t/s, mode)."""
+    tr = trim_level(v, kn, z0)
+    fw = Firmware("suboff70", 20)
+    sensors = SensorModel(v, seed=seed, faults=list(faults))
+    x, u = tr.x.copy(), tr.u.copy()
+    s, fb = np.zeros(10), np.zeros(3)
+    si = v.state_index
+    rho_t = v.values["environment"]["rho_kgpm3"] / 1e3
+    pending = sorted(events, key=lambda e: e[0])
+    rows = []
+    for k in range(int(round(duration / fw.dt))):
+        t = k * fw.dt
+        while pending and pending[0][0] <= t + 1e-9:
+            pending.pop(0)[1](fw, u)
+        harness.noisy_vectors(sensors.measure(t, x), x, v, s, fb)
+        fw.tick(t, s, t, fb)
+        harness.apply_commands(v, fw.cmd, u)
+        rows.append((t, x[si["z_m"]], x[si["flood_water_m3_mid"]] * rho_t,
+                     fw.heaviness.heaviness_t, fw.heaviness.heaviness_rate_tps, fw.mode))
+        v.step_inplace(x, u, fw.dt, 1)
+    return fw, np.array(rows)
+
+
+def _hole(area):
+    i = load_vehicle("suboff70").input_index["hole_area_m2_mid"]
+
+    def ev(fw, u):
+        u[i] = area
+    return ev
+
+
+def test_heave_model_file_matches_the_vehicle(v):
+    m = json.loads((DATA_DIR / "heave_model_suboff70.json").read_text())
+    assert m["vehicle_sha256"] == v.sha256, "re-run python -m tools.heave_model"
+    assert m["rms_residual_t"] < 1.0
+
+
+@pytest.mark.parametrize("kn,z0", [(4.0, 60.0), (8.0, 150.0), (16.0, 250.0)])
+def test_flooding_is_detected_early_and_the_estimate_is_the_water(v, kn, z0):
+    """A 0.05 m² hole (the SOE's) is detected well within the SOE's 15 s, with the estimated
+    heaviness close to the water actually in the compartment at that moment."""
+    spec = load_spec()
+    fw, h = _fly(v, kn, z0, HOLE_T + 20.0, [(HOLE_T, _hole(spec["flooding"]["hole_area_m2"]))])
+    assert fw.mode == MODE_FLOOD_RECOVERY
+    t_det = fw.flood_detected_at - HOLE_T
+    budget = spec["flooding"]["detection_delay_s"] + spec["flooding"]["reaction_delay_s"]
+    assert 0.0 < t_det < min(10.0, budget), t_det
+    # at detection the estimated heaviness is the compartment's water, within a few tonnes
+    k = int(round(fw.flood_detected_at / fw.dt))
+    assert h[k, 2] > fw.casualty.flood_heaviness_t
+    assert abs(h[k, 3] - h[k, 2]) < 4.0, (h[k, 3], h[k, 2])
+
+
+def test_heaviness_tracks_the_inflow(v):
+    """At 8 kn from 150 m, 20 s after the hole the estimate is within 10 % of the water mass and
+    its rate within 10 % of the inflow (the ramp model follows without lag)."""
+    tr = trim_level(v, 8.0, 150.0)
+    x, u = tr.x.copy(), tr.u.copy()
+    obs = HeavinessObserver(load_heave_model("suboff70"), 0.5)
+    si, iu = v.state_index, v.input_index
+    rho = v.values["environment"]["rho_kgpm3"]
+    s, fb = np.zeros(10), np.zeros(3)
+    sensors = SensorModel(v, seed=5)
+    prev = 0.0
+    for k in range(int(40.0 / 0.05)):
+        if k * 0.05 >= HOLE_T:
+            u[iu["hole_area_m2_mid"]] = 0.05
+        harness.noisy_vectors(sensors.measure(k * 0.05, x), x, v, s, fb)
+        obs.update(0.05, s[8], s[1], s[2], s[4], s[3], fb[0], fb[1])
+        prev = x[si["flood_water_m3_mid"]]
+        v.step_inplace(x, u, 0.05, 1)
+    water_t = x[si["flood_water_m3_mid"]] * rho / 1e3
+    inflow_tps = (x[si["flood_water_m3_mid"]] - prev) / 0.05 * rho / 1e3
+    assert water_t > 20.0
+    assert obs.heaviness_t == pytest.approx(water_t, rel=0.1)
+    assert obs.heaviness_rate_tps == pytest.approx(inflow_tps, rel=0.1)
+
+
+@pytest.mark.parametrize("kn,seed", [(4.0, 1), (12.0, 2), (18.0, 3)])
+def test_hard_manoeuvres_with_noise_are_not_flooding(v, kn, seed):
+    """Dive 120 m, slow and rise 160 m, then turn at full speed: no detection, and the
+    estimated heaviness stays well below the threshold."""
+    events = [(5.0, lambda fw, u: fw.set_orders(depth_m=220.0)),
+              (120.0, lambda fw, u: fw.set_orders(depth_m=60.0, speed_kn=0.6 * kn)),
+              (250.0, lambda fw, u: fw.set_orders(heading_deg=120.0, speed_kn=kn))]
+    fw = Firmware("suboff70", 20)
+    tr = trim_level(v, kn, 100.0)
+    peak = 0.0
+    x, u = tr.x.copy(), tr.u.copy()
+    s, fb = np.zeros(10), np.zeros(3)
+    sensors = SensorModel(v, seed=seed)
+    pending = list(events)
+    for k in range(int(380.0 / 0.05)):
+        t = k * 0.05
+        while pending and pending[0][0] <= t:
+            pending.pop(0)[1](fw, u)
+        harness.noisy_vectors(sensors.measure(t, x), x, v, s, fb)
+        fw.tick(t, s, t, fb)
+        harness.apply_commands(v, fw.cmd, u)
+        v.step_inplace(x, u, 0.05, 1)
+        peak = max(peak, fw.heaviness.heaviness_t)
+    assert fw.mode == MODE_NORMAL and math.isnan(fw.flood_detected_at)
+    assert peak < 0.75 * fw.casualty.flood_heaviness_t, peak
+
+
+def test_a_feedback_bias_is_an_offset_not_flooding(v):
+    """A +3° (dive) bias on the sail-plane feedback at 16 kn makes the model expect more down
+    force than the planes give, read as a steady offset (lighter by a few tonnes) that does not
+    grow: not flooding. (A pitch-sensor bias would not show: the depth rate is built from
+    the frame's velocities with the same attitude, so it cancels in w.)"""
+    bias = SensorFault("sail_plane_rad", "bias", 30.0, value=math.radians(3.0))
+    fw, h = _fly(v, 16.0, 100.0, 200.0, faults=[bias])
+    assert fw.mode == MODE_NORMAL
+    assert abs(fw.heaviness.heaviness_rate_tps) < 0.1
+    before, after = h[(h[:, 0] > 20) & (h[:, 0] < 30), 3], h[h[:, 0] > 150, 3]
+    assert after.mean() - before.mean() < -1.0, (before.mean(), after.mean())
+
+
+def test_flooding_recovery_brings_the_boat_up(v):
+    """Detected at 6 kn, 150 m: the emergency rise the SOE assumes takes the boat to the
+    surface with the hole still open."""
+    fw, h = _fly(v, 6.0, 150.0, 240.0, [(HOLE_T, _hole(0.05))])
+    assert fw.mode == MODE_FLOOD_RECOVERY
+    z = h[:, 1]
+    assert z.max() < 150.0 + 40.0
+    assert z.min() < 15.0
