@@ -70,7 +70,11 @@ KNOT = 0.514444
 STATUS_FIELDS = ("active_bits", "depth_hi_m", "depth_lo_m", "depth_margin_m", "depth_trim_m",
                  "pitch_hi_rad", "pitch_lo_rad", "pitch_margin_rad", "pitch_trim_rad",
                  "speed_hi_mps", "speed_lo_mps", "speed_margin_mps", "speed_trim_mps",
-                 "converged_bits", "iterations", "interventions", "z_max_m", "z_min_m")
+                 "converged_bits", "iterations", "interventions", "z_max_m", "z_min_m",
+                 "depth_order_m", "depth_cmd_m", "pitch_order_rad", "pitch_cmd_rad",
+                 "speed_order_mps", "speed_cmd_mps")
+"""``*_hi``/``*_lo``: the command limits (dynamic-trim solutions); ``*_order``/``*_cmd``: the
+channel's input this tick and what the limiter let through."""
 ACTIVE_DEPTH_HI, ACTIVE_DEPTH_LO, ACTIVE_PITCH_HI, ACTIVE_PITCH_LO = 1, 2, 4, 8
 ACTIVE_SPEED_HI, ACTIVE_SPEED_LO = 16, 32
 
@@ -419,6 +423,7 @@ class Eps:
         s[9], s[10] = u_hi, u_lo
         s[11] = self.speed_limiter.margin
         s[12] = self.speed.dynamic_trim()
+        s[22], s[23] = order_mps, cmd
         return cmd
 
     def limit_depth(self, order_m: float, z: float, u: float, dt: float) -> float:
@@ -436,6 +441,7 @@ class Eps:
         s[1], s[2] = u_hi, u_lo
         s[3] = z_hi - z
         s[4] = self.depth.dynamic_trim()
+        s[18], s[19] = order_m, cmd
         return cmd
 
     def limit_pitch(self, cmd_rad: float, th: float, u: float, dt: float) -> float:
@@ -449,6 +455,7 @@ class Eps:
         s[5], s[6] = u_hi, u_lo
         s[7] = self.cfg["pitch_max_rad"] - abs(th)
         s[8] = self.pitch.dynamic_trim()
+        s[20], s[21] = cmd_rad, out
         dl, pl, sl = self.depth_limiter, self.pitch_limiter, self.speed_limiter
         bits = 0
         if dl.active:

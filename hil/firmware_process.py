@@ -233,10 +233,10 @@ class FirmwareNode:
                 speed_margin_mps=st["speed_margin_mps"], depth_margin_m=st["depth_margin_m"],
                 pitch_margin_rad=st["pitch_margin_rad"], trim_speed_mps=st["speed_trim_mps"],
                 trim_depth_m=st["depth_trim_m"], trim_pitch_rad=st["pitch_trim_rad"],
-                speed_requested_mps=self.fw.orders[1], depth_requested_m=self.fw.orders[0],
-                pitch_requested_rad=math.nan,
-                speed_limited_mps=st["speed_hi_mps"], depth_limited_m=st["depth_hi_m"],
-                pitch_limited_rad=st["pitch_lo_rad"], converged=int(st["converged_bits"]) & 7,
+                speed_requested_mps=st["speed_order_mps"], depth_requested_m=st["depth_order_m"],
+                pitch_requested_rad=st["pitch_order_rad"],
+                speed_limited_mps=st["speed_cmd_mps"], depth_limited_m=st["depth_cmd_m"],
+                pitch_limited_rad=st["pitch_cmd_rad"], converged=int(st["converged_bits"]) & 7,
                 iterations=int(st["iterations"])))
 
     # ---- one frame ---------------------------------------------------------------------------

@@ -280,6 +280,15 @@ def summarise(sc: Scenario, out: Path, facts: dict) -> dict:
     exits = [float(t[i]) for i in range(len(t)) if outside[i] and (i == 0 or not outside[i - 1])]
     modes = [e for e in fsum.get("events", []) if "mode" in e]
     water = np.minimum(pl["mbt_fwd_water_frac"], pl["mbt_aft_water_frac"])
+    fw_csv = out / "firmware.csv"
+    fwd = read_csv(fw_csv) if fw_csv.exists() else {}
+    eps_orders = {}
+    if "eps_depth_cmd_m" in fwd and np.isfinite(fwd["eps_depth_cmd_m"]).any():
+        eps_orders = {"max_depth_order_m": float(np.nanmax(fwd["eps_depth_order_m"])),
+                      "max_depth_after_eps_m": float(np.nanmax(fwd["eps_depth_cmd_m"])),
+                      "max_speed_order_kn": float(np.nanmax(fwd["eps_speed_order_mps"]) / KNOT),
+                      "max_speed_after_eps_kn": float(np.nanmax(fwd["eps_speed_cmd_mps"])
+                                                      / KNOT)}
     summary = {
         "scenario": sc.name, "vehicle": sc.vehicle, "link": sc.link, "lockstep": sc.lockstep,
         "eps": fsum.get("eps", "EPS off" if not sc.eps else "unknown"), "seed": sc.seed,
@@ -293,6 +302,7 @@ def summarise(sc: Scenario, out: Path, facts: dict) -> dict:
         "soe_excursion_s": float(outside.sum() * sc.dt),
         "min_soe_margin_m": float(margin.min()),
         "eps_interventions": fsum.get("eps_interventions", 0),
+        "eps_orders": eps_orders,
         "failsafes": [e for e in fsum.get("events", []) if "failsafe" in e],
         "modes": modes, "jam_recovery": any(e["mode"] == "JAM_RECOVERY" for e in modes),
         "flood_recovery": any(e["mode"] == "FLOOD_RECOVERY" for e in modes),
@@ -362,20 +372,26 @@ def plot(sc: Scenario, out: Path, path: Path) -> None:
         ax[0].plot(fwd["t_s"], fwd["order_depth_m"], "k:", label="depth order (requested)")
         if "eps_depth_hi_m" in fwd and np.isfinite(fwd["eps_depth_hi_m"]).any():
             ax[0].plot(fwd["t_s"], fwd["eps_depth_hi_m"], "g-.", label="EPS depth limit")
+            ax[0].plot(fwd["t_s"], fwd["eps_depth_cmd_m"], "m-", lw=0.8,
+                       label="depth order after EPS")
     ax[0].invert_yaxis()
     ax[0].set_ylabel("depth [m]")
     ax[0].legend(loc="best", fontsize=8)
     ax[1].plot(t, np.degrees(pl["pitch_rad"]), label="pitch θ")
     if fwd is not None and np.isfinite(fwd["order_pitch_rad"]).any():
         ax[1].plot(fwd["t_s"], np.degrees(fwd["order_pitch_rad"]), "k:", label="pitch order")
+    if (fwd is not None and "eps_pitch_cmd_rad" in fwd
+            and np.isfinite(fwd["eps_pitch_cmd_rad"]).any()):
+        ax[1].plot(fwd["t_s"], np.degrees(fwd["eps_pitch_cmd_rad"]), "g-.", lw=0.8,
+                   label="pitch command after EPS")
     ax[1].set_ylabel("pitch [deg]")
     ax[1].legend(loc="best", fontsize=8)
     ax[2].plot(t, u_kn, label="speed")
     if fwd is not None:
         ax[2].plot(fwd["t_s"], fwd["order_speed_mps"] / KNOT, "k:", label="speed order")
         if "eps_speed_hi_mps" in fwd and np.isfinite(fwd["eps_speed_hi_mps"]).any():
-            ax[2].plot(fwd["t_s"], np.minimum(fwd["eps_speed_hi_mps"], fwd["order_speed_mps"])
-                       / KNOT, "g-.", label="speed order after EPS limit")
+            ax[2].plot(fwd["t_s"], fwd["eps_speed_cmd_mps"] / KNOT, "g-.",
+                       label="speed order after EPS")
     ax[2].set_ylabel("speed [kn]")
     ax[2].legend(loc="best", fontsize=8)
     ax[3].plot(t, np.degrees(pl["stern_plane_cmd_rad"]), label="stern plane cmd")

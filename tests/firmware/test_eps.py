@@ -16,7 +16,7 @@ import harness
 import numpy as np
 import pytest
 
-from firmware_py.eps import Eps
+from firmware_py.eps import ACTIVE_DEPTH_HI, STATUS_FIELDS, Eps
 from firmware_py.firmware import Firmware
 from sim.trim import KNOT, trim_level
 from sim.vehicle import load_vehicle
@@ -55,6 +55,14 @@ def test_depth_order_beyond_the_boundary_is_limited(v):
     assert soe_exceedance(h_on) < 0.0              # with it the boat stays inside
     assert fw.eps.interventions() >= 1
     assert fw.internal_errors == 0
+    # the status says what was asked and what was let through: the order held at the limit
+    # command, whose predicted trim is the deep limit (the speed limit has slowed the boat, so
+    # that limit is deeper than at 15 kn)
+    st = dict(zip(STATUS_FIELDS, fw.eps.status.tolist(), strict=True))
+    assert st["depth_order_m"] == 290.0
+    assert st["depth_cmd_m"] < 290.0
+    assert st["depth_cmd_m"] == pytest.approx(st["depth_hi_m"], abs=0.5)
+    assert int(st["active_bits"]) & ACTIVE_DEPTH_HI
 
 
 def test_depth_order_inside_the_envelope_is_reached(v):

@@ -23,6 +23,10 @@ def test_depth_change_with_and_without_eps(tmp_path) -> None:
     assert on["soe_exits"] == [] and on["min_soe_margin_m"] > 0 and on["eps_interventions"] > 0
     assert off["soe_exits"] and off["min_soe_margin_m"] < -50 and off["max_depth_m"] > 280
     assert on["max_depth_m"] < off["max_depth_m"] - 50
+    # what the operator asked and what the EPS let through, from the firmware's status log
+    eo = on["eps_orders"]
+    assert eo["max_depth_order_m"] == 290.0 and eo["max_depth_after_eps_m"] < 290.0 - 10.0
+    assert off["eps_orders"] == {}
 
 
 @needs_eps
