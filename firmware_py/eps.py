@@ -16,6 +16,11 @@ order) and **pitch** (limits the pitch command the depth loop asks of the pitch 
 ``status`` (a preallocated float array, fields in ``STATUS_FIELDS``) reports the active limits,
 margins, predicted trim values and convergence every tick. No allocation per tick.
 
+These limits are *soft*: with the operator's override engaged (:mod:`firmware_py.override`, a
+deliberate, signed, timed and logged procedure) the limiters hold only the *hard* limits of the
+configuration (test depth, ±30° pitch, the speed range) and ``active_bits`` carries
+``ACTIVE_OVERRIDE``; the soft limits are still computed and reported.
+
 **The model error Δ̂ = Δ̂₀ + Δ̂₁** (design choice). The issue asks for a network that learns Δ
 online *and* for a quantised network in the firmware; the update law needs float weights, so the
 two roles are split:
@@ -62,6 +67,7 @@ from firmware_py.nn import (
     _solve_trim,
     load_weights,
 )
+from firmware_py.override import ENGAGED, OverrideConfig, OverrideProcedure
 from firmware_py.schedule import SpeedSchedule
 
 DATA_DIR = Path(__file__).with_name("data")
@@ -77,6 +83,7 @@ STATUS_FIELDS = ("active_bits", "depth_hi_m", "depth_lo_m", "depth_margin_m", "d
 channel's input this tick and what the limiter let through."""
 ACTIVE_DEPTH_HI, ACTIVE_DEPTH_LO, ACTIVE_PITCH_HI, ACTIVE_PITCH_LO = 1, 2, 4, 8
 ACTIVE_SPEED_HI, ACTIVE_SPEED_LO = 16, 32
+ACTIVE_OVERRIDE = 64
 
 
 def load_soe_table(vehicle: str = "suboff70", path: str | Path | None = None) -> dict:
@@ -346,6 +353,10 @@ class Eps:
         self.speed_limiter = ChannelLimiter(
             "speed", u_min=0.0, u_max=c["speed_order_max_mps"], rate_limit=c["speed_rate_limit"],
             hysteresis=c["speed_hysteresis_mps"], advisory_margin=c["speed_advisory_mps"])
+        self.override = OverrideProcedure(OverrideConfig(
+            c["override_confirm_min_s"], c["override_confirm_window_s"], c["override_duration_s"]))
+        self._hard = (c["hard_depth_min_m"], c["hard_depth_max_m"], c["hard_pitch_max_rad"],
+                      c["hard_speed_max_mps"])
         self.status = np.zeros(len(STATUS_FIELDS))
         self._tick = 0
         self._depth_hi = self._depth_lo = 0.0
@@ -367,6 +378,7 @@ class Eps:
             self.speed.command = u
             self._primed = True
         self._tick += 1
+        self.override.tick(now_s)
         self.depth.update(z, zd, self.depth_limiter.command, u, dt)
         self.pitch.update(th, q, self.pitch_limiter.command, u, dt)
         self.speed.update(u, math.nan, self.speed_limiter.command, u, dt)
@@ -418,9 +430,11 @@ class Eps:
             self._speed_hi = self.speed.upper_limit_command(hi, hi)
             self._speed_lo = self.speed.lower_limit_command(lo, lo) if lo > 0.0 else 0.0
         u_hi, u_lo = self._speed_hi, self._speed_lo
+        if self.override.state == ENGAGED:
+            u_hi, u_lo = self._hard[3], 0.0
         cmd = self.speed_limiter.update(order_mps, u_lo, max(u_hi, u_lo), dt)
         s = self.status
-        s[9], s[10] = u_hi, u_lo
+        s[9], s[10] = self._speed_hi, self._speed_lo
         s[11] = self.speed_limiter.margin
         s[12] = self.speed.dynamic_trim()
         s[22], s[23] = order_mps, cmd
@@ -436,9 +450,11 @@ class Eps:
             self._depth_hi = self.depth.upper_limit_command(z_hi, z_hi)
             self._depth_lo = self.depth.lower_limit_command(z_lo, z_lo)
         u_hi, u_lo = self._depth_hi, self._depth_lo
+        if self.override.state == ENGAGED:
+            u_hi, u_lo = self._hard[1], self._hard[0]
         cmd = self.depth_limiter.update(order_m, u_lo, max(u_hi, u_lo), dt)
         s = self.status
-        s[1], s[2] = u_hi, u_lo
+        s[1], s[2] = self._depth_hi, self._depth_lo
         s[3] = z_hi - z
         s[4] = self.depth.dynamic_trim()
         s[18], s[19] = order_m, cmd
@@ -450,9 +466,11 @@ class Eps:
             self._pitch_hi = self.pitch.upper_limit_command(lim, lim)
             self._pitch_lo = self.pitch.lower_limit_command(-lim, -lim)
         u_hi, u_lo = self._pitch_hi, self._pitch_lo
+        if self.override.state == ENGAGED:
+            u_hi, u_lo = self._hard[2], -self._hard[2]
         out = self.pitch_limiter.update(cmd_rad, u_lo, max(u_hi, u_lo), dt)
         s = self.status
-        s[5], s[6] = u_hi, u_lo
+        s[5], s[6] = self._pitch_hi, self._pitch_lo
         s[7] = self.cfg["pitch_max_rad"] - abs(th)
         s[8] = self.pitch.dynamic_trim()
         s[20], s[21] = cmd_rad, out
@@ -464,6 +482,8 @@ class Eps:
             bits |= 4 if pl.side > 0 else 8
         if sl.active:
             bits |= 16 if sl.side > 0 else 32
+        if self.override.state == ENGAGED:
+            bits |= ACTIVE_OVERRIDE
         s[0] = bits
         du, dlo = self.depth.upper, self.depth.lower
         pu, plo = self.pitch.upper, self.pitch.lower

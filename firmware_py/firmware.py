@@ -141,6 +141,13 @@ class Firmware:
         if math.isfinite(pitch_deg):
             self.orders[3] = math.radians(pitch_deg)
 
+    def request_override(self, kind: int, now_s: float, authenticated: bool) -> tuple[int, str]:
+        """An operator's EPS override request (outside the tick): (MAV_RESULT, log text).
+        See :mod:`firmware_py.override` for the procedure."""
+        if self.eps is None:
+            return 3, "EPS override: no EPS running (unsupported)"
+        return self.eps.override.request(kind, now_s, authenticated)
+
     # ---- the tick --------------------------------------------------------------------------
     def tick(self, now_s: float, sensor: np.ndarray, frame_time_s: float,
              feedback: np.ndarray) -> None:
@@ -302,4 +309,6 @@ class Firmware:
                 "heaviness_t": self.heaviness.heaviness_t,
                 "heaviness_rate_tps": self.heaviness.heaviness_rate_tps,
                 "heaviness_rejected": self.heaviness.rejected,
+                "eps_override": (self.eps.override.counters() if self.eps is not None
+                                 else None),
                 "validator": self.validator.counts()}

@@ -85,7 +85,7 @@ from hil.icd.messages import (
 from hil.links.base import Link
 from hil.links.tlog import TlogWriter
 from hil.plant_process import FLUSH_EVERY_S, REPLY_TIMEOUT_S, percentiles_us
-from hil.scenario import Order, Scenario, load_scenario
+from hil.scenario import EPS_OVERRIDE_REQUESTS, Order, Scenario, load_scenario
 
 ORDER_WAIT_S = 5.0
 FIRST_FRAME_WAIT_S = 30.0
@@ -100,7 +100,8 @@ MODE_NAMES = {0: "NORMAL", 1: "FAILSAFE", 2: "JAM_RECOVERY", 3: "FLOOD_RECOVERY"
 _CONTROL_MODE = {0: ControlMode.AUTOPILOT, 1: ControlMode.SAFE, 2: ControlMode.RECOVERY,
                  3: ControlMode.RECOVERY}
 _EPS_BITS = ((1, EpsLimit.DEPTH_HI), (2, EpsLimit.DEPTH_LO), (4, EpsLimit.PITCH_HI),
-             (8, EpsLimit.PITCH_LO), (16, EpsLimit.SPEED_HI), (32, EpsLimit.SPEED_LO))
+             (8, EpsLimit.PITCH_LO), (16, EpsLimit.SPEED_HI), (32, EpsLimit.SPEED_LO),
+             (64, EpsLimit.OVERRIDE))
 
 
 class SimClockTlog(TlogWriter):
@@ -162,6 +163,9 @@ class FirmwareNode:
         self.overruns = 0
         self._tx_seq = 0
         self._tick_no = 0
+        self._now = 0.0
+        self._override = 0
+        self._override_ends = 0
         self._hb_every = max(1, int(round(sc.rate_hz)))
         self._tm_every = max(1, int(round(sc.rate_hz / 10)))
 
@@ -201,8 +205,21 @@ class FirmwareNode:
             except Exception:  # noqa: BLE001 - the GCS link never stops the loop
                 self.errors += 1
 
-    def apply_order(self, o: OperatorOrder | Order) -> None:
+    def apply_order(self, o: OperatorOrder | Order, authenticated: bool = False) -> int:
+        """Take an order; returns its MAV_RESULT. An EPS override request in it goes through
+        the firmware's override procedure (firmware_py/override.py) with ``authenticated``
+        telling whether it came over the signed operator link (or the local scenario
+        schedule); the outcome is logged as an event and sent to the operator."""
         self.fw.set_orders(o.depth_m, o.speed_kn, o.heading_deg, o.pitch_deg)
+        kind = _override_kind(o.eps_override)
+        if kind == 0:
+            return 0
+        result, text = self.fw.request_override(kind, self._now, authenticated)
+        self.events.append({"t_s": self._now, "eps_override": text, "result": result,
+                            "authenticated": bool(authenticated)})
+        self.send_gcs(StatusText(int(Severity.CRITICAL if result == 0 else Severity.WARNING),
+                                 f"{text} t={self._now:.2f}s"))
+        return result
 
     def poll_gcs(self, timeout_s: float = 0.0) -> bool:
         """Take GCS messages; True if an order arrived."""
@@ -212,9 +229,9 @@ class FirmwareNode:
         msg = self.gcs.recv(timeout_s)
         while msg is not None:
             if isinstance(msg, OperatorOrder):
-                self.apply_order(msg)
+                result = self.apply_order(msg, authenticated=self.sc.signing_key_path is not None)
                 self.orders_received += 1
-                self.send_gcs(CommandAck(command=_set_order_cmd(), result=0))
+                self.send_gcs(CommandAck(command=_set_order_cmd(), result=result))
                 got = True
             msg = self.gcs.recv(0.0)
         return got
@@ -249,13 +266,15 @@ class FirmwareNode:
         """
         try:
             t = f.time_usec * 1e-6 if now_s is None else now_s
+            self._now = t
             self._tick_no = f.seq if tick is None else tick
             if self.tlog is not None:
                 self.tlog.now_usec = int(round(t * 1e6))
             due = sum(1 for o in self.orders_due if o.t_s <= t + 1e-9)
             if self.gcs is None:
                 while self.orders_received < due:       # in-process: straight from schedule
-                    self.apply_order(self.orders_due[self.orders_received])
+                    self.apply_order(self.orders_due[self.orders_received],
+                                     authenticated=True)        # the local scenario schedule
                     self.orders_received += 1
             else:
                 self.poll_gcs(0.0)
@@ -302,6 +321,18 @@ class FirmwareNode:
             self.send_gcs(StatusText(int(Severity.WARNING),
                                      f"FAILSAFE {','.join(names) or 'clear'} t={t:.2f}s"))
             self._fs = fw.failsafe
+        ov = fw.eps.override if fw.eps is not None else None
+        if ov is not None and ov.state != self._override:
+            from firmware_py.override import STATE_NAMES
+
+            if ov.state == 0 and ov.expiries + ov.lapsed > self._override_ends:
+                why = "expired" if self._override == 2 else "arm lapsed"
+                self.events.append({"t_s": t, "eps_override": f"EPS override {why}"})
+                self.send_gcs(StatusText(int(Severity.WARNING),
+                                         f"EPS override {why} t={t:.2f}s"))
+            self.events.append({"t_s": t, "eps_override_state": STATE_NAMES[ov.state]})
+            self._override = ov.state
+            self._override_ends = ov.expiries + ov.lapsed
         n = self._tick_no
         if f.hp_air_bar < self.min_hp_air_bar:
             self.min_hp_air_bar = f.hp_air_bar
@@ -384,6 +415,13 @@ class FirmwareNode:
                 w.writerow(_fmt_row(r))
         self._out = out
         self.write_summary()
+
+
+def _override_kind(value) -> int:
+    """The SUBEPS_EPS_OVERRIDE value of an order (ICD int, or a scenario's "engage"/"release")."""
+    if isinstance(value, str):
+        return EPS_OVERRIDE_REQUESTS.get(value, -1)
+    return int(value)
 
 
 def _fmt_row(row) -> list:

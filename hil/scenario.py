@@ -6,7 +6,8 @@ Layout (every key below; anything else is an error naming the file and the key):
     seed = 0                  lockstep = true      rate_hz = 20.0
     gcs_signing_key = "keys/gcs.key"   # optional: MAVLink 2 signing of the GCS command link
     [initial]   depth_m = 100.0  speed_kn = 15.0  heading_deg = 0.0
-    [[orders]]  t_s = 10.0  depth_m = 280.0   # + speed_kn, heading_deg, pitch_deg
+    [[orders]]  t_s = 10.0  depth_m = 280.0   # + speed_kn, heading_deg, pitch_deg,
+                                              #   eps_override = "engage" | "release"
     [[faults]]  t_s = 30.0  kind = "stern_plane_jam"  angle_deg = 25.0   # positive = dive
     [[faults]]  t_s = 30.0  kind = "flooding"  hole_area_m2 = 0.1  compartment = "mid"
     [[faults]]  t_s = 30.0  kind = "sensor_dropout"  channel = "depth_m"  duration_s = 2.0
@@ -41,7 +42,9 @@ _TOP = {"vehicle": str, "duration_s": float, "eps": bool, "link": str, "seed": i
         "orders": list, "faults": list, "gcs_signing_key": str}
 _INITIAL = {"depth_m": float, "speed_kn": float, "heading_deg": float}
 _ORDER = {"t_s": float, "depth_m": float, "speed_kn": float, "heading_deg": float,
-          "pitch_deg": float}
+          "pitch_deg": float, "eps_override": str}
+EPS_OVERRIDE_REQUESTS = {"": 0, "engage": 1, "release": 2}
+"""A scenario order's ``eps_override`` as the ICD's SUBEPS_EPS_OVERRIDE value."""
 _FAULT = {"t_s": float, "kind": str, "angle_deg": float, "hole_area_m2": float,
           "compartment": str, "channel": str, "duration_s": float}
 _FAULT_NEEDS = {"stern_plane_jam": ("angle_deg",), "sail_plane_jam": ("angle_deg",),
@@ -62,6 +65,8 @@ class Order:
     speed_kn: float = math.nan
     heading_deg: float = math.nan
     pitch_deg: float = math.nan
+    eps_override: str = ""
+    """"engage" or "release": an EPS override request (firmware_py/override.py) with the order."""
 
 
 @dataclass(frozen=True)
@@ -161,6 +166,9 @@ def parse_scenario(raw: dict, file: str = "<scenario>") -> Scenario:
         o = _table(file, f"orders[{i}].", o, _ORDER)
         if "t_s" not in o or len(o) < 2:
             raise ScenarioError(f"{file}: orders[{i}]: needs t_s and at least one order")
+        if o.get("eps_override", "engage") not in ("engage", "release"):
+            raise ScenarioError(f"{file}: orders[{i}].eps_override: expected engage or "
+                                "release")
         orders.append(Order(**o))
     faults = []
     for i, f in enumerate(top.pop("faults", [])):
@@ -219,7 +227,8 @@ def to_toml(sc: Scenario) -> str:
     lines += ["", "[initial]"] + [f"{k} = {_toml_value(getattr(sc, k))}" for k in _INITIAL]
     for o in sc.orders:
         lines += ["", "[[orders]]"] + [f"{k} = {_toml_value(getattr(o, k))}" for k in _ORDER
-                                       if math.isfinite(getattr(o, k))]
+                                       if (getattr(o, k) if k == "eps_override"
+                                           else math.isfinite(getattr(o, k)))]
     for f in sc.faults:
         keep = {"t_s", "kind", *_FAULT_NEEDS[f.kind]}
         if math.isfinite(f.duration_s):

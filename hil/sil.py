@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.scenario import Scenario
+from hil.scenario import EPS_OVERRIDE_REQUESTS, Scenario
 
 KNOT = 0.514444
 START_TIMEOUT_S = 60.0
@@ -171,7 +171,8 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
                 msg = gcs.recv(0.0)
             while pending and pending[0].t_s <= t_sim + 1e-6:
                 o = pending.pop(0)
-                gcs.send(OperatorOrder(o.depth_m, o.speed_kn, o.heading_deg, o.pitch_deg))
+                gcs.send(OperatorOrder(o.depth_m, o.speed_kn, o.heading_deg, o.pitch_deg,
+                                       EPS_OVERRIDE_REQUESTS[o.eps_override]))
         timed_out = plant.poll() is None
         if timed_out:
             plant.kill()
@@ -303,6 +304,8 @@ def summarise(sc: Scenario, out: Path, facts: dict) -> dict:
         "min_soe_margin_m": float(margin.min()),
         "eps_interventions": fsum.get("eps_interventions", 0),
         "eps_orders": eps_orders,
+        "eps_override": [e for e in fsum.get("events", [])
+                         if "eps_override" in e or "eps_override_state" in e],
         "failsafes": [e for e in fsum.get("events", []) if "failsafe" in e],
         "modes": modes, "jam_recovery": any(e["mode"] == "JAM_RECOVERY" for e in modes),
         "flood_recovery": any(e["mode"] == "FLOOD_RECOVERY" for e in modes),

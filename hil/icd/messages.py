@@ -48,6 +48,7 @@ class EpsLimit(IntFlag):
     DEPTH_LO = 8
     PITCH_HI = 16
     PITCH_LO = 32
+    OVERRIDE = 64
 
 
 class EpsChannel(IntFlag):

@@ -49,6 +49,7 @@
       <entry value="8" name="SUBEPS_EPS_LIMIT_DEPTH_LO"><description>Minimum depth (shallowest allowed).</description></entry>
       <entry value="16" name="SUBEPS_EPS_LIMIT_PITCH_HI"><description>Maximum pitch (bow up).</description></entry>
       <entry value="32" name="SUBEPS_EPS_LIMIT_PITCH_LO"><description>Minimum pitch (bow down).</description></entry>
+      <entry value="64" name="SUBEPS_EPS_LIMIT_OVERRIDE"><description>Operator override engaged: the soft (SOE) limits are released, only the hard limits hold.</description></entry>
     </enum>
     <enum name="SUBEPS_EPS_CHANNEL" bitmask="true">
       <description>EPS channels, for per-channel flags.</description>

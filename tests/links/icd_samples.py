@@ -185,7 +185,7 @@ eps_statuses = st.builds(
     EpsStatus,
     seq=st.integers(0, 2**32 - 1),
     time_usec=st.integers(0, 2**48 - 1),
-    active_limits=st.integers(0, 63),
+    active_limits=st.integers(0, 127),
     speed_margin_mps=_f(-30.0, 30.0),
     depth_margin_m=_f(-600.0, 600.0),
     pitch_margin_rad=_f(-3.0, 3.0),
@@ -199,5 +199,5 @@ eps_statuses = st.builds(
     depth_limited_m=_f(-600.0, 600.0),
     pitch_limited_rad=_f(-1.5, 1.5),
     converged=st.integers(0, 7),
-    iterations=st.integers(0, 127),
+    iterations=st.integers(0, 63),
 )

@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 import os
 
+import pytest
+
 from hil.firmware_process import FirmwareNode, gcs_signing
 from hil.icd.messages import OperatorOrder
 from hil.links.inproc import inproc_pair
@@ -55,3 +57,44 @@ def test_signed_sil_run(short_scenario, tmp_path) -> None:
     s = run_sil(sc, tmp_path / "run", make_plot=False, timeout_s=30.0)
     assert s["gcs_signing"] and s["orders_received"] == 1 and s["order_timeouts"] == 0
     assert s["gcs_rejected"] == {} and s["gcs_heartbeats"] >= 4
+
+
+OVERRIDE = """
+[[orders]]
+t_s = 2.0
+eps_override = "engage"
+[[orders]]
+t_s = 4.0
+eps_override = "engage"
+"""
+
+
+def _with_eps(p):
+    p.write_text("eps = true\n" + p.read_text())
+    return p
+
+
+def test_override_over_the_signed_gcs_link_engages_and_is_logged(short_scenario,
+                                                                  tmp_path) -> None:
+    """Separate processes over UDP: the GCS sends the scenario's arm + confirm, signed; the
+    firmware engages the override and the run's summary lists every step."""
+    sc = signed_scenario(lambda **kw: _with_eps(short_scenario(**kw)), tmp_path, duration=8.0,
+                         extra=OVERRIDE)
+    s = run_sil(sc, tmp_path / "run", make_plot=False, timeout_s=60.0)
+    if s["eps"] != "EPS on":
+        pytest.skip(s["eps"])
+    states = [e["eps_override_state"] for e in s["eps_override"] if "eps_override_state" in e]
+    assert states == ["armed", "engaged"]
+    results = [e["result"] for e in s["eps_override"] if "result" in e]
+    assert results == [5, 0] and all(e["authenticated"] for e in s["eps_override"]
+                                     if "result" in e)
+
+
+def test_override_over_an_unsigned_gcs_link_is_denied_and_logged(short_scenario,
+                                                                  tmp_path) -> None:
+    sc = load_scenario(_with_eps(short_scenario(duration=8.0, extra=OVERRIDE)))
+    s = run_sil(sc, tmp_path / "run", make_plot=False, timeout_s=60.0)
+    if s["eps"] != "EPS on":
+        pytest.skip(s["eps"])
+    assert [e["result"] for e in s["eps_override"]] == [2, 2]          # DENIED twice
+    assert all("signed" in e["eps_override"] for e in s["eps_override"])
