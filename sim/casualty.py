@@ -7,14 +7,15 @@ The three casualties of the SOE (DESIGN.md "The SOE"):
 - :func:`jam_dive`: the stern planes jam towards dive; recovery by crash stop (full astern),
   sail planes full rise and (optionally) an MBT blow. The peak depth and pitch matter.
 - :func:`flooding`: a hole opens in a compartment; recovery by an emergency rise (blow the MBTs,
-  planes full rise, ahead rpm). The peak depth matters.
+  planes full rise, ahead rpm; the crew may steer the pitch with the blow and vent valves,
+  :class:`BlowControl`). The peak depth matters.
 - :func:`jam_rise`: the stern planes jam towards rise near the surface; recovery by crash stop
   and sail planes full dive. The shallowest depth (broach) matters.
 
 The crew acts at fixed instants: the fault, the recovery and then once every ``block_s`` (a
-sampled planesman, :class:`PitchHold`, and the order to stop the shaft once a crash stop has
-taken the headway off). Between those instants the inputs are held and the vehicle's batch
-integrator advances every row.
+sampled planesman, :class:`PitchHold`, the blow and vent valves of :class:`BlowControl`, and
+the order to stop the shaft once a crash stop has taken the headway off). Between those
+instants the inputs are held and the vehicle's batch integrator advances every row.
 
 :func:`run_batch` runs one scenario for many (speed, depth) starts at once and records, per
 row, the depth and pitch extrema and their times. Rows never interact: a row's result does not
@@ -64,15 +65,87 @@ class PitchHold:
 
 
 @dataclass(frozen=True)
+class BlowControl:
+    """The crew steering the pitch with the MBT blow and vent valves during an emergency rise.
+
+    At every crew instant (from the recovery on) the predicted pitch θ_p = θ + lead_s·q sets
+    the valves of the ``bow`` and ``stern`` MBT groups (open = 1, shut = 0), held in between:
+
+    - bow groups: blow open while θ_p < bow_shut_rad, vent open while θ_p > bow_vent_rad;
+    - stern groups: blow open while θ_p > stern_open_rad, vent open while θ_p < stern_vent_rad.
+
+    Air forward lifts the bow and air aft the stern (each group's buoyancy ≈ 1.5 MN at ±26 m:
+    ≈ 4·10⁷ N·m, the size of the Munk moment of a fast rise), so the boat is brought to and
+    held in the up-angle band [stern_open, bow_shut] by the blow itself instead of being left
+    to the Munk moment (Z_ẇ − X_u̇)·u·w, which the planes cannot hold at low speed. A shut
+    blow valve also keeps the bank's air for later in the rise, where it expands more.
+    """
+
+    bow_shut_rad: float
+    stern_open_rad: float
+    stern_vent_rad: float
+    bow_vent_rad: float
+    lead_s: float
+    bow: tuple[str, ...]
+    stern: tuple[str, ...]
+
+    def __post_init__(self):
+        if not self.stern_vent_rad <= self.stern_open_rad:
+            raise ValueError("blow control: the stern vent must open at or below the angle "
+                             "at which the stern blow opens (stern_vent_rad ≤ stern_open_rad)")
+        if not self.bow_shut_rad <= self.bow_vent_rad:
+            raise ValueError("blow control: the bow vent must open at or above the angle at "
+                             "which the bow blow shuts (bow_shut_rad ≤ bow_vent_rad)")
+        if self.lead_s < 0.0:
+            raise ValueError("blow control: lead_s must be ≥ 0")
+        if set(self.bow) & set(self.stern) or not (self.bow or self.stern):
+            raise ValueError("blow control: needs bow and/or stern MBT groups, none in both")
+
+    @property
+    def groups(self) -> tuple[str, ...]:
+        return self.bow + self.stern
+
+    def valves(self, theta: np.ndarray, q: np.ndarray) -> dict[str, np.ndarray]:
+        """Valve openings (0 or 1) per row for pitch ``theta`` and pitch rate ``q``."""
+        th = theta + self.lead_s * q
+        out: dict[str, np.ndarray] = {}
+        for g in self.bow:
+            out[f"blow_{g}"] = (th < self.bow_shut_rad).astype(np.float64)
+            out[f"vent_{g}"] = (th > self.bow_vent_rad).astype(np.float64)
+        for g in self.stern:
+            out[f"blow_{g}"] = (th > self.stern_open_rad).astype(np.float64)
+            out[f"vent_{g}"] = (th < self.stern_vent_rad).astype(np.float64)
+        return out
+
+    def as_dict(self) -> dict:
+        return {"bow_shut_rad": self.bow_shut_rad, "stern_open_rad": self.stern_open_rad,
+                "stern_vent_rad": self.stern_vent_rad, "bow_vent_rad": self.bow_vent_rad,
+                "lead_s": self.lead_s, "bow": list(self.bow), "stern": list(self.stern)}
+
+
+def bow_and_stern_groups(vehicle: Vehicle, groups) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Split MBT ``groups`` into those forward (x > 0) and aft (x < 0) of midships."""
+    x = {t["name"]: float(t["x_m"]) for t in vehicle.values["mbt"]}
+    bad = [g for g in groups if g not in x]
+    if bad:
+        raise ValueError(f"{vehicle.name}: unknown MBT group(s) {bad}; groups are {list(x)}")
+    mid = [g for g in groups if x[g] == 0.0]
+    if mid:
+        raise ValueError(f"{vehicle.name}: MBT group(s) {mid} at midships steer no pitch")
+    return (tuple(g for g in groups if x[g] > 0.0), tuple(g for g in groups if x[g] < 0.0))
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A casualty and its recovery as timed input changes (input names of the vehicle).
 
     ``fault`` inputs are set at ``onset_s``, ``recovery`` inputs at ``onset_s + delay_s``.
     From the recovery on, at every crew instant (every ``block_s``): an optional ``pitch_hold``
-    planesman orders its planes, and if ``stop_shaft_below_mps`` is set the shaft is stopped
-    (rpm_cmd = 0, for good) once the surge speed has fallen below it — a crash stop is "full
-    astern until the way is off", not a run astern. The run lasts ``duration_s`` at RK4 step
-    ``dt_s``.
+    planesman orders its planes, an optional ``blow_control`` sets the blow and vent valves of
+    its MBT groups (which the recovery must blow), and if ``stop_shaft_below_mps`` is set the
+    shaft is stopped (rpm_cmd = 0, for good) once the surge speed has fallen below it — a crash
+    stop is "full astern until the way is off", not a run astern. The run lasts ``duration_s``
+    at RK4 step ``dt_s``.
     """
 
     name: str
@@ -87,6 +160,7 @@ class Scenario:
     pitch_hold: PitchHold | None = None
     stop_shaft_below_mps: float | None = None
     description: str = ""
+    blow_control: BlowControl | None = None
 
     def __post_init__(self):
         if self.kind not in KINDS:
@@ -104,6 +178,11 @@ class Scenario:
             if both:
                 raise ValueError(f"scenario {self.name!r}: {both} both ordered by the recovery "
                                  "and steered by the pitch hold")
+        if self.blow_control is not None:
+            unblown = [g for g in self.blow_control.groups if f"blow_{g}" not in self.recovery]
+            if unblown:
+                raise ValueError(f"scenario {self.name!r}: blow control steers MBT group(s) "
+                                 f"{unblown} that the recovery does not blow")
 
     @property
     def recovery_s(self) -> float:
@@ -130,6 +209,8 @@ class Scenario:
                 "duration_s": self.duration_s, "dt_s": self.dt_s, "block_s": self.block_s,
                 "pitch_hold": None if self.pitch_hold is None else self.pitch_hold.as_dict(),
                 "stop_shaft_below_mps": self.stop_shaft_below_mps,
+                "blow_control": (None if self.blow_control is None
+                                 else self.blow_control.as_dict()),
                 "description": self.description}
 
 
@@ -194,7 +275,8 @@ def describe_recovery(rec: dict[str, float]) -> str:
 def _finish(vehicle: Vehicle, name: str, kind: str, fault: dict, delay_s: float, rec: dict,
             text: str, *, onset_s: float = 5.0, duration_s: float = 120.0, dt_s: float = 0.05,
             block_s: float = 1.0, pitch_hold: PitchHold | None = None,
-            stop_shaft_below_mps: float | None = None) -> Scenario:
+            stop_shaft_below_mps: float | None = None,
+            blow_control: BlowControl | None = None) -> Scenario:
     if pitch_hold is not None:
         for p in pitch_hold.planes:
             rec.pop(f"{p}_cmd_rad", None)
@@ -202,10 +284,19 @@ def _finish(vehicle: Vehicle, name: str, kind: str, fault: dict, delay_s: float,
                  + ", ".join(p.replace("_", " ") + "s" for p in pitch_hold.planes) + ")")
     if stop_shaft_below_mps is not None:
         text += f"; shaft stopped once u < {stop_shaft_below_mps:g} m/s"
+    valves: list[str] = []
+    if blow_control is not None:
+        b = blow_control
+        text += (f"; blow valves steer the pitch (bow blow below {np.degrees(b.bow_shut_rad):g}°,"
+                 f" stern blow above {np.degrees(b.stern_open_rad):g}°, stern vent below "
+                 f"{np.degrees(b.stern_vent_rad):g}°, bow vent above "
+                 f"{np.degrees(b.bow_vent_rad):g}°, {b.lead_s:g} s rate lead)")
+        valves = [f"{v}_{g}" for g in b.groups for v in ("blow", "vent")]
     s = Scenario(name, kind, float(onset_s), fault, float(delay_s), rec, float(duration_s),
                  float(dt_s), float(block_s), pitch_hold,
-                 None if stop_shaft_below_mps is None else float(stop_shaft_below_mps), text)
-    unknown = sorted(k for k in {**s.fault, **s.recovery} if k not in vehicle.input_index)
+                 None if stop_shaft_below_mps is None else float(stop_shaft_below_mps), text,
+                 blow_control)
+    unknown = sorted(k for k in [*s.fault, *s.recovery, *valves] if k not in vehicle.input_index)
     if unknown:
         raise KeyError(f"{vehicle.name}: scenario {name!r} sets unknown input(s) {unknown}; "
                        f"inputs are {', '.join(vehicle.input_names)}")
@@ -218,8 +309,8 @@ def jam_dive(vehicle: Vehicle, jam_rad: float, delay_s: float, *, crash_stop: bo
     """Stern planes jam at ``+|jam_rad|`` (dive); after ``delay_s`` the recovery: crash stop (or
     not), sail planes ``sail_planes``, blow the ``blow`` MBT groups.
 
-    ``run``: onset_s, duration_s, dt_s, block_s, pitch_hold, stop_shaft_below_mps
-    (see :class:`Scenario`).
+    ``run``: onset_s, duration_s, dt_s, block_s, pitch_hold, stop_shaft_below_mps,
+    blow_control (see :class:`Scenario`).
     """
     fault = {"stern_plane_jammed": 1.0, "stern_plane_jam_rad": abs(float(jam_rad))}
     rec = recovery_inputs(vehicle, crash_stop=crash_stop, sail_planes=sail_planes, blow=blow)
@@ -247,7 +338,8 @@ def flooding(vehicle: Vehicle, compartment: str, hole_area_m2: float, delay_s: f
 
     The emergency rise blows ``blow`` (default: every MBT group), puts stern and sail planes to
     ``planes`` (or lets a ``pitch_hold`` planesman steer them) and orders ``ahead_rpm``
-    (default: full ahead, rpm_max). The hole stays open.
+    (default: full ahead, rpm_max); a ``blow_control`` then works the blow and vent valves to
+    steer the pitch. The hole stays open.
     """
     comps = [c["name"] for c in vehicle.values["compartment"]]
     if compartment not in comps:
@@ -375,6 +467,10 @@ def _crew(vehicle: Vehicle, s: Scenario, k: int, X: np.ndarray, U: np.ndarray) -
             U[:, ui[f"{plane}_cmd_rad"]] = np.clip(demand, -lim, lim)
     if s.stop_shaft_below_mps is not None:
         U[X[:, si["u_mps"]] < s.stop_shaft_below_mps, ui["rpm_cmd"]] = 0.0
+    if s.blow_control is not None:
+        valves = s.blow_control.valves(X[:, si["theta_rad"]], X[:, si["q_radps"]])
+        for name, opening in valves.items():
+            U[:, ui[name]] = opening
 
 
 def _ended(vehicle: Vehicle, X: np.ndarray, surface_m=None, z_stop_m=None,

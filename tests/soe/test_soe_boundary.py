@@ -1,12 +1,13 @@
 """Facts the SOE boundaries of suboff70 must show (physics through the builder), and the
 consistency of every boundary point with its own runs.
 
-Where the flooding boundary is set by the peak-pitch criterion (about 7-19 kn with the default
-spec) or by the must-surface criterion (2-6 kn), it is not monotone in the delay or the hole
-area: the emergency rise swings the pitch to about ±45° and edge runs hover near the surface,
-so whether a start passes is a near-threshold outcome (the xfail test below records a measured
-counter-example). The flooding facts are therefore asserted on the depth criterion alone (peak
-depth ≤ limit), and the jam-to-dive facts on the full criteria.
+The flooding recovery is an emergency rise whose pitch the crew steers with the blow and vent
+valves (spec flooding.blow_control, sim.casualty.BlowControl): blown open-loop, the Munk moment
+of the fast rise at 2-10 kn pitched the bow down to about -40° and the verdict flipped with the
+start depth, delay and hole size (measured before the blow control: 6 kn boundary 205.6 m with
+a 10 s reaction delay against 284 m with 20 s, and 205.6 m for 0.05 m² against 237.6 m for
+0.08 m²). With it the flooding facts hold on the depth criterion alone (peak depth ≤ limit) and
+on the full criteria (peak pitch, must surface), and the jam-to-dive facts on the full criteria.
 """
 
 from __future__ import annotations
@@ -72,13 +73,6 @@ def test_longer_reaction_delay_never_gives_a_deeper_jam_dive_boundary(vehicle, d
     assert rows[-1, -1] < rows[0, -1]                      # and it matters at high speed
 
 
-UNSTABLE_RISE = (
-    "measured after the sail-plane incidence terms entered the plant (review of 2026-12-13): "
-    "{}; blowing both MBT groups at low speed lets the Munk moment of the fast rise pitch the "
-    "bow down (-37° at 6 kn with the planes at full rise) and recovery then flips with the start "
-    "depth (from 200 m the boat sinks, from 220 m it surfaces). Needs a controllable emergency-"
-    "rise procedure (staged blow), see the issue note")
-
 # --- flooding --------------------------------------------------------------------------------
 
 def _flooding_depth_only(spec, **overrides):
@@ -97,19 +91,30 @@ def test_flooding_excursion_is_largest_at_low_speed(vehicle, default_spec):
     assert exc[0] > 2.0 * exc[-1]
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "measured after the sail-plane incidence terms entered the plant (review of 2026-12-13): "
-    "288.8 m at 2 kn against 205.6 m at 6 kn. The excursion itself is largest at low speed "
-    "(test_flooding_excursion_is_largest_at_low_speed passes), but whether the emergency rise "
-    "recovers flips with the start depth (see the two xfails below)"))
 def test_flooding_boundary_is_shallowest_at_low_speed(vehicle, default_spec):
-    spec = _flooding_depth_only(default_spec)
-    z = _deep(vehicle, spec, (2.0, 6.0, 10.0), "flooding")
+    """The excursion during the delay is largest at low speed (the planes carry little), so the
+    flooding boundary rises towards low speed (REFERENCES.md §6), on the depth criterion and on
+    the full criteria (measured: 277.6, 293.6, 296.8 m at 2, 6, 10 kn)."""
+    z = _deep(vehicle, _flooding_depth_only(default_spec), (2.0, 6.0, 10.0), "flooding")
     assert z[0] < z[1] < z[2]
+    z_full = _deep(vehicle, coarse(default_spec, only="flooding"), (2.0, 4.0, 6.0, 10.0),
+                   "flooding")
+    assert np.all(np.diff(z_full) >= 0.0) and z_full[0] < z_full[-1] - 10.0, z_full
 
 
-@pytest.mark.xfail(strict=False, reason=UNSTABLE_RISE.format(
-    "6 kn: 205.6 m with a 10 s delay against 284 m with 20 s"))
+def test_flooding_verdict_is_monotone_in_start_depth(vehicle, default_spec):
+    """On the 10 m grid every start above the flooding boundary is safe and every one below it
+    unsafe (before the blow control: at 2-6 kn failures at 190-220 m with safe starts down to
+    290 m), and the emergency rise keeps the pitch in the emergency range."""
+    spec = coarse(default_spec, only="flooding", search__coarse_step_m=10.0,
+                  flooding__duration_s=300.0)
+    for band in _bands(vehicle, spec, (2.0, 4.0, 6.0), "flooding"):
+        assert band["nonmonotone_safe_m"] == [], band["nonmonotone_safe_m"]
+        assert band["z_bottom_m"] > 250.0
+        assert -10.0 < band["bottom_run"]["pitch_min_deg"]
+        assert band["bottom_run"]["pitch_max_deg"] < 36.0
+
+
 def test_longer_reaction_delay_never_gives_a_deeper_flooding_boundary(vehicle, default_spec):
     speeds = (2.0, 6.0, 10.0)
     rows = [_deep(vehicle, _flooding_depth_only(default_spec, flooding__reaction_delay_s=d),
@@ -119,8 +124,6 @@ def test_longer_reaction_delay_never_gives_a_deeper_flooding_boundary(vehicle, d
     assert np.all(np.diff(rows, axis=0) <= 0.0), rows
 
 
-@pytest.mark.xfail(strict=False, reason=UNSTABLE_RISE.format(
-    "6 kn: 205.6 m for the default hole against 237.6 m for a larger one"))
 def test_larger_hole_never_gives_a_deeper_flooding_boundary(vehicle, default_spec):
     speeds = (2.0, 6.0, 10.0)
     rows = [_deep(vehicle, _flooding_depth_only(default_spec, flooding__hole_area_m2=a),
@@ -131,11 +134,7 @@ def test_larger_hole_never_gives_a_deeper_flooding_boundary(vehicle, default_spe
     assert rows[-1, 0] < rows[0, 0] - 50.0
 
 
-@pytest.mark.xfail(strict=False, reason="measured (plant of 2026-12-13): with the 45° pitch "
-                   "criterion the flooding boundary at 6-10 kn is deeper for a 0.08 m² hole "
-                   "than for 0.05 m² (≈232 vs ≈211 m at 6 kn): the emergency rise's pitch "
-                   "swing sits at the limit; reported to the plant owner")
-def test_larger_hole_never_deepens_the_pitch_limited_flooding_boundary(vehicle, default_spec):
+def test_larger_hole_never_deepens_the_full_criteria_flooding_boundary(vehicle, default_spec):
     speeds = (6.0, 10.0)
     rows = [_deep(vehicle, coarse(default_spec, only="flooding", flooding__hole_area_m2=a),
                   speeds, "flooding") for a in (0.05, 0.08)]

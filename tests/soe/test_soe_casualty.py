@@ -91,3 +91,52 @@ def test_scenario_checks_its_inputs(vehicle):
         C.jam_dive(vehicle, JAM, 5.0, blow=("bow",))
     with pytest.raises(ValueError, match="after the end"):
         C.jam_dive(vehicle, JAM, 200.0, duration_s=100.0)
+
+
+def test_blow_control_valves_follow_the_predicted_pitch():
+    bc = C.BlowControl(bow_shut_rad=math.radians(25.0), stern_open_rad=math.radians(15.0),
+                       stern_vent_rad=math.radians(15.0), bow_vent_rad=math.radians(35.0),
+                       lead_s=10.0, bow=("fwd",), stern=("aft",))
+    theta = np.radians([0.0, 20.0, 30.0, 40.0, 20.0, 20.0])
+    q = np.radians([0.0, 0.0, 0.0, 0.0, 1.0, -1.0])     # predicted: 0, 20, 30, 40, 30, 10°
+    v = bc.valves(theta, q)
+    np.testing.assert_array_equal(v["blow_fwd"], [1, 1, 0, 0, 0, 1])
+    np.testing.assert_array_equal(v["vent_fwd"], [0, 0, 0, 1, 0, 0])
+    np.testing.assert_array_equal(v["blow_aft"], [0, 1, 1, 1, 1, 0])
+    np.testing.assert_array_equal(v["vent_aft"], [1, 0, 0, 0, 0, 1])
+    with pytest.raises(ValueError, match="stern vent"):
+        C.BlowControl(0.4, 0.2, 0.3, 0.6, 10.0, ("fwd",), ("aft",))
+    with pytest.raises(ValueError, match="both"):
+        C.BlowControl(0.4, 0.2, 0.2, 0.6, 10.0, ("fwd",), ("fwd",))
+
+
+def test_blow_control_holds_the_up_angle_of_the_emergency_rise(vehicle):
+    """6 kn from 200 m: blown open-loop, the Munk moment of the rise pitches the bow down past
+    -35°; with the blow valves steering the pitch the boat rises bow up and surfaces, and
+    history follows the batch run bit for bit."""
+    hold = C.PitchHold(math.radians(25.0))
+    bow, stern = C.bow_and_stern_groups(vehicle, ("fwd", "aft"))
+    assert (bow, stern) == (("fwd",), ("aft",))
+    bc = C.BlowControl(math.radians(25.0), math.radians(15.0), math.radians(15.0),
+                       math.radians(35.0), 15.0, bow, stern)
+    stops = {"surface_m": 10.0, "z_stop_m": 300.0, "pitch_stop_rad": math.radians(85.0)}
+    open_loop = C.flooding(vehicle, "mid", 0.05, 15.0, pitch_hold=hold, duration_s=300.0)
+    steered = C.flooding(vehicle, "mid", 0.05, 15.0, pitch_hold=hold, blow_control=bc,
+                         duration_s=300.0)
+    a = C.run(vehicle, open_loop, [6.0], [200.0], **stops)
+    b = C.run(vehicle, steered, [6.0], [200.0], **stops)
+    assert a.theta_min_rad[0] < math.radians(-35.0)
+    assert C.END_NAMES[b.end[0]] == "surface"
+    assert math.radians(-10.0) < b.theta_min_rad[0] and b.theta_max_rad[0] < math.radians(30.0)
+    assert b.t_end_s[0] < a.t_end_s[0]
+    batch = C.run(vehicle, steered, [2.0, 6.0, 12.0], [250.0, 200.0, 100.0], **stops)
+    for k in C.Outcome.FIELDS:                                # rows never interact
+        assert getattr(batch, k)[1] == getattr(b, k)[0], k
+    tr = C.history(vehicle, steered, 6.0, 200.0, record_every=7, **stops)
+    assert tr["z_m"][-1] == b.z_end_m[0] and tr.t[-1] == pytest.approx(b.t_end_s[0])
+    after = tr.t > steered.recovery_s
+    for valve in ("blow_fwd", "blow_aft", "vent_aft"):
+        assert np.ptp(tr[valve][after]) == 1.0, valve        # the crew works every valve
+    assert steered.as_dict()["blow_control"]["stern"] == ["aft"]
+    with pytest.raises(ValueError, match="does not blow"):
+        C.flooding(vehicle, "mid", 0.05, 15.0, blow=("fwd",), blow_control=bc)

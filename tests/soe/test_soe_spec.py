@@ -38,6 +38,12 @@ def test_default_spec_loads_and_resolves(vehicle):
     fl = res.scenarios["flooding"]
     assert fl.fault == {"hole_area_m2_mid": 0.05}
     assert fl.recovery["rpm_cmd"] == vehicle.values["shaft"]["rpm_max"]
+    bc = fl.blow_control
+    assert (bc.bow, bc.stern) == (("fwd",), ("aft",))       # by the groups' x positions
+    assert bc.bow_shut_rad == pytest.approx(math.radians(25.0))
+    assert bc.stern_open_rad == bc.stern_vent_rad == pytest.approx(math.radians(15.0))
+    assert bc.lead_s == 15.0 and "blow valves steer the pitch" in fl.description
+    assert res.scenarios["jam_dive"].blow_control is None
 
 
 def test_every_value_of_the_default_spec_has_a_reason():
@@ -118,3 +124,21 @@ def test_limit_depth_can_be_set(tmp_path, vehicle):
 def test_default_spec_is_valid_toml_with_version():
     raw = tomllib.loads(_default_text())
     assert raw["spec_version"] == 1
+
+
+def test_blow_control_keys_are_checked(tmp_path, vehicle):
+    text = re.sub(r"\nvent_bow_above_deg = 35.0\n", "\n", _default_text())
+    with pytest.raises(SchemaError, match=r"blow_control needs flooding\.vent_bow_above_deg"):
+        load_spec(_write(tmp_path, text))
+    text = _default_text().replace("vent_stern_below_deg = 15.0", "vent_stern_below_deg = 20.0")
+    with pytest.raises(SchemaError, match=r"vent_stern_below_deg must not be above"):
+        load_spec(_write(tmp_path, text))
+    text = _default_text().replace("vent_bow_above_deg = 35.0", "vent_bow_above_deg = 20.0")
+    with pytest.raises(SchemaError, match=r"vent_bow_above_deg must not be below"):
+        load_spec(_write(tmp_path, text))
+    text = _default_text().replace("blow_control = true", "blow_control = false")
+    assert resolve(load_spec(_write(tmp_path, text)), vehicle).scenarios[
+        "flooding"].blow_control is None
+    text = _default_text().replace('blow = "all"\nplanes', 'blow = "fwd"\nplanes')
+    fl = resolve(load_spec(_write(tmp_path, text)), vehicle).scenarios["flooding"]
+    assert (fl.blow_control.bow, fl.blow_control.stern) == (("fwd",), ())

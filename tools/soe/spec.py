@@ -110,6 +110,21 @@ SCHEMA = {
                                min=-89.0, max=89.0),
         "ahead_rpm_fraction": _f("-", "emergency-rise ahead order as a fraction of rpm_max",
                                  min=0.0, max=1.0),
+        "blow_control": _opt("bool", "", "the crew steers the pitch with the blow and vent "
+                             "valves of the blown MBT groups (forward and aft of midships)",
+                             default=False),
+        "blow_bow_below_deg": _opt("float", "deg", "blow control: the bow groups blow while the "
+                                   "predicted pitch is below this", min=-89.0, max=89.0),
+        "blow_stern_above_deg": _opt("float", "deg", "blow control: the stern groups blow "
+                                     "while the predicted pitch is above this", min=-89.0,
+                                     max=89.0),
+        "vent_stern_below_deg": _opt("float", "deg", "blow control: the stern groups vent "
+                                     "while the predicted pitch is below this", min=-89.0,
+                                     max=89.0),
+        "vent_bow_above_deg": _opt("float", "deg", "blow control: the bow groups vent while "
+                                   "the predicted pitch is above this", min=-89.0, max=89.0),
+        "blow_lead_s": _opt("float", "s", "blow control: predicted pitch = pitch + lead × "
+                            "pitch rate", default=0.0, min=0.0, max=120.0),
     },
     "jam_rise": {
         **_DELAYS, **_RUN,
@@ -128,6 +143,8 @@ SCHEMA = {
 }
 
 CASUALTIES = ("jam_dive", "flooding", "jam_rise")
+_BLOW_CONTROL = ("blow_bow_below_deg", "blow_stern_above_deg", "vent_stern_below_deg",
+                 "vent_bow_above_deg")
 
 
 def load_spec(path: str | Path | None = None) -> dict:
@@ -157,6 +174,18 @@ def _check_consistency(v: dict, file: str) -> None:
     if v["jam_rise"]["z_search_max_m"] <= v["criteria"]["broach_m"]:
         raise SchemaError(f"{file}: jam_rise.z_search_max_m must be deeper than "
                           "criteria.broach_m")
+    fl = v["flooding"]
+    if fl["blow_control"]:
+        missing = [k for k in _BLOW_CONTROL if fl[k] is None]
+        if missing:
+            raise SchemaError(f"{file}: flooding.blow_control needs "
+                              + ", ".join(f"flooding.{k}" for k in missing))
+        if fl["vent_stern_below_deg"] > fl["blow_stern_above_deg"]:
+            raise SchemaError(f"{file}: flooding.vent_stern_below_deg must not be above "
+                              "flooding.blow_stern_above_deg (stern blow and vent both open)")
+        if fl["vent_bow_above_deg"] < fl["blow_bow_below_deg"]:
+            raise SchemaError(f"{file}: flooding.vent_bow_above_deg must not be below "
+                              "flooding.blow_bow_below_deg (bow blow and vent both open)")
     if not any(v[c]["enabled"] for c in ("jam_dive", "flooding")):
         raise SchemaError(f"{file}: enable at least one of jam_dive, flooding")
 
@@ -212,6 +241,25 @@ def _grid(lo: float, hi: float, step: float) -> np.ndarray:
     return np.array(g, dtype=float)
 
 
+def _blow_control(vehicle: Vehicle, fl: dict, groups: tuple[str, ...],
+                  file: str) -> casualty.BlowControl | None:
+    """The flooding recovery's blow control on the blown groups, or None."""
+    if not fl["blow_control"]:
+        return None
+    try:
+        bow, stern = casualty.bow_and_stern_groups(vehicle, groups)
+    except ValueError as e:
+        raise SchemaError(f"{file}: flooding.blow_control: {e}") from None
+    if not (bow or stern):
+        raise SchemaError(f"{file}: flooding.blow_control needs blown MBT groups "
+                          "(flooding.blow)")
+    r = math.radians
+    return casualty.BlowControl(
+        bow_shut_rad=r(fl["blow_bow_below_deg"]), stern_open_rad=r(fl["blow_stern_above_deg"]),
+        stern_vent_rad=r(fl["vent_stern_below_deg"]), bow_vent_rad=r(fl["vent_bow_above_deg"]),
+        lead_s=fl["blow_lead_s"], bow=bow, stern=stern)
+
+
 def resolve(spec: dict, vehicle: Vehicle, file: str = "spec") -> Resolved:
     """Check the spec against the vehicle and build its casualty scenarios."""
     crit, run, lim = spec["criteria"], spec["run"], spec["limits"]
@@ -238,6 +286,7 @@ def resolve(spec: dict, vehicle: Vehicle, file: str = "spec") -> Resolved:
 
     jd, fl, jr = spec["jam_dive"], spec["flooding"], spec["jam_rise"]
     delay = {c: spec[c]["detection_delay_s"] + spec[c]["reaction_delay_s"] for c in CASUALTIES}
+    fl_blow = _tanks(vehicle, fl["blow"], f"{file}: flooding.blow")
     scen = {
         "jam_dive": casualty.jam_dive(
             vehicle, math.radians(jd["jam_deg"]), delay["jam_dive"], crash_stop=jd["crash_stop"],
@@ -246,10 +295,11 @@ def resolve(spec: dict, vehicle: Vehicle, file: str = "spec") -> Resolved:
             duration_s=jd["duration_s"], stop_shaft_below_mps=stop(jd), **common),
         "flooding": casualty.flooding(
             vehicle, fl["compartment"], fl["hole_area_m2"], delay["flooding"],
-            blow=_tanks(vehicle, fl["blow"], f"{file}: flooding.blow"), planes=fl["planes"],
+            blow=fl_blow, planes=fl["planes"],
             ahead_rpm=fl["ahead_rpm_fraction"] * vehicle.values["shaft"]["rpm_max"],
             pitch_hold=(None if fl["pitch_hold_deg"] is None
                         else casualty.PitchHold(math.radians(fl["pitch_hold_deg"]))),
+            blow_control=_blow_control(vehicle, fl, fl_blow, file),
             duration_s=fl["duration_s"], **common),
         "jam_rise": casualty.jam_rise(
             vehicle, math.radians(jr["jam_deg"]), delay["jam_rise"], crash_stop=jr["crash_stop"],
