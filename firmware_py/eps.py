@@ -390,7 +390,9 @@ class Eps:
         """Speeds whose deep boundary lies at or below z: [lo, hi] around the present speed.
 
         The table's speeds increase strictly, so lo and hi are the speeds of the first and the
-        last row with z_max − margin ≥ z (thresholds precomputed: the same floats).
+        last row with z_max − margin ≥ z (thresholds precomputed: the same floats); hi is moved
+        down by ``speed_margin_mps`` where it is a boundary of the table's envelope (the deep
+        boundary can fall steeply above it: jam to rise at speed).
         """
         margin = self.cfg["depth_margin_m"]
         if margin != self._sl_margin:
@@ -412,8 +414,12 @@ class Eps:
         hi = sp[k]
         if hi >= sp[-1]:
             hi = self.cfg["speed_order_max_mps"]
+        else:
+            hi -= self.cfg["speed_margin_mps"]
         if lo <= sp[0]:
             lo = 0.0
+        if lo > hi:
+            lo = hi
         return lo, hi
 
     def _due(self, channel: int) -> bool:
@@ -447,8 +453,9 @@ class Eps:
         if z_hi < z_lo:
             z_hi = z_lo
         if self._due(0):
-            self._depth_hi = self.depth.upper_limit_command(z_hi, z_hi)
-            self._depth_lo = self.depth.lower_limit_command(z_lo, z_lo)
+            beyond = self.cfg["depth_cmd_beyond_limit_m"]
+            self._depth_hi = min(self.depth.upper_limit_command(z_hi, z_hi), z_hi + beyond)
+            self._depth_lo = max(self.depth.lower_limit_command(z_lo, z_lo), z_lo - beyond)
         u_hi, u_lo = self._depth_hi, self._depth_lo
         if self.override.state == ENGAGED:
             u_hi, u_lo = self._hard[1], self._hard[0]

@@ -87,12 +87,13 @@ def test_pitch_order_beyond_the_pitch_limit_is_limited(v):
 
 
 def test_speed_order_beyond_the_speed_limit_at_depth(v):
-    """At 270 m (with the 15 m margin) the table allows about 6-10 kn: a 20 kn order is held."""
+    """At 270 m (with the 15 m margin) the table allows about 6-10 kn, the EPS 1 kn less at the
+    top (speed_margin_mps): a 20 kn order is held near 9 kn."""
     _, _, h_off = fly(v, 10, {"speed_kn": 20.0, "depth_m": 270.0}, eps_on=False, z0=270.0)
     fw, x, h_on = fly(v, 10, {"speed_kn": 20.0, "depth_m": 270.0}, eps_on=True, z0=270.0)
     assert soe_exceedance(h_off) > 10.0
     assert soe_exceedance(h_on) < 0.5
-    assert x[0] / KNOT > 9.0                        # not slowed below what is safe
+    assert x[0] / KNOT > 8.5                        # not slowed below what is safe
 
 
 def test_tick_allocates_nothing_and_reruns_are_bit_identical(v):

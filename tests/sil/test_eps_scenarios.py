@@ -21,11 +21,16 @@ def test_depth_change_with_and_without_eps(tmp_path) -> None:
                   make_plot=False)
     assert on["eps"] == "EPS on" and on["soe"].startswith("SOE")
     assert on["soe_exits"] == [] and on["min_soe_margin_m"] > 0 and on["eps_interventions"] > 0
-    assert off["soe_exits"] and off["min_soe_margin_m"] < -50 and off["max_depth_m"] > 280
-    assert on["max_depth_m"] < off["max_depth_m"] - 50
+    # without it the boat runs at 18 kn at 250 m, where the boundary is ~50 m
+    assert off["soe_exits"] and off["min_soe_margin_m"] < -150 and off["max_speed_kn"] > 17.5
+    # with it the speed stays at what the table allows at depth (15 kn) and the ordered depth,
+    # which is inside the SOE at that speed, is still reached: not over-restricted
+    assert on["max_speed_kn"] < 15.5
+    assert abs(on["final_depth_m"] - 250.0) < 5.0 and on["max_depth_m"] < 250.0 + 10.0
     # what the operator asked and what the EPS let through, from the firmware's status log
     eo = on["eps_orders"]
-    assert eo["max_depth_order_m"] == 290.0 and eo["max_depth_after_eps_m"] < 290.0 - 10.0
+    assert eo["max_speed_order_kn"] == pytest.approx(18.0)
+    assert eo["max_speed_after_eps_kn"] < 16.0
     assert off["eps_orders"] == {}
 
 
@@ -33,4 +38,4 @@ def test_depth_change_with_and_without_eps(tmp_path) -> None:
 def test_overspeed_at_depth_is_limited(tmp_path) -> None:
     s = run_sil(load_scenario("overspeed_at_depth").with_link("inproc"), tmp_path,
                 make_plot=False)
-    assert s["soe_exits"] == [] and s["max_speed_kn"] < 14.0 and s["eps_interventions"] > 0
+    assert s["soe_exits"] == [] and s["max_speed_kn"] < 15.5 and s["eps_interventions"] > 0

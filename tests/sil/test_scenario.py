@@ -21,7 +21,7 @@ def test_bundled_name_and_fields() -> None:
     assert sc.faults[0].kind == "stern_plane_jam" and sc.faults[0].angle_deg == 20.0
     assert sc.lockstep and sc.rate_hz == 20.0 and not sc.eps
     o = load_scenario("depth_change_eps").orders[0]
-    assert o.depth_m == 290.0 and math.isnan(o.speed_kn)
+    assert o.depth_m == 250.0 and o.speed_kn == 18.0 and math.isnan(o.heading_deg)
 
 
 @pytest.mark.parametrize("raw, key", [
