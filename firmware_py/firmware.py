@@ -72,6 +72,15 @@ class CasualtyConfig:
     sail_max_rad: float
     stern_max_rad: float
     safe_rpm: float
+    crew_period_s: float
+    rise_pitch_hold_rad: float
+    rise_hold_k_theta: float
+    rise_hold_k_q: float
+    rise_bow_blow_below_rad: float
+    rise_stern_blow_above_rad: float
+    rise_stern_vent_below_rad: float
+    rise_bow_vent_above_rad: float
+    rise_valve_lead_s: float
 
 
 def load_casualty_config(vehicle: str = "suboff70", path: str | Path | None = None):
@@ -123,6 +132,8 @@ class Firmware:
         self._flood_timer = 0.0
         self._heavy_timer = 0.0
         self._since_start = 0.0
+        self._rise = np.zeros(6)         # held emergency-rise orders: stern, sail, 4 valves
+        self._rise_timer = math.inf
         self._started = False
         self._last_now = -math.inf
 
@@ -274,6 +285,7 @@ class Firmware:
                                          or self._heavy_timer >= cc.flood_heavy_persist_s):
             self.mode = MODE_FLOOD_RECOVERY
             self.flood_detected_at = now_s
+            self._rise_timer = math.inf          # the crew acts at once, then every period
         return fs
 
     def _apply_recovery(self) -> None:
@@ -283,11 +295,39 @@ class Firmware:
             c[1] = -cc.sail_max_rad
             c[3] = -cc.rpm_max
             c[4] = c[5] = 1.0
-        elif self.mode == MODE_FLOOD_RECOVERY:    # emergency rise: blow, planes rise, ahead full
-            c[0] = -cc.stern_max_rad
-            c[1] = -cc.sail_max_rad
+        elif self.mode == MODE_FLOOD_RECOVERY:    # emergency rise: the SOE's procedure
+            self._rise_timer += self.dt
+            if self._rise_timer >= cc.crew_period_s:
+                self._rise_timer = 0.0
+                h = self.validator.held
+                self._emergency_rise(h[self._ith], h[self._iq])
+            r = self._rise
+            c[0], c[1] = r[0], r[1]
             c[3] = cc.rpm_max
-            c[4] = c[5] = 1.0
+            c[4], c[5], c[6], c[7] = r[2], r[3], r[4], r[5]
+
+    def _emergency_rise(self, th: float, q: float) -> None:
+        """The emergency rise the SOE assumes (tools/soe/default_spec.toml [flooding],
+        sim.casualty.PitchHold and BlowControl), set once per crew period and held: both
+        planes hold the up-angle, δ = clip(k_θ(θ − θ_hold) + k_q·q, ±max) (positive = dive);
+        on the pitch predicted ``lead`` s ahead the bow (fwd) group blows below its angle and
+        vents above another, the stern (aft) group blows above its angle and vents below it.
+        Full ahead throughout; the hole is not assumed to close."""
+        cc = self.casualty
+        r = self._rise
+        if not (math.isfinite(th) and math.isfinite(q)):
+            r[0], r[1] = -cc.stern_max_rad, -cc.sail_max_rad      # planes full rise, blow all
+            r[2] = r[3] = 1.0
+            r[4] = r[5] = 0.0
+            return
+        d = cc.rise_hold_k_theta * (th - cc.rise_pitch_hold_rad) + cc.rise_hold_k_q * q
+        r[0] = min(max(d, -cc.stern_max_rad), cc.stern_max_rad)
+        r[1] = min(max(d, -cc.sail_max_rad), cc.sail_max_rad)
+        tp = th + cc.rise_valve_lead_s * q
+        r[2] = 1.0 if tp < cc.rise_bow_blow_below_rad else 0.0        # blow fwd
+        r[3] = 1.0 if tp > cc.rise_stern_blow_above_rad else 0.0      # blow aft
+        r[4] = 1.0 if tp > cc.rise_bow_vent_above_rad else 0.0        # vent fwd
+        r[5] = 1.0 if tp < cc.rise_stern_vent_below_rad else 0.0      # vent aft
 
     def _safe_state(self) -> None:
         """Sensors lost: planes and rudder to zero, shaft to slow ahead, no blow (documented)."""

@@ -146,6 +146,49 @@ def test_a_feedback_bias_is_an_offset_not_flooding(v):
     assert after.mean() - before.mean() < -1.0, (before.mean(), after.mean())
 
 
+def test_firmware_emergency_rise_is_the_procedure_the_soe_assumes(v):
+    """The firmware's recovery data (casualty_suboff70.toml) is the SOE spec's emergency rise."""
+    from firmware_py.firmware import load_casualty_config
+    from sim.casualty import PitchHold
+    from tools.soe.spec import resolve
+
+    spec = load_spec()
+    fl, cc = spec["flooding"], load_casualty_config("suboff70")
+    sc = resolve(spec, v).scenarios["flooding"]
+    b, hold = sc.blow_control, sc.pitch_hold
+    assert b is not None and hold is not None
+    assert (b.bow, b.stern) == (("fwd",), ("aft",))       # COMMAND_FIELDS blow/vent_fwd, _aft
+    assert set(hold.planes) == {"stern_plane", "sail_plane"}
+    pairs = [(cc.rise_pitch_hold_rad, hold.pitch_rad), (cc.rise_hold_k_theta, hold.k_theta),
+             (cc.rise_hold_k_q, hold.k_q), (cc.rise_bow_blow_below_rad, b.bow_shut_rad),
+             (cc.rise_stern_blow_above_rad, b.stern_open_rad),
+             (cc.rise_stern_vent_below_rad, b.stern_vent_rad),
+             (cc.rise_bow_vent_above_rad, b.bow_vent_rad), (cc.rise_valve_lead_s, b.lead_s),
+             (cc.crew_period_s, sc.block_s), (cc.rpm_max, sc.recovery["rpm_cmd"])]
+    for fw_value, soe_value in pairs:
+        assert fw_value == pytest.approx(soe_value, abs=1e-4)
+    assert fl["hole_area_m2"] == 0.05 and PitchHold.__dataclass_fields__["k_q"].default == 10.0
+
+
+def test_flooding_recovery_from_the_old_counter_example(v):
+    """6 kn from 200 m, where blowing everything pitched the bow down to -40° and the boat sank:
+    the firmware detects, runs the SOE's emergency rise and surfaces within the pitch band."""
+    fw, h = _fly(v, 6.0, 200.0, 300.0, [(HOLE_T, _hole(0.05))])
+    assert fw.mode == MODE_FLOOD_RECOVERY
+    z = h[:, 1]
+    assert z.max() < 300.0 and z.min() < 15.0
+    tr = trim_level(v, 6.0, 200.0)
+    fw2 = Firmware("suboff70", 20)
+    x, hist = harness.run(v, fw2, tr.x, tr.u, 300.0, [(HOLE_T, _hole(0.05))],
+                          sensors=SensorModel(v, seed=3))
+    pitch = np.degrees(hist[:, 1 + v.state_index["theta_rad"]])
+    assert pitch.max() < 36.0 and pitch.min() > -10.0, (pitch.max(), pitch.min())
+    rec = hist[hist[:, 25] == MODE_FLOOD_RECOVERY]
+    blow_fwd, blow_aft, vent_aft = rec[:, 21], rec[:, 22], rec[:, 24]
+    assert blow_fwd[0] == 1.0 and blow_aft[0] == 0.0 and vent_aft[0] == 1.0   # bow up first
+    assert blow_aft.max() == 1.0                        # the stern blows once the bow is up
+
+
 def test_flooding_recovery_brings_the_boat_up(v):
     """Detected at 6 kn, 150 m: the emergency rise the SOE assumes takes the boat to the
     surface with the hole still open."""
