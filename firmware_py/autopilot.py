@@ -29,9 +29,7 @@ KNOT = 0.514444
 class AutopilotGains:
     """Gains and limits of every loop, loaded from the vehicle's autopilot file."""
 
-    depth_kp: float
     depth_ki: float
-    depth_kd: float
     pitch_cmd_max_rad: float
     pitch_kp: float
     pitch_ki: float
@@ -52,6 +50,9 @@ class AutopilotGains:
     depth_rate_per_speed2: float
     rpm_ff_speed_kn: tuple[float, ...]
     rpm_ff_rpm: tuple[float, ...]
+    depth_speed_kn: tuple[float, ...]
+    depth_kp: tuple[float, ...]
+    depth_kd: tuple[float, ...]
 
 
 def load_gains(vehicle: str = "suboff70", path: str | Path | None = None) -> AutopilotGains:
@@ -60,13 +61,17 @@ def load_gains(vehicle: str = "suboff70", path: str | Path | None = None) -> Aut
     raw = tomllib.loads(p.read_text())
     raw.pop("source", None)
     ff = raw.pop("rpm_feedforward")
-    names = {f for f in AutopilotGains.__dataclass_fields__} - {"rpm_ff_speed_kn", "rpm_ff_rpm"}
+    ds = raw.pop("depth_schedule")
+    tables = {"rpm_ff_speed_kn", "rpm_ff_rpm", "depth_speed_kn", "depth_kp", "depth_kd"}
+    names = {f for f in AutopilotGains.__dataclass_fields__} - tables
     unknown = set(raw) - names
     missing = names - set(raw)
     if unknown or missing:
         raise ValueError(f"{p}: unknown keys {sorted(unknown)}, missing keys {sorted(missing)}")
     return AutopilotGains(**{k: float(v) for k, v in raw.items()},
-                          rpm_ff_speed_kn=tuple(ff["speed_kn"]), rpm_ff_rpm=tuple(ff["rpm"]))
+                          rpm_ff_speed_kn=tuple(ff["speed_kn"]), rpm_ff_rpm=tuple(ff["rpm"]),
+                          depth_speed_kn=tuple(ds["speed_kn"]), depth_kp=tuple(ds["kp"]),
+                          depth_kd=tuple(ds["kd"]))
 
 
 def wrap_pi(a: float) -> float:
@@ -82,7 +87,9 @@ class Autopilot:
         self.dt = dt
         self.depth_filter = CommandPrefilter(g.depth_prefilter_omega, g.depth_prefilter_zeta,
                                              rate_limit=g.depth_rate_limit_mps)
-        self.depth_pid = PID(g.depth_kp, g.depth_ki, 0.0, -g.pitch_cmd_max_rad,
+        self.depth_gains = SpeedSchedule(g.depth_speed_kn, {"kp": g.depth_kp, "kd": g.depth_kd})
+        self.depth_gains.at(g.plane_ref_speed_mps / KNOT)
+        self.depth_pid = PID(self.depth_gains.values[0], g.depth_ki, 0.0, -g.pitch_cmd_max_rad,
                              g.pitch_cmd_max_rad, anti_windup="back_calculation")
         self.pitch_pid = PID(g.pitch_kp, g.pitch_ki, 0.0, -g.stern_max_rad, g.stern_max_rad,
                              anti_windup="back_calculation")
@@ -110,18 +117,22 @@ class Autopilot:
         """Prefilter the depth order and return the pitch command (rad) that flies it.
 
         The reference's rate limit grows with U² (plane authority does), so the reference does
-        not run away from a slow boat and wind up the depth loop's integrator.
+        not run away from a slow boat and wind up the depth loop's integrator. kp and the
+        depth-rate gain kd are scheduled on speed (``[depth_schedule]``).
         """
         g = self.g
+        dg = self.depth_gains
         if math.isfinite(speed_mps):
             self.depth_filter.rate_limit = min(g.depth_rate_limit_mps,
                                                max(0.1, g.depth_rate_per_speed2 * speed_mps ** 2))
+            dg.at(speed_mps / KNOT)
+            self.depth_pid.set_gains(dg.values[0], g.depth_ki, 0.0)
         ref = self.depth_filter.update(depth_order_m, self.dt)
         self.depth_ref = ref
         # deeper than the reference → bow up; descending fast → bow up (rate damping)
         self.pitch_cmd = self.depth_pid.update(
             depth_m, ref, self.dt,
-            feedforward=self.g.depth_kd * (depth_rate_mps - self.depth_filter.rate))
+            feedforward=dg.values[1] * (depth_rate_mps - self.depth_filter.rate))
         return self.pitch_cmd
 
     def attitude_stage(self, pitch_cmd_rad: float, pitch_rad: float, q_radps: float,

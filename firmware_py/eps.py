@@ -362,6 +362,7 @@ class Eps:
         self._depth_hi = self._depth_lo = 0.0
         self._pitch_hi = self._pitch_lo = 0.0
         self._speed_hi = self._speed_lo = 0.0
+        self._speed_up = self._speed_down = 0.0      # smoothed dynamic-trim corrections
         self._primed = False
 
     # ---- per tick ----------------------------------------------------------------------------
@@ -433,8 +434,16 @@ class Eps:
     def limit_speed(self, order_mps: float, z: float, u: float, dt: float) -> float:
         lo, hi = self._speed_limits(z)
         if self._due(2):
-            self._speed_hi = self.speed.upper_limit_command(hi, hi)
-            self._speed_lo = self.speed.lower_limit_command(lo, lo) if lo > 0.0 else 0.0
+            # the dynamic-trim correction of the table's speed limits, smoothed: the speed loop
+            # is slow (a₀ ≈ −0.05/s), so Δ̂ reaches the solution magnified by 1/|a₀| (a
+            # 0.025 m/s² swing is 1 kn); never beyond the limit (the loop settles on its order)
+            k = min(1.0, 3.0 * dt / self.cfg["speed_trim_filter_s"])
+            up = min(self.speed.upper_limit_command(hi, hi) - hi, 0.0)
+            down = max(self.speed.lower_limit_command(lo, lo) - lo, 0.0) if lo > 0.0 else 0.0
+            self._speed_up += k * (up - self._speed_up)
+            self._speed_down += k * (down - self._speed_down)
+            self._speed_hi = hi + self._speed_up
+            self._speed_lo = lo + self._speed_down if lo > 0.0 else 0.0
         u_hi, u_lo = self._speed_hi, self._speed_lo
         if self.override.state == ENGAGED:
             u_hi, u_lo = self._hard[3], 0.0

@@ -402,9 +402,23 @@ PYTEST_ROWS = [
     ("Security", "SIL with gcs_signing_key: unsigned order rejected and counted, signed one "
      "applied (other engineer's test; 'not run' if absent)",
      "tests/sil/test_signing.py::test_unsigned_order_rejected_signed_applied"),
-    ("Security", "EPS override: eps_override = RELEASE crosses the wire, changes no command, "
-     "EPS still limits, nothing logged (override not implemented)",
-     "tests/reliability/test_security.py::test_operator_cannot_release_the_eps_limits"),
+    ("Security", "EPS override request crosses the MAVLink wire intact",
+     "tests/reliability/test_security.py::test_override_survives_the_wire"),
+    ("Security", "EPS override not from the signed link (arm + confirm sent): DENIED twice, "
+     "commands identical to no request, both denials logged and counted",
+     "tests/reliability/test_security.py::"
+     "test_override_without_authentication_changes_nothing_and_is_logged"),
+    ("Security", "EPS override from the signed link: first ENGAGE only arms (commands "
+     "unchanged), confirm engages (soft limit passed, 300 m hard limit kept), RELEASE "
+     "restores; every step logged",
+     "tests/reliability/test_security.py::"
+     "test_signed_arm_and_confirm_engages_and_every_step_is_logged"),
+    ("Security", "EPS override over real UDP processes: signed GCS link engages and logs; "
+     "unsigned GCS link denied and logged",
+     "tests/sil/test_signing.py"),
+    ("Security", "EPS override procedure: confirm too soon rejected, arm lapses after 10 s, "
+     "override expires after 600 s, renew, release, bad clock never engages",
+     "tests/firmware/test_override.py"),
     ("Security", "unsigned HIL udpin end: any local sender of one valid frame takes the "
      "actuator stream (gap, measured)",
      "tests/reliability/test_security.py::test_unsigned_hil_udpin_follows_any_sender"),
@@ -417,12 +431,15 @@ PYTEST_ROWS = [
      "tests/links/test_link_logs.py::test_killed_writer_leaves_readable_logs"),
     ("Soak", "10 simulated minutes, random orders and faults, lockstep: no crash, faults "
      "accounted", "tests/reliability/test_soak.py::test_soak_short"),
-    ("Known bug", "0.78 s link loss during a 13 kn dive (2 h soak, seed 22, t = 359.89 s) → "
-     "false FLOOD_RECOVERY (emergency blow) at 377.9 s; expected: none",
+    ("Regression", "0.78 s link loss during a 13 kn dive (2 h soak, seed 22, t = 359.89 s): "
+     "no FLOOD_RECOVERY (was a false emergency blow at 377.9 s)",
      "tests/reliability/test_soak.py::test_short_link_loss_during_a_dive_is_not_flooding"),
-    ("Known bug", "8 s actuator-link outage (lockstep, down) → false JAM_RECOVERY at 9.65 s, "
-     "crash stop + blow once the link is back; expected: none",
+    ("Regression", "8 s actuator-link outage (lockstep, down): no JAM_RECOVERY (was a false "
+     "crash stop + blow at 9.65 s)",
      "tests/reliability/test_links_impaired.py::test_actuator_link_outage_is_not_a_jam"),
+    ("Casualty", "flooding (0.05 m², 4-16 kn, 60-250 m) detected from the heaviness observer "
+     "within 10 s; hard manoeuvres with sensor noise and a plane-feedback bias are not "
+     "flooding", "tests/firmware/test_flooding.py"),
 ]
 
 
@@ -666,8 +683,35 @@ def command_jump_at_resume(pl: dict, eps: list[dict]) -> dict:
     return res
 
 
+def _with_minutes(soak: dict) -> dict:
+    rss = [x for x in soak["rss"] if x[0] >= 120.0]
+    return {**soak, "soak_minutes": max((rss[-1][0] - rss[0][0]) / 60.0, 1e-9) if rss else 1.0}
+
+
+def soak_section(title: str, soak: dict, test: str) -> list[str]:
+    """Markdown lines for one soak run's measured ``soak.json``."""
+    soak = _with_minutes(soak)
+    g = soak["rss_growth_mb"]
+    return [f"## {title} (measured by `{test}`)", "",
+            f"{soak['expected_steps'] / RATE_HZ / 60:.0f} simulated minutes in "
+            f"{soak['wall_s']:.0f} s wall, lockstep: {soak['orders']} random orders (all "
+            f"received, {soak['order_timeouts']} timeouts), {soak['faults']} random "
+            f"faults ({len(soak['unaccounted'])} unaccounted), {soak['lost_frames']} "
+            f"link-loss frames (expected {soak['expected_lost']}), "
+            f"{soak['failsafe_entries']} failsafe entries, modes {soak['modes']}, loop "
+            f"errors {soak['loop_errors']}, plant rc {soak['plant_rc']}, firmware rc "
+            f"{soak['firmware_rcs']}. RSS growth after {120:.0f} s warm-up: plant "
+            f"{g['plant']:.1f} MB, firmware {g['firmware']:.1f} MB (≈ "
+            f"{g['plant'] / soak['soak_minutes'] * 60:.1f} / "
+            f"{g['firmware'] / soak['soak_minutes'] * 60:.1f} MB per simulated hour; "
+            "target ≤ 1 MB). The 2 h run is "
+            "`python -m pytest -m slow tests/reliability/test_soak.py::test_soak_2h` "
+            "(its soak.json goes into this report with `--soak-json`).", ""]
+
+
 def write_markdown(path: Path, pyres: dict, link_rows: list, proc_rows: list,
-                   wall_s: float, soak: dict | None = None) -> None:
+                   wall_s: float, soak: dict | None = None,
+                   soak_2h: dict | None = None) -> None:
     now = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     lines = [
         "# Reliability matrix",
@@ -696,21 +740,11 @@ def write_markdown(path: Path, pyres: dict, link_rows: list, proc_rows: list,
             outcome, secs = pyres.get(tid, ("not run", 0.0))
             lines.append(f"| {area} | {what} | `{tid}` | {outcome} | {secs:.1f} s |")
         lines.append("")
-    if soak:
-        g = soak["rss_growth_mb"]
-        lines += ["## Soak (measured by `test_soak_short`)", "",
-                  f"{soak['expected_steps'] / RATE_HZ / 60:.0f} simulated minutes in "
-                  f"{soak['wall_s']:.0f} s wall, lockstep: {soak['orders']} random orders (all "
-                  f"received, {soak['order_timeouts']} timeouts), {soak['faults']} random "
-                  f"faults ({len(soak['unaccounted'])} unaccounted), {soak['lost_frames']} "
-                  f"link-loss frames (expected {soak['expected_lost']}), "
-                  f"{soak['failsafe_entries']} failsafe entries, modes {soak['modes']}, loop "
-                  f"errors {soak['loop_errors']}. RSS growth after {120:.0f} s warm-up: plant "
-                  f"{g['plant']:.1f} MB, firmware {g['firmware']:.1f} MB (≈ "
-                  f"{g['plant'] / soak['soak_minutes'] * 60:.0f} / "
-                  f"{g['firmware'] / soak['soak_minutes'] * 60:.0f} MB per simulated hour; "
-                  "target ≤ 1 MB). The 2 h run is "
-                  "`pytest -m slow tests/reliability/test_soak.py::test_soak_2h`.", ""]
+    for title, run, test in ((f"Soak, {(soak or {}).get('expected_steps', 0) / RATE_HZ / 60:.0f} "
+                              "simulated minutes", soak, "test_soak_short"),
+                             ("Soak, 2 simulated hours", soak_2h, "test_soak_2h")):
+        if run:
+            lines += soak_section(title, run, test)
     lines += ["## Links through the impairment proxy (measured)", "",
               "| fault | expected | measured |", "|---|---|---|"]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in link_rows]
@@ -735,17 +769,10 @@ KNOWN_GAPS = [
     "`firmware.csv`; `firmware_summary.json` rewritten atomically at the same cadence): a "
     "`kill -9` loses at most the last simulated second (the `.tlog` and CAN `.log` writers "
     "flush every frame and lose at most the torn last record).",
-    "`OperatorOrder.eps_override` is decoded but reaches nothing: `hil/firmware_process.py` "
-    "`FirmwareNode.apply_order` drops it and `Firmware.set_orders` / the EPS take no override, "
-    "so operators cannot switch the EPS limits off at all (safe), but there is no override "
-    "procedure and no override log.",
-    "Known bug (firmware): lost actuator frames (down) leave the plant's planes at zero while "
-    "the firmware's servo model follows its commands; after ~6 s the disagreement reads as a "
-    "stern-plane jam and JAM_RECOVERY (crash stop + blow) latches and is applied once the link "
-    "is back (measured rows above; xfail test_actuator_link_outage_is_not_a_jam).",
-    "Known bug (firmware): resuming after a short stale-sensor failsafe resets the autopilot "
-    "to the live state while the boat is still diving, and the flood detector then trips "
-    "(2 h soak, seed 22; xfail test_short_link_loss_during_a_dive_is_not_flooding).",
+    "EPS override (firmware_py/override.py, README \"EPS override procedure\"): only over "
+    "the signed operator link, arm + confirm within 1-10 s, 600 s then it expires; while "
+    "engaged the hard limits (300 m, ±30°, 20 kn) still hold. In-process runs (no GCS link) "
+    "treat the scenario's own orders as the local console, i.e. authenticated.",
     "The HIL MAVLink link is unsigned and its firmware end learns its peer from any valid "
     "frame: a third local process can take over the actuator stream.",
     "The first one or two lockstep replies can take longer than a 20–50 ms reply timeout "
@@ -767,8 +794,7 @@ def main_matrix(args: argparse.Namespace) -> int:
         soak = None
         for f in sorted((tmp / "pytest").glob("**/soak.json")):
             soak = json.loads(f.read_text())
-            rss = [x for x in soak["rss"] if x[0] >= 120.0]
-            soak["soak_minutes"] = max((rss[-1][0] - rss[0][0]) / 60.0, 1e-9) if rss else 1.0
+        soak_2h = json.loads(Path(args.soak_json).read_text()) if args.soak_json else None
         link_rows = []
         for i, (name, expected, kw) in enumerate(link_cases()):
             print(f"[{i + 1}] {name}", flush=True)
@@ -783,7 +809,7 @@ def main_matrix(args: argparse.Namespace) -> int:
         except Exception as e:  # noqa: BLE001
             proc_rows = [("process kills", "", f"run failed: {type(e).__name__}: {e}")]
     write_markdown(Path(args.out), pyres, link_rows, proc_rows, time.monotonic() - start,
-                   soak)
+                   soak, soak_2h)
     print(f"wrote {args.out}")
     return 0
 
@@ -794,6 +820,7 @@ def main(argv: list[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default=str(ROOT / "RELIABILITY.md"))
     p.add_argument("--quick", action="store_true", help="skip the pytest items")
+    p.add_argument("--soak-json", help="soak.json of a test_soak_2h run to report as well")
     return main_matrix(p.parse_args(argv))
 
 

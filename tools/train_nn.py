@@ -71,8 +71,9 @@ class TrainConfig:
     ``hidden`` and ``weight_decay`` are per channel (depth, pitch, speed), chosen in a
     small sweep (hidden 4-16 × decay 1e-5-3e-2) scored on the seed-1001 runs: the depth
     error is mostly driven by states the network does not see (the depth-order prefilter, the
-    pitch loop), so its network is strongly regularised; the speed network's decay keeps its
-    weights, and so its quantisation bound, small.
+    pitch loop), so its network is strongly regularised (2e-3; after the depth-loop retune of
+    2026-12-13, 1e-3 would gain 3-5 % but quadruple the quantisation bound); the speed
+    network's decay keeps its weights, and so its quantisation bound, small.
     """
 
     runs: int = 32                 # training runs (the last quarter validates: early stopping)
@@ -80,7 +81,7 @@ class TrainConfig:
     duration_s: float = 420.0      # per run
     iterations: int = 200          # L-BFGS iterations per channel
     hidden: tuple[int, int, int] = (10, 16, 10)
-    weight_decay: tuple[float, float, float] = (3e-3, 1e-4, 1e-3)
+    weight_decay: tuple[float, float, float] = (2e-3, 1e-4, 1e-3)
     stride: int = 2                # keep every stride-th tick for fitting (neighbours repeat)
     speed_kn: tuple[float, float] = (4.0, 20.0)
     depth_m: tuple[float, float] = (60.0, 300.0)

@@ -56,3 +56,14 @@ def test_heading_and_speed_orders(v):
     assert abs(math.degrees(x[11]) - 30.0) < 1.0
     assert abs(x[0] / KNOT - 14.0) < 0.3
     assert np.max(np.abs(zs - 100.0)) < 5.0                 # turning does not lose depth
+
+
+@pytest.mark.parametrize("kn", [10.0, 12.0, 14.0])
+def test_depth_hold_after_a_change_has_no_limit_cycle(v, kn):
+    """A 10 m change at 10-14 kn settles and stays settled: with one depth-loop gain for all
+    speeds (0.02 rad/m, 0.2 rad/(m/s)) it grew into a limit cycle (10 kn: pitch 8.5° and
+    depth 5.6 m peak to peak at 300-400 s, 14.5° and 9.5 m at 800-900 s)."""
+    _, zs, th = fly(v, kn, 110.0, duration=600.0)
+    tail = slice(int(450.0 / DT), None)
+    assert np.ptp(zs[tail]) < 0.5 and abs(zs[tail].mean() - 110.0) < 1.0
+    assert np.degrees(np.ptp(th[tail])) < 1.0
