@@ -78,7 +78,7 @@ def test_soak_short(tmp_path) -> None:
 def test_soak_2h(tmp_path) -> None:
     res = soak(tmp_path, 7200.0, seed=22)
     check_memory(res)
-    check(res)            # seed 22 currently fails here: FLOOD_RECOVERY at 377.9 s (see below)
+    check(res)
 
 
 def test_short_link_loss_during_a_dive_is_not_flooding(tmp_path) -> None:
