@@ -476,6 +476,29 @@ class Eps:
         s[18], s[19] = order_m, cmd
         return cmd
 
+    def guard_pitch_order(self, order_rad: float, z: float) -> float:
+        """A pitch order replaces the depth loop, but the depth limits still hold: within
+        ``pitch_order_depth_band_m`` of the deep (shallow) limit the bow-down (bow-up) part of
+        the order fades out linearly, and beyond the limit the guard asks for the opposite
+        angle. The limits are the soft ones, or the hard ones with the override engaged."""
+        c = self.cfg
+        if self.override.state == ENGAGED:
+            z_lo, z_hi = self._hard[0], self._hard[1]
+        else:
+            b = self.boundary.values
+            z_hi = b[0] - c["depth_margin_m"]
+            z_lo = b[1] + c["depth_shallow_margin_m"]
+        pmax, band = c["pitch_max_rad"], c["pitch_order_depth_band_m"]
+        lo = -pmax * (z_hi - z) / band
+        hi = pmax * (z - z_lo) / band
+        lo = min(max(lo, -pmax), pmax)
+        hi = min(max(hi, -pmax), pmax)
+        if lo > hi:
+            lo = hi = 0.5 * (lo + hi)
+        if not math.isfinite(order_rad):
+            return 0.5 * (lo + hi) if math.isfinite(lo + hi) else 0.0
+        return min(max(order_rad, lo), hi)
+
     def limit_pitch(self, cmd_rad: float, th: float, u: float, dt: float) -> float:
         lim = self.cfg["pitch_max_rad"] - self.cfg["pitch_margin_rad"]
         if self._due(1):

@@ -81,6 +81,8 @@ class CasualtyConfig:
     rise_stern_vent_below_rad: float
     rise_bow_vent_above_rad: float
     rise_valve_lead_s: float
+    rise_stern_max_rad: float
+    rise_sail_max_rad: float
 
 
 def load_casualty_config(vehicle: str = "suboff70", path: str | Path | None = None):
@@ -219,6 +221,8 @@ class Firmware:
         pitch_cmd = ap.depth_stage(depth_order, z, zd, u)
         if math.isfinite(self.orders[3]):
             pitch_cmd = self.orders[3]
+            if eps is not None:
+                pitch_cmd = eps.guard_pitch_order(pitch_cmd, z)
         if eps is not None:
             pitch_cmd = eps.limit_pitch(pitch_cmd, th, u, dt)
         ap.attitude_stage(pitch_cmd, th, q, zd, u)
@@ -268,16 +272,18 @@ class Firmware:
         hv = self.heaviness
         heavy = (hv.heaviness_t > cc.flood_heaviness_t
                  and hv.heaviness_rate_tps > cc.flood_heaviness_rate_tps
-                 and z > cc.flood_min_depth_m and self._since_start > cc.flood_observer_settle_s)
+                 and z > cc.flood_min_depth_m and hv.age_s > cc.flood_observer_settle_s)
         self._heavy_timer = self._heavy_timer + dt if heavy else 0.0
         # backstop, the depth-rate trend: sinking well below the reference although the depth
-        # loop already asks for its full bow-up angle or the planes are at full rise; not judged
+        # loop already asks for its full bow-up angle or the planes are at full rise (not under
+        # a pitch order, which flies the boat instead of the depth loop); not judged
         # in the grace period after a (re)start, when the reference was just reset to a depth
         # the boat may still be passing through at speed
         ap = self.autopilot
         full_rise = (self.cmd[0] <= -0.9 * cc.stern_max_rad
                      or ap.pitch_cmd >= 0.9 * ap.g.pitch_cmd_max_rad)
         sinking = (zd > cc.flood_sink_rate_mps and full_rise
+                   and not math.isfinite(self.orders[3])      # the depth loop is flying
                    and z > self.autopilot.depth_ref + cc.flood_depth_error_m
                    and self._since_start > cc.flood_grace_s)
         self._flood_timer = self._flood_timer + dt if sinking else 0.0
@@ -316,13 +322,13 @@ class Firmware:
         cc = self.casualty
         r = self._rise
         if not (math.isfinite(th) and math.isfinite(q)):
-            r[0], r[1] = -cc.stern_max_rad, -cc.sail_max_rad      # planes full rise, blow all
+            r[0], r[1] = -cc.rise_stern_max_rad, -cc.rise_sail_max_rad   # full rise, blow all
             r[2] = r[3] = 1.0
             r[4] = r[5] = 0.0
             return
         d = cc.rise_hold_k_theta * (th - cc.rise_pitch_hold_rad) + cc.rise_hold_k_q * q
-        r[0] = min(max(d, -cc.stern_max_rad), cc.stern_max_rad)
-        r[1] = min(max(d, -cc.sail_max_rad), cc.sail_max_rad)
+        r[0] = min(max(d, -cc.rise_stern_max_rad), cc.rise_stern_max_rad)
+        r[1] = min(max(d, -cc.rise_sail_max_rad), cc.rise_sail_max_rad)
         tp = th + cc.rise_valve_lead_s * q
         r[2] = 1.0 if tp < cc.rise_bow_blow_below_rad else 0.0        # blow fwd
         r[3] = 1.0 if tp > cc.rise_stern_blow_above_rad else 0.0      # blow aft

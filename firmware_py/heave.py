@@ -37,8 +37,10 @@ class HeavinessObserver:
     """Heaviness ΔŴ [t] and its rate [t/s] from the heave equation (see the module docstring).
 
     ``bandwidth_radps`` is ω, the observer's triple pole. ``update`` returns False, counts it
-    in ``rejected`` and leaves the estimate as it was when an input is not finite, a plane
-    angle is beyond ±1 rad (no such plane) or the attitude is beyond ±60°.
+    in ``rejected`` and drops the estimate when an input is not finite, a plane angle is beyond
+    ±1 rad (no such plane) or the attitude is beyond ±60°; the next good update starts afresh
+    (a stored ŵ from before a gap would read the gap's change in w as a step of heaviness).
+    ``age_s`` is the time since that start, for the caller's settling time.
     """
 
     def __init__(self, model: dict, bandwidth_radps: float):
@@ -54,10 +56,12 @@ class HeavinessObserver:
         self.r_hat = 0.0
         self.started = False
         self.rejected = 0
+        self.age_s = 0.0
 
     def reset(self) -> None:
         self.started = False
         self.d_hat = self.r_hat = 0.0
+        self.age_s = 0.0
 
     @property
     def heaviness_t(self) -> float:
@@ -73,12 +77,15 @@ class HeavinessObserver:
         if not (cp > 0.5 and abs(stern_rad) < 1.0 and abs(sail_rad) < 1.0
                 and math.isfinite(u + depth_rate + q + cp)):
             self.rejected += 1
+            self.reset()
             return False
         w = (depth_rate + u * math.sin(pitch)) / cp
         if not self.started:
             self.w_hat, self.d_hat, self.r_hat = w, 0.0, 0.0
             self.started = True
+            self.age_s = 0.0
             return True
+        self.age_s += dt
         wh = self.w_hat
         f = (self.c_uq * u * q + self.c_uw * u * wh + self.c_ww * wh * abs(wh)
              + (self.c_stern * stern_rad + self.c_sail * sail_rad) * u * u

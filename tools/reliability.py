@@ -409,7 +409,7 @@ PYTEST_ROWS = [
      "tests/reliability/test_security.py::"
      "test_override_without_authentication_changes_nothing_and_is_logged"),
     ("Security", "EPS override from the signed link: first ENGAGE only arms (commands "
-     "unchanged), confirm engages (soft limit passed, 300 m hard limit kept), RELEASE "
+     "unchanged), confirm engages (soft limit passed, 290 m hard limit kept), RELEASE "
      "restores; every step logged",
      "tests/reliability/test_security.py::"
      "test_signed_arm_and_confirm_engages_and_every_step_is_logged"),
@@ -771,7 +771,7 @@ KNOWN_GAPS = [
     "flush every frame and lose at most the torn last record).",
     "EPS override (firmware_py/override.py, README \"EPS override procedure\"): only over "
     "the signed operator link, arm + confirm within 1-10 s, 600 s then it expires; while "
-    "engaged the hard limits (300 m, ±30°, 20 kn) still hold. In-process runs (no GCS link) "
+    "engaged the hard limits (290 m, ±30°, 20 kn) still hold. In-process runs (no GCS link) "
     "treat the scenario's own orders as the local console, i.e. authenticated.",
     "The HIL MAVLink link is unsigned and its firmware end learns its peer from any valid "
     "frame: a third local process can take over the actuator stream.",

@@ -86,6 +86,19 @@ def test_pitch_order_beyond_the_pitch_limit_is_limited(v):
     assert np.degrees(np.abs(h_on[:, 11])).max() < lim + 1.0
 
 
+def test_a_pitch_order_cannot_take_the_boat_out_of_the_soe(v):
+    """A pitch order replaces the depth loop; -12° held at 15 kn from 150 m: without the EPS the
+    boat dives through the deep boundary, with it the order fades out before the limit. (The
+    dive is not flooding: the sinking backstop once read the depth loop's unused full bow-up
+    command under a pitch order as heaviness.)"""
+    _, _, h_off = fly(v, 15, {"pitch_deg": -12.0}, eps_on=False, duration=200.0, z0=150.0)
+    fw, _, h_on = fly(v, 15, {"pitch_deg": -12.0}, eps_on=True, duration=200.0, z0=150.0)
+    assert soe_exceedance(h_off) > 20.0
+    assert soe_exceedance(h_on) < 0.0
+    assert h_on[:, 9].max() > 150.0 + 50.0             # it did dive on the order
+    assert (h_off[:, 25] == 0).all() and (h_on[:, 25] == 0).all()   # and it is not flooding
+
+
 def test_speed_order_beyond_the_speed_limit_at_depth(v):
     """At 270 m (with the 15 m margin) the table allows about 6-10 kn, the EPS 1 kn less at the
     top (speed_margin_mps): a 20 kn order is held near 9 kn."""

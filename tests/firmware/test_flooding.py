@@ -59,6 +59,23 @@ def _hole(area):
     return ev
 
 
+def test_a_gap_in_the_plane_feedback_is_not_flooding(v):
+    """Feedback lost for 20 s at 5 kn while the heave velocity changes by 0.1 m/s: the observer
+    starts afresh after the gap instead of reading the change as a step of heaviness (it read
+    22.8 t and tripped the detector before)."""
+    obs = HeavinessObserver(load_heave_model("suboff70"), 0.5)
+    for _ in range(400):
+        obs.update(0.05, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    for _ in range(400):
+        assert not obs.update(0.05, 5.0, 0.1, 0.0, 0.0, 0.0, math.nan, 0.0)
+    peak = 0.0
+    for _ in range(400):
+        obs.update(0.05, 5.0, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0)
+        if obs.age_s > 10.0:                      # the firmware's settling time
+            peak = max(peak, obs.heaviness_t)
+    assert obs.rejected == 400 and peak < 8.0, peak
+
+
 def test_heave_model_file_matches_the_vehicle(v):
     m = json.loads((DATA_DIR / "heave_model_suboff70.json").read_text())
     assert m["vehicle_sha256"] == v.sha256, "re-run python -m tools.heave_model"
@@ -164,7 +181,9 @@ def test_firmware_emergency_rise_is_the_procedure_the_soe_assumes(v):
              (cc.rise_stern_blow_above_rad, b.stern_open_rad),
              (cc.rise_stern_vent_below_rad, b.stern_vent_rad),
              (cc.rise_bow_vent_above_rad, b.bow_vent_rad), (cc.rise_valve_lead_s, b.lead_s),
-             (cc.crew_period_s, sc.block_s), (cc.rpm_max, sc.recovery["rpm_cmd"])]
+             (cc.crew_period_s, sc.block_s), (cc.rpm_max, sc.recovery["rpm_cmd"]),
+             (cc.rise_stern_max_rad, v.values["stern_plane"]["max_rad"]),
+             (cc.rise_sail_max_rad, v.values["sail_plane"]["max_rad"])]
     for fw_value, soe_value in pairs:
         assert fw_value == pytest.approx(soe_value, abs=1e-4)
     assert fl["hole_area_m2"] == 0.05 and PitchHold.__dataclass_fields__["k_q"].default == 10.0

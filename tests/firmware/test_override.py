@@ -97,7 +97,8 @@ def _engage(t):
 def test_override_releases_the_soft_limits_but_not_the_hard_ones(v):
     """15 kn, ordered to 400 m: with the EPS the boat stays inside the SOE; with the override
     engaged (arm at 5 s, confirm at 7 s) it leaves the SOE (the operator's choice), but the
-    depth order is held at the hard limit (test depth 300 m), and after RELEASE at 200 s the
+    depth order is held at the hard limit (290 m: test depth 300 m less the loop's overshoot),
+    and after RELEASE at 200 s the
     EPS brings the order back to its soft limit."""
     order = [(4.0, lambda fw, u: fw.set_orders(depth_m=400.0))]
     fw0, h0, _ = _fly(v, order, 180.0)
@@ -107,12 +108,23 @@ def test_override_releases_the_soft_limits_but_not_the_hard_ones(v):
     st = {t: dict(zip(STATUS_FIELDS, s.tolist(), strict=True)) for t, s in status}
     assert int(st[6.0]["active_bits"]) & ACTIVE_OVERRIDE == 0     # armed only
     assert int(st[8.0]["active_bits"]) & ACTIVE_OVERRIDE
-    assert st[150.0]["depth_cmd_m"] == pytest.approx(300.0)      # the hard limit
+    assert st[150.0]["depth_cmd_m"] == pytest.approx(290.0)      # the hard limit
     assert st[150.0]["depth_hi_m"] < 290.0                        # the soft one, still reported
     during = h[h[:, 0] < 200.0]
     assert soe_exceedance(during) > 5.0
-    assert during[:, 9].max() < 300.0 + 15.0                       # loop overshoot only
+    assert during[:, 9].max() < 300.0                              # never below test depth
     assert not int(st[260.0]["active_bits"]) & ACTIVE_OVERRIDE
     assert st[260.0]["depth_cmd_m"] == pytest.approx(st[260.0]["depth_hi_m"], abs=1.0)
     c = fw.counters()["eps_override"]
     assert c["engagements"] == 1 and c["releases"] == 1 and c["state"] == "off"
+
+
+def test_a_pitch_order_under_the_override_still_respects_the_test_depth(v):
+    """Override engaged, then a -20° pitch order at 15 kn from 100 m: the boat leaves the SOE
+    (the operator's choice) but the pitch guard holds it above the test depth (300 m)."""
+    events = [(4.0, _engage(4.0)), (6.0, _engage(6.0)),
+              (7.0, lambda fw, u: fw.set_orders(pitch_deg=-20.0))]
+    fw, h, _ = _fly(v, events, 300.0)
+    assert fw.eps.override.engaged and (h[:, 25] == 0).all()
+    assert soe_exceedance(h) > 5.0
+    assert 250.0 < h[:, 9].max() < 300.0

@@ -78,7 +78,7 @@ def test_override_without_authentication_changes_nothing_and_is_logged(tmp_path)
 
 def test_signed_arm_and_confirm_engages_and_every_step_is_logged(tmp_path) -> None:
     """Authenticated: the first ENGAGE arms (IN_PROGRESS, limits unchanged), the confirm 2 s
-    later engages (ACCEPTED; the depth order passes the soft limit, up to the 300 m hard
+    later engages (ACCEPTED; the depth order passes the soft limit, up to the 290 m hard
     limit), RELEASE restores the limits; the log has each request and state change."""
     plain, _, _ = fly(tmp_path, {}, True)
     cmds, node, results = fly(tmp_path, {40: ENGAGE, 80: ENGAGE, 700: RELEASE}, True)
@@ -99,7 +99,7 @@ def test_signed_arm_and_confirm_engages_and_every_step_is_logged(tmp_path) -> No
     i_hi = 3 + 4 + 8 + _eps_fields().index("depth_hi_m")
     engaged = [r for r in rows if 4.5 < r[0] < 34.9]
     assert max(r[i_cmd] for r in engaged) > max(r[i_hi] for r in engaged) + 5.0
-    assert max(r[i_cmd] for r in rows) <= 300.0
+    assert max(r[i_cmd] for r in rows) <= 290.0
 
 
 def test_unsigned_hil_udpin_follows_any_sender() -> None:
