@@ -3,7 +3,8 @@
 The EPS's SOE-derived command limits (deep and shallow boundary with margins, speed limit at
 depth, ±20° operational pitch) are *soft*: the commanding officer may need to go beyond them,
 e.g. deeper than the envelope to evade a threat, and takes responsibility for it. The *hard*
-limits (test depth, ±30° emergency pitch, the speed range) hold always. The procedure
+limits (depth orders to the test depth less the loop's overshoot, ±30° emergency pitch, the speed
+range) hold always, and a pitch order is guarded against the depth limit in force. The procedure
 (README "EPS override procedure"):
 
 1. ENGAGE on the **signed** operator link (MAVLink 2 signing; a request that is not
