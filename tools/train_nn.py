@@ -71,9 +71,8 @@ class TrainConfig:
     ``hidden`` and ``weight_decay`` are per channel (depth, pitch, speed), chosen in a
     small sweep (hidden 4-16 × decay 1e-5-3e-2) scored on the seed-1001 runs: the depth
     error is mostly driven by states the network does not see (the depth-order prefilter, the
-    pitch loop), so its network is strongly regularised (2e-3; after the depth-loop retune of
-    2026-12-13, 1e-3 would gain 3-5 % but quadruple the quantisation bound); the speed
-    network's decay keeps its weights, and so its quantisation bound, small.
+    pitch loop), so its network is strongly regularised (2e-3); the speed network's decay keeps
+    its weights, and so its quantisation bound, small.
     """
 
     runs: int = 32                 # training runs (the last quarter validates: early stopping)
@@ -166,7 +165,7 @@ def fly(v, run: dict) -> np.ndarray:
         zd = (-x[iu_] * math.sin(th) + x[iv] * math.cos(th) * math.sin(phi)
               + x[iw] * math.cos(th) * math.cos(phi))
         z_order = run["depth"][k]
-        th_cmd = ap.depth_stage(z_order, x[iz], zd)
+        th_cmd = ap.depth_stage(z_order, x[iz], zd, x[iu_])
         override = math.isfinite(run["pitch"][k])
         if override:
             th_cmd = run["pitch"][k]

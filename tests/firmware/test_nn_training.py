@@ -5,12 +5,13 @@ and tamper-evident.
 The held-out runs here use seed 2001, which neither training (seed 1) nor the trainer's own
 held-out report and hyper-parameter choice (seed 1001) has seen. Measured with the committed
 files (8 runs × 420 s, autopilot with the speed-scheduled depth loop): RMS acceleration
-prediction error of linear + quantised network over the linear model alone 0.994 (depth), 0.700
-(pitch), 0.880 (speed); in the firmware's estimator (one-tick prediction, 3 runs) 1.006, 0.767,
-0.972. The depth error is driven by states the network does not see (the depth-order prefilter,
-the loop's integrator, the pitch loop): after the depth-loop retune the depth network no longer
-helps measurably (a weaker weight decay, 1e-3, gives 0.95-0.97 on unseen seeds but a stated
-quantisation bound of 62 % of the prior's limit), so its test only bounds the harm.
+prediction error of linear + quantised network over the linear model alone 0.963 (depth), 0.793
+(pitch), 0.882 (speed); in the firmware's estimator (one-tick prediction, 3 runs) 0.850, 0.758,
+0.972. The depth error is driven largely by states the network does not see (the depth-order
+prefilter, the loop's integrator, the pitch loop), so the depth network helps least offline.
+(Before 2026-12-13 the trainer flew its runs without telling the depth stage the speed, so its
+data came from an autopilot other than the firmware's; the depth prior then gave 1.006 in the
+estimator.)
 """
 
 from __future__ import annotations
@@ -80,9 +81,9 @@ def test_network_beats_the_linear_model_on_held_out_runs(nets, held_out, record_
         record_property(f"{c}_ratio_quantised", round(with_q / linear, 4))
     print("held-out error ratio (float, quantised):",
           {c: tuple(round(r, 3) for r in v) for c, v in ratios.items()})
-    assert ratios["depth"][1] < 1.0                    # measured 0.994
-    assert ratios["pitch"][1] < 0.8                    # measured 0.676
-    assert ratios["speed"][1] < 0.95                   # measured 0.867
+    assert ratios["depth"][1] < 0.99                   # measured 0.963
+    assert ratios["pitch"][1] < 0.82                   # measured 0.793
+    assert ratios["speed"][1] < 0.95                   # measured 0.882
 
 
 def estimator_errors(est, d: dict, rd2: bool, runs: int) -> np.ndarray:
@@ -113,8 +114,8 @@ def test_prior_reduces_the_firmware_estimators_prediction_error(held_out, record
         record_property(f"{c}_estimator_ratio", round(b / a, 4))
     print("held-out estimator one-tick prediction error ratio:",
           {c: round(r, 3) for c, r in ratios.items()})
-    assert ratios["depth"] < 1.01         # measured 1.006 (depth rate): no gain, bounded harm
-    assert ratios["pitch"] < 0.9          # measured 0.812 (pitch rate)
+    assert ratios["depth"] < 0.95         # measured 0.850 (depth rate)
+    assert ratios["pitch"] < 0.9          # measured 0.758 (pitch rate)
     assert ratios["speed"] < 0.98         # measured 0.972 (speed)
 
 
