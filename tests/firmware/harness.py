@@ -49,9 +49,11 @@ def apply_commands(v, cmd: np.ndarray, u: np.ndarray) -> None:
         u[v.input_index[name]] = cmd[i]
 
 
-def run(v, fw, x0, u0, duration_s, events=(), record=True, sensors=None):
+def run(v, fw, x0, u0, duration_s, events=(), record=True, sensors=None, extra=None):
     """Fly the plant with the firmware for ``duration_s``; events are (t, callable(fw, u)).
-    ``sensors``: a ``sim.sensors.SensorModel`` for noisy readings (default: the true state)."""
+    ``sensors``: a ``sim.sensors.SensorModel`` for noisy readings (default: the true state).
+    Rows: t, the first 16 states, the commands, mode, failsafe, then ``extra(fw, x)`` if given
+    (a tuple of values, recorded after the tick)."""
     x, u = x0.copy(), u0.copy()
     s = np.zeros(len(SENSOR_FIELDS))
     fb = np.zeros(3)
@@ -70,6 +72,7 @@ def run(v, fw, x0, u0, duration_s, events=(), record=True, sensors=None):
         fw.tick(t, s, t, fb)
         apply_commands(v, fw.cmd, u)
         if record:
-            hist.append((t, *x[:16], *fw.cmd, fw.mode, fw.failsafe))
+            hist.append((t, *x[:16], *fw.cmd, fw.mode, fw.failsafe,
+                         *(extra(fw, x) if extra is not None else ())))
         v.step_inplace(x, u, dt, 1)
     return x, np.array(hist)

@@ -27,28 +27,19 @@ def v():
 
 
 def _fly(v, kn, z0, duration, events=(), seed=3, faults=()):
-    """Firmware flies the plant from a level trim with noisy sensors; rows of
-    (t, depth m, water in the mid compartment t, heaviness t, heaviness rate t/s, mode)."""
+    """Firmware flies the plant from a level trim with noisy sensors (``harness.run``).
+    Returns fw, rows of (t, depth m, water in the mid compartment t, heaviness t, heaviness
+    rate t/s, mode), and harness.run's full rows."""
     tr = trim_level(v, kn, z0)
     fw = Firmware("suboff70", 20)
-    sensors = SensorModel(v, seed=seed, faults=list(faults))
-    x, u = tr.x.copy(), tr.u.copy()
-    s, fb = np.zeros(10), np.zeros(3)
-    si = v.state_index
+    iw = v.state_index["flood_water_m3_mid"]
     rho_t = v.values["environment"]["rho_kgpm3"] / 1e3
-    pending = sorted(events, key=lambda e: e[0])
-    rows = []
-    for k in range(int(round(duration / fw.dt))):
-        t = k * fw.dt
-        while pending and pending[0][0] <= t + 1e-9:
-            pending.pop(0)[1](fw, u)
-        harness.noisy_vectors(sensors.measure(t, x), x, v, s, fb)
-        fw.tick(t, s, t, fb)
-        harness.apply_commands(v, fw.cmd, u)
-        rows.append((t, x[si["z_m"]], x[si["flood_water_m3_mid"]] * rho_t,
-                     fw.heaviness.heaviness_t, fw.heaviness.heaviness_rate_tps, fw.mode))
-        v.step_inplace(x, u, fw.dt, 1)
-    return fw, np.array(rows)
+    _, hist = harness.run(v, fw, tr.x, tr.u, duration, events,
+                          sensors=SensorModel(v, seed=seed, faults=list(faults)),
+                          extra=lambda fw, x: (x[iw] * rho_t, fw.heaviness.heaviness_t,
+                                               fw.heaviness.heaviness_rate_tps))
+    n = hist.shape[1]
+    return fw, hist[:, [0, 1 + v.state_index["z_m"], n - 3, n - 2, n - 1, 25]], hist
 
 
 def _hole(area):
@@ -87,7 +78,7 @@ def test_flooding_is_detected_early_and_the_estimate_is_the_water(v, kn, z0):
     """A 0.05 m² hole (the SOE's) is detected well within the SOE's 15 s, with the estimated
     heaviness close to the water actually in the compartment at that moment."""
     spec = load_spec()
-    fw, h = _fly(v, kn, z0, HOLE_T + 20.0, [(HOLE_T, _hole(spec["flooding"]["hole_area_m2"]))])
+    fw, h, _ = _fly(v, kn, z0, HOLE_T + 20.0, [(HOLE_T, _hole(spec["flooding"]["hole_area_m2"]))])
     assert fw.mode == MODE_FLOOD_RECOVERY
     t_det = fw.flood_detected_at - HOLE_T
     budget = spec["flooding"]["detection_delay_s"] + spec["flooding"]["reaction_delay_s"]
@@ -130,22 +121,8 @@ def test_hard_manoeuvres_with_noise_are_not_flooding(v, kn, seed):
     events = [(5.0, lambda fw, u: fw.set_orders(depth_m=220.0)),
               (120.0, lambda fw, u: fw.set_orders(depth_m=60.0, speed_kn=0.6 * kn)),
               (250.0, lambda fw, u: fw.set_orders(heading_deg=120.0, speed_kn=kn))]
-    fw = Firmware("suboff70", 20)
-    tr = trim_level(v, kn, 100.0)
-    peak = 0.0
-    x, u = tr.x.copy(), tr.u.copy()
-    s, fb = np.zeros(10), np.zeros(3)
-    sensors = SensorModel(v, seed=seed)
-    pending = list(events)
-    for k in range(int(380.0 / 0.05)):
-        t = k * 0.05
-        while pending and pending[0][0] <= t:
-            pending.pop(0)[1](fw, u)
-        harness.noisy_vectors(sensors.measure(t, x), x, v, s, fb)
-        fw.tick(t, s, t, fb)
-        harness.apply_commands(v, fw.cmd, u)
-        v.step_inplace(x, u, 0.05, 1)
-        peak = max(peak, fw.heaviness.heaviness_t)
+    fw, h, _ = _fly(v, kn, 100.0, 380.0, events, seed=seed)
+    peak = h[:, 3].max()
     assert fw.mode == MODE_NORMAL and math.isnan(fw.flood_detected_at)
     assert peak < 0.75 * fw.casualty.flood_heaviness_t, peak
 
@@ -156,7 +133,7 @@ def test_a_feedback_bias_is_an_offset_not_flooding(v):
     grow: not flooding. (A pitch-sensor bias would not show: the depth rate is built from
     the frame's velocities with the same attitude, so it cancels in w.)"""
     bias = SensorFault("sail_plane_rad", "bias", 30.0, value=math.radians(3.0))
-    fw, h = _fly(v, 16.0, 100.0, 200.0, faults=[bias])
+    fw, h, _ = _fly(v, 16.0, 100.0, 200.0, faults=[bias])
     assert fw.mode == MODE_NORMAL
     assert abs(fw.heaviness.heaviness_rate_tps) < 0.1
     before, after = h[(h[:, 0] > 20) & (h[:, 0] < 30), 3], h[h[:, 0] > 150, 3]
@@ -192,14 +169,10 @@ def test_firmware_emergency_rise_is_the_procedure_the_soe_assumes(v):
 def test_flooding_recovery_from_the_old_counter_example(v):
     """6 kn from 200 m, where blowing everything pitched the bow down to -40° and the boat sank:
     the firmware detects, runs the SOE's emergency rise and surfaces within the pitch band."""
-    fw, h = _fly(v, 6.0, 200.0, 300.0, [(HOLE_T, _hole(0.05))])
+    fw, h, hist = _fly(v, 6.0, 200.0, 300.0, [(HOLE_T, _hole(0.05))])
     assert fw.mode == MODE_FLOOD_RECOVERY
     z = h[:, 1]
     assert z.max() < 300.0 and z.min() < 15.0
-    tr = trim_level(v, 6.0, 200.0)
-    fw2 = Firmware("suboff70", 20)
-    x, hist = harness.run(v, fw2, tr.x, tr.u, 300.0, [(HOLE_T, _hole(0.05))],
-                          sensors=SensorModel(v, seed=3))
     pitch = np.degrees(hist[:, 1 + v.state_index["theta_rad"]])
     assert pitch.max() < 36.0 and pitch.min() > -10.0, (pitch.max(), pitch.min())
     rec = hist[hist[:, 25] == MODE_FLOOD_RECOVERY]
@@ -211,7 +184,7 @@ def test_flooding_recovery_from_the_old_counter_example(v):
 def test_flooding_recovery_brings_the_boat_up(v):
     """Detected at 6 kn, 150 m: the emergency rise the SOE assumes takes the boat to the
     surface with the hole still open."""
-    fw, h = _fly(v, 6.0, 150.0, 240.0, [(HOLE_T, _hole(0.05))])
+    fw, h, _ = _fly(v, 6.0, 150.0, 240.0, [(HOLE_T, _hole(0.05))])
     assert fw.mode == MODE_FLOOD_RECOVERY
     z = h[:, 1]
     assert z.max() < 150.0 + 40.0
