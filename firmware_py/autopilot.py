@@ -17,9 +17,9 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from firmware_py.pid import PID
-from firmware_py.prefilter import CommandPrefilter
-from firmware_py.schedule import SpeedSchedule
+from subeps.firmware_py.pid import PID
+from subeps.firmware_py.prefilter import CommandPrefilter
+from subeps.firmware_py.schedule import SpeedSchedule
 
 DATA_DIR = Path(__file__).with_name("data")
 KNOT = 0.514444

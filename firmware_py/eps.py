@@ -54,9 +54,9 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_py.command_limiter import ChannelLimiter
-from firmware_py.estimator import LimitParameterEstimator
-from firmware_py.nn import (
+from subeps.firmware_py.command_limiter import ChannelLimiter
+from subeps.firmware_py.estimator import LimitParameterEstimator
+from subeps.firmware_py.nn import (
     _N_CFG,
     _N_RES,
     OnlineNetwork,
@@ -67,8 +67,8 @@ from firmware_py.nn import (
     _solve_trim,
     load_weights,
 )
-from firmware_py.override import ENGAGED, OverrideConfig, OverrideProcedure
-from firmware_py.schedule import SpeedSchedule
+from subeps.firmware_py.override import ENGAGED, OverrideConfig, OverrideProcedure
+from subeps.firmware_py.schedule import SpeedSchedule
 
 DATA_DIR = Path(__file__).with_name("data")
 KNOT = 0.514444

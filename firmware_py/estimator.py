@@ -35,9 +35,9 @@ import math
 
 import numpy as np
 
-from firmware_py.fixed_point import DynamicTrimSolver
-from firmware_py.nn import OnlineNetwork
-from firmware_py.schedule import SpeedSchedule
+from subeps.firmware_py.fixed_point import DynamicTrimSolver
+from subeps.firmware_py.nn import OnlineNetwork
+from subeps.firmware_py.schedule import SpeedSchedule
 
 NETWORK_INPUTS = ("y", "y_rate", "command", "speed")
 

@@ -28,9 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_py.autopilot import KNOT, Autopilot, load_gains
-from firmware_py.heave import HeavinessObserver, load_heave_model
-from firmware_py.io import (
+from subeps.firmware_py.autopilot import KNOT, Autopilot, load_gains
+from subeps.firmware_py.heave import HeavinessObserver, load_heave_model
+from subeps.firmware_py.io import (
     COMMAND_FIELDS,
     FEEDBACK_FIELDS,
     FS_ACTUATOR_DISAGREE,
@@ -43,7 +43,7 @@ from firmware_py.io import (
     MODE_NORMAL,
     SENSOR_FIELDS,
 )
-from firmware_py.validate import STALE, SensorValidator
+from subeps.firmware_py.validate import STALE, SensorValidator
 
 DATA_DIR = Path(__file__).with_name("data")
 

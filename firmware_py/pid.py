@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 
-from firmware_py.schedule import SpeedSchedule
+from subeps.firmware_py.schedule import SpeedSchedule
 
 ANTI_WINDUP_MODES = ("back_calculation", "conditional", "none")
 

@@ -48,7 +48,7 @@ last answered seq, so a live lockstep plant ignores it); a returning frame is ti
 max(its time, the firmware's clock) and lockstep resumes; after :data:`LOST_RUN_S` more wall
 seconds of silence the process exits (rc 3).
 
-Run: ``python -m hil.firmware_process --scenario FILE --link mavlink|can [--channel ...]
+Run: ``python -m subeps.hil.firmware_process --scenario FILE --link mavlink|can [--channel ...]
 [--gcs-port P | --gcs-peer HOST:PORT] --out DIR``; prints ``READY hil=<port> gcs=<port>``.
 """
 
@@ -66,7 +66,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.icd.messages import (
+from subeps.hil.icd.messages import (
     ActuatorFrame,
     BallastStatus,
     CommandAck,
@@ -82,10 +82,10 @@ from hil.icd.messages import (
     VehicleTelemetry,
     normalise_validity,
 )
-from hil.links.base import Link
-from hil.links.tlog import TlogWriter
-from hil.plant_process import FLUSH_EVERY_S, REPLY_TIMEOUT_S, percentiles_us
-from hil.scenario import EPS_OVERRIDE_REQUESTS, Order, Scenario, load_scenario
+from subeps.hil.links.base import Link
+from subeps.hil.links.tlog import TlogWriter
+from subeps.hil.plant_process import FLUSH_EVERY_S, REPLY_TIMEOUT_S, percentiles_us
+from subeps.hil.scenario import EPS_OVERRIDE_REQUESTS, Order, Scenario, load_scenario
 
 ORDER_WAIT_S = 5.0
 FIRST_FRAME_WAIT_S = 30.0
@@ -118,7 +118,7 @@ def build_eps_or_reason(sc: Scenario):
     if not sc.eps:
         return None, "EPS off"
     try:
-        from firmware_py.eps import build_eps
+        from subeps.firmware_py.eps import build_eps
 
         return build_eps(sc.vehicle, sc.dt), "EPS on"
     except (ImportError, OSError, KeyError, ValueError) as e:
@@ -130,8 +130,8 @@ class FirmwareNode:
 
     def __init__(self, sc: Scenario, hil: Link, gcs: Link | None = None,
                  tlog: SimClockTlog | None = None, gate_orders: bool = True) -> None:
-        from firmware_py.firmware import Firmware
-        from firmware_py.io import COMMAND_FIELDS, SENSOR_FIELDS
+        from subeps.firmware_py.firmware import Firmware
+        from subeps.firmware_py.io import COMMAND_FIELDS, SENSOR_FIELDS
 
         self.sc = sc
         self.hil, self.gcs, self.tlog = hil, gcs, tlog
@@ -182,7 +182,7 @@ class FirmwareNode:
         self.feedback[:] = (f.stern_plane_rad, f.sail_plane_rad, f.rudder_rad)
 
     def failsafe_flags(self) -> int:
-        from firmware_py import io
+        from subeps.firmware_py import io
 
         fs, bits = self.fw.failsafe, 0
         if fs & io.FS_SENSOR_INVALID:
@@ -314,7 +314,7 @@ class FirmwareNode:
                                      f"MODE {MODE_NAMES.get(fw.mode)} t={t:.2f}s"))
             self._mode = fw.mode
         if fw.failsafe != self._fs:
-            from firmware_py.io import FAILSAFE_NAMES
+            from subeps.firmware_py.io import FAILSAFE_NAMES
 
             names = [n for b, n in FAILSAFE_NAMES.items() if fw.failsafe & b]
             self.events.append({"t_s": t, "failsafe": names})
@@ -323,7 +323,7 @@ class FirmwareNode:
             self._fs = fw.failsafe
         ov = fw.eps.override if fw.eps is not None else None
         if ov is not None and ov.state != self._override:
-            from firmware_py.override import STATE_NAMES
+            from subeps.firmware_py.override import STATE_NAMES
 
             if ov.state == 0 and ov.expiries + ov.lapsed > self._override_ends:
                 why = "expired" if self._override == 2 else "arm lapsed"
@@ -430,14 +430,14 @@ def _fmt_row(row) -> list:
 
 def _eps_fields() -> tuple[str, ...]:
     try:
-        from firmware_py.eps import STATUS_FIELDS
+        from subeps.firmware_py.eps import STATUS_FIELDS
     except ImportError:
         return ()
     return STATUS_FIELDS
 
 
 def _set_order_cmd() -> int:
-    from hil.icd.generated import subeps_dialect as mav
+    from subeps.hil.icd.generated import subeps_dialect as mav
 
     return int(getattr(mav, MAV_CMD_SUBEPS_SET_ORDER_NAME))
 
@@ -452,7 +452,7 @@ def _jsonable(d):
 
 def warm_up(sc: Scenario) -> None:
     """Tick a throwaway firmware once so JIT compilation happens before the plant starts."""
-    from firmware_py.firmware import Firmware
+    from subeps.firmware_py.firmware import Firmware
 
     fw = Firmware(sc.vehicle, sc.rate_hz)
     sensor = np.array([sc.depth_m, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, sc.speed_kn * 0.514444,
@@ -592,7 +592,7 @@ def gcs_signing(sc: Scenario):
     path = sc.signing_key_path
     if path is None:
         return None
-    from hil.icd.mavlink_wire import SigningConfig
+    from subeps.hil.icd.mavlink_wire import SigningConfig
 
     return SigningConfig.from_key_file(path, sign_outgoing=True, require_signed=True)
 
@@ -620,7 +620,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    from hil.links.mavlink_udp import MavlinkUdpLink
+    from subeps.hil.links.mavlink_udp import MavlinkUdpLink
 
     sc = load_scenario(args.scenario).with_link(args.link)
     out = Path(args.out)
@@ -632,7 +632,7 @@ def run_cli(args: argparse.Namespace) -> int:
                                    tlog=tlog)
         hil_port = hil.address[1]
     else:
-        from hil.links.can_bus import LOOPBACK_INTERFACE, CanLink
+        from subeps.hil.links.can_bus import LOOPBACK_INTERFACE, CanLink
 
         hil = CanLink.open(args.interface or LOOPBACK_INTERFACE, args.channel,
                            log=out / "firmware_can.log")
@@ -666,7 +666,7 @@ def run_cli(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m hil.firmware_process", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m subeps.hil.firmware_process", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     add_arguments(p)
     return run_cli(p.parse_args(argv))

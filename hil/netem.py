@@ -24,7 +24,7 @@ Bounded: at most ``max_queue`` datagrams wait; the proxy thread stops by itself 
 Counters per direction are in :attr:`stats` (``rx``, ``tx``, ``lost``, ``blackout``,
 ``duplicated``, ``reordered``, ``delayed``, ``overflow``) and go to JSON with :meth:`report`.
 
-``python -m hil.netem --upstream PORT [--listen PORT] --loss-up 0.1 ... --seed 1`` runs one
+``python -m subeps.hil.netem --upstream PORT [--listen PORT] --loss-up 0.1 ... --seed 1`` runs one
 from the command line and prints ``READY listen=<port>``.
 """
 
@@ -253,7 +253,7 @@ def _blackouts(text: str) -> tuple[tuple[int, float], ...]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m hil.netem", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m subeps.hil.netem", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--upstream", type=int, required=True, help="firmware HIL port")
     p.add_argument("--listen", type=int, default=0)

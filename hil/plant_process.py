@@ -27,7 +27,7 @@ grow with the run; without one (unit tests) the rows stay in ``Plant.rows``.
 Timing (``plant_stats.json``): in lockstep ``rtt_us`` is the round trip measured here, from
 sending SensorFrame k until ActuatorFrame k arrives (p50 / p99 / max over the run).
 
-Run: ``python -m hil.plant_process --scenario FILE --link mavlink --port P`` (the firmware's HIL
+Run: ``python -m subeps.hil.plant_process --scenario FILE --link mavlink --port P`` (the firmware's HIL
 port) or ``--link can --channel 127.0.0.1:PORT`` (a :class:`LoopbackHub`).
 """
 
@@ -43,9 +43,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.icd.messages import ActuatorFrame, SensorFrame, SensorValid
-from hil.links.base import Link
-from hil.scenario import Scenario, load_scenario
+from subeps.hil.icd.messages import ActuatorFrame, SensorFrame, SensorValid
+from subeps.hil.links.base import Link
+from subeps.hil.scenario import Scenario, load_scenario
 
 STALE_HOLD_S = 0.5
 REPLY_TIMEOUT_S = 2.0      # lockstep: wait per actuator frame (the firmware's idle timeout agrees)
@@ -71,9 +71,9 @@ class Plant:
     """Boat + sensors + faults for one scenario; no I/O (the loop below owns the link)."""
 
     def __init__(self, sc: Scenario) -> None:
-        from sim.sensors import SensorFault, SensorModel
-        from sim.trim import trim_level
-        from sim.vehicle import load_vehicle
+        from subeps.sim.sensors import SensorFault, SensorModel
+        from subeps.sim.trim import trim_level
+        from subeps.sim.vehicle import load_vehicle
 
         self.sc = sc
         self.v = load_vehicle(sc.vehicle)
@@ -135,7 +135,7 @@ class Plant:
         if key == self._ballast_key and not air[1::2].any():
             return self.ballast
         self._ballast_key = key
-        from sim.models.submarine import T_V, tank_status
+        from subeps.sim.models.submarine import T_V, tank_status
 
         tanks = tank_status(self.v.params, self.x, self.u)
         vol = self.v.params[1][:, T_V]
@@ -313,11 +313,11 @@ def run_plant(sc: Scenario, link: Link, out: Path | None = None,
 
 def open_link(args: argparse.Namespace) -> Link:
     if args.link == "mavlink":
-        from hil.links.mavlink_udp import MavlinkUdpLink
+        from subeps.hil.links.mavlink_udp import MavlinkUdpLink
 
         return MavlinkUdpLink(peer=("127.0.0.1", args.port), system_id=2, component_id=1,
                               pin_peer=True)
-    from hil.links.can_bus import LOOPBACK_INTERFACE, CanLink
+    from subeps.hil.links.can_bus import LOOPBACK_INTERFACE, CanLink
 
     return CanLink.open(args.interface or LOOPBACK_INTERFACE, args.channel)
 
@@ -347,7 +347,7 @@ def run_cli(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m hil.plant_process", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m subeps.hil.plant_process", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     add_arguments(p)
     return run_cli(p.parse_args(argv))

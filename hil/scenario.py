@@ -186,7 +186,7 @@ def parse_scenario(raw: dict, file: str = "<scenario>") -> Scenario:
             raise ScenarioError(f"{file}: faults[{i}].compartment: expected one of "
                                 f"{', '.join(COMPARTMENTS)}")
         if kind == "sensor_dropout":
-            from sim.sensors import CHANNELS
+            from subeps.sim.sensors import CHANNELS
 
             if f["channel"] not in CHANNELS:
                 raise ScenarioError(f"{file}: faults[{i}].channel: expected one of "

@@ -1,6 +1,6 @@
 """Software in the loop: plant and firmware as separate OS processes, this process the GCS.
 
-``run_sil(scenario, out)`` starts ``python -m hil.firmware_process`` and ``python -m
+``run_sil(scenario, out)`` starts ``python -m subeps.hil.firmware_process`` and ``python -m
 hil.plant_process`` (for CAN it also runs the 127.0.0.1 :class:`LoopbackHub`), then acts as the
 ground station on the firmware's MAVLink GCS port: it reads the telemetry, whose time is the
 plant's simulated time, and sends each scenario order once that time reaches the order's
@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.scenario import EPS_OVERRIDE_REQUESTS, Scenario
+from subeps.hil.scenario import EPS_OVERRIDE_REQUESTS, Scenario
 
 KNOT = 0.514444
 START_TIMEOUT_S = 60.0
@@ -86,7 +86,7 @@ class NetemRoute:
         self.proxy = None
 
     def __call__(self, hil_port: int) -> int:
-        from hil.netem import NetemProxy
+        from subeps.hil.netem import NetemProxy
 
         self.proxy = NetemProxy(("127.0.0.1", hil_port), self.up, self.down, self.seed,
                                 idle_stop_s=self.max_run_s, max_run_s=self.max_run_s).start()
@@ -108,8 +108,8 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
     ``plant_via``: see the module docstring (MAVLink only). ``reply_timeout_s``: the plant's
     lockstep reply timeout, given to both processes (default: the plant's 2 s).
     """
-    from hil.firmware_process import gcs_signing
-    from hil.icd.messages import (
+    from subeps.hil.firmware_process import gcs_signing
+    from subeps.hil.icd.messages import (
         BallastStatus,
         EpsStatus,
         Heartbeat,
@@ -117,7 +117,7 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
         StatusText,
         VehicleTelemetry,
     )
-    from hil.links.mavlink_udp import MavlinkUdpLink
+    from subeps.hil.links.mavlink_udp import MavlinkUdpLink
 
     hub = None
     fw = plant = None
@@ -134,11 +134,11 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
         if reply_timeout_s is not None:
             common += ["--reply-timeout", str(reply_timeout_s)]
         if sc.link == "can":
-            from hil.links.can_loopback import LoopbackHub
+            from subeps.hil.links.can_loopback import LoopbackHub
 
             hub = LoopbackHub().start()
             common += ["--channel", hub.channel]
-        fw = _spawn("hil.firmware_process", [*common, "--out", str(out)], out / "firmware.err")
+        fw = _spawn("subeps.hil.firmware_process", [*common, "--out", str(out)], out / "firmware.err")
         line = read_line(fw, timeout_s=START_TIMEOUT_S)
         ready = dict(kv.split("=", 1) for kv in line.split()[1:3])
         gcs = MavlinkUdpLink(peer=("127.0.0.1", int(ready["gcs"])), system_id=255,
@@ -148,7 +148,7 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
         port = int(ready["hil"])
         if plant_via is not None:
             port = plant_via(port)
-        plant = _spawn("hil.plant_process", [*common, "--port", str(port), "--out", str(out)],
+        plant = _spawn("subeps.hil.plant_process", [*common, "--port", str(port), "--out", str(out)],
                        out / "plant.err")
         pending = list(sc.orders)
         deadline = start + timeout_s
@@ -201,9 +201,9 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
 
 def run_inproc(sc: Scenario, out: Path) -> dict:
     """Plant and firmware in this process over queue links (orders straight from the file)."""
-    from hil.firmware_process import FirmwareNode
-    from hil.links.inproc import inproc_pair
-    from hil.plant_process import Plant, wait_for
+    from subeps.hil.firmware_process import FirmwareNode
+    from subeps.hil.links.inproc import inproc_pair
+    from subeps.hil.plant_process import Plant, wait_for
 
     a, b = inproc_pair()
     plant = Plant(sc)
@@ -255,7 +255,7 @@ def soe_boundary(vehicle: str):
         zmax = [(-1.0 if z is None else float(z)) for z in d["z_max_m"]]
         zmin = [(0.0 if z is None else float(z)) for z in d["z_min_m"]]
         return np.array(d["speed_kn"], float), np.array(zmax), np.array(zmin), f"SOE {p.name}"
-    from sim.vehicle import load_vehicle
+    from subeps.sim.vehicle import load_vehicle
 
     lim = load_vehicle(vehicle).values["limits"]["test_depth_m"]
     return (np.array([0.0, 100.0]), np.array([lim, lim]), np.array([-math.inf, -math.inf]),
@@ -264,7 +264,7 @@ def soe_boundary(vehicle: str):
 
 def summarise(sc: Scenario, out: Path, facts: dict) -> dict:
     """summary.json from the plant's truth, the firmware's report and the GCS facts."""
-    from sim.vehicle import load_vehicle
+    from subeps.sim.vehicle import load_vehicle
 
     pl = read_csv(out / "plant.csv")
     pstats = json.loads((out / "plant_stats.json").read_text())

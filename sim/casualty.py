@@ -30,9 +30,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim.simulate import Trajectory
-from sim.trim import KNOT, trim_level
-from sim.vehicle import Vehicle, new_extrema
+from subeps.sim.simulate import Trajectory
+from subeps.sim.trim import KNOT, trim_level
+from subeps.sim.vehicle import Vehicle, new_extrema
 
 KINDS = ("jam_dive", "flooding", "jam_rise")
 PLANE_ORDERS = ("full_rise", "full_dive", "hold")

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim.vehicle import Vehicle
+from subeps.sim.vehicle import Vehicle
 
 CHANNELS = ("depth_m", "roll_rad", "pitch_rad", "yaw_rad", "p_radps", "q_radps", "r_radps",
             "speed_mps", "stern_plane_rad", "sail_plane_rad", "rudder_rad", "shaft_rpm")

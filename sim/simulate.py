@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.vehicle import Vehicle
+from subeps.sim.vehicle import Vehicle
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from sim.vehicle import Vehicle
+from subeps.sim.vehicle import Vehicle
 
 KNOT = 0.514444   # m/s per knot
 

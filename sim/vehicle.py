@@ -18,14 +18,14 @@ from types import ModuleType
 
 import numpy as np
 
-from sim.integrate import SCRATCH, Integrator, make_integrator, work_array
-from sim.schema import SchemaError, validate_tree
+from subeps.sim.integrate import SCRATCH, Integrator, make_integrator, work_array
+from subeps.sim.schema import SchemaError, validate_tree
 
 VEHICLE_DIR = Path(__file__).with_name("vehicles")
 
 MODEL_FAMILIES = {
-    "npsauv": "sim.models.npsauv",
-    "submarine": "sim.models.submarine",
+    "npsauv": "subeps.sim.models.npsauv",
+    "submarine": "subeps.sim.models.submarine",
 }
 
 _INTEGRATORS: dict[str, Integrator] = {}

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 # Benchmarks defined in other modules: name -> "module:function(args) -> results dict".
-EXTERNAL = {"sil": "tools.bench_sil:bench_sil", "soe": "tools.soe.bench:bench_soe"}
+EXTERNAL = {"sil": "subeps.tools.bench_sil:bench_sil", "soe": "subeps.tools.soe.bench:bench_soe"}
 
 
 def _stats(values: list[float]) -> dict:
@@ -28,8 +28,8 @@ def _stats(values: list[float]) -> dict:
 
 def bench_plant(args: argparse.Namespace) -> dict:
     """Single-vehicle and batch RK4 steps per second of the full suboff70 model."""
-    from sim.trim import trim_level
-    from sim.vehicle import load_vehicle
+    from subeps.sim.trim import trim_level
+    from subeps.sim.vehicle import load_vehicle
 
     v = load_vehicle(args.vehicle)
     trim = trim_level(v, 12.0, 150.0)
@@ -91,11 +91,11 @@ def bench_firmware(args: argparse.Namespace) -> dict:
     """
     import tracemalloc
 
-    from firmware_py.eps import DATA_DIR, build_eps
-    from firmware_py.firmware import Firmware
-    from firmware_py.io import COMMAND_FIELDS, SENSOR_FIELDS
-    from sim.trim import trim_level
-    from sim.vehicle import load_vehicle
+    from subeps.firmware_py.eps import DATA_DIR, build_eps
+    from subeps.firmware_py.firmware import Firmware
+    from subeps.firmware_py.io import COMMAND_FIELDS, SENSOR_FIELDS
+    from subeps.sim.trim import trim_level
+    from subeps.sim.vehicle import load_vehicle
 
     soe = DATA_DIR / "soe" / f"{args.vehicle}.json"
     synthetic = Path(__file__).resolve().parents[1] / "tests/firmware/data/soe_synthetic.json"

@@ -43,8 +43,8 @@ def _load() -> float:
 
 
 def bench_sil(args: argparse.Namespace) -> dict:
-    from hil.scenario import load_scenario, write_scenario
-    from hil.sil import run_sil
+    from subeps.hil.scenario import load_scenario, write_scenario
+    from subeps.hil.sil import run_sil
 
     requested = int(getattr(args, "repeats", MAX_REPEATS) or 1)
     repeats = max(1, min(requested, MAX_REPEATS))

@@ -9,11 +9,11 @@ import sys
 # Each module provides ``register(subparsers)`` adding its subcommand(s); the handler is set
 # with ``parser.set_defaults(func=...)`` and returns an exit code.
 SUBCOMMAND_MODULES = (
-    "tools.plant_cli",
-    "tools.bench",
-    "tools.soe.cli",
-    "tools.sil_cli",
-    "tools.decode",
+    "subeps.tools.plant_cli",
+    "subeps.tools.bench",
+    "subeps.tools.soe.cli",
+    "subeps.tools.sil_cli",
+    "subeps.tools.decode",
 )
 
 

@@ -26,7 +26,7 @@ def tlog_tables(path: Path) -> dict[str, list[dict]]:
     """All messages of a .tlog grouped by type, each a dict with ``timestamp_s``."""
     from pymavlink import mavutil
 
-    from hil.links.tlog import register_dialect
+    from subeps.hil.links.tlog import register_dialect
 
     mavutil.set_dialect(register_dialect())
     conn = mavutil.mavlink_connection(str(path), dialect="subeps_dialect")
@@ -95,7 +95,7 @@ def plot_tlog(tables: dict[str, list[dict]], path: Path, vehicle: str = "suboff7
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from hil.sil import KNOT, soe_boundary
+    from subeps.hil.sil import KNOT, soe_boundary
 
     def col(kind: str, key: str) -> tuple[np.ndarray, np.ndarray]:
         rows = tables.get(kind, [])

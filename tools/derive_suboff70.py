@@ -4,7 +4,7 @@ The DARPA SUBOFF hull is analytic (Groves, Huang & Chang 1989, DTRC/SHD-1298-01)
 parallel middle body, afterbody and cap as closed-form radii in feet. Scaled to 70 m, this tool
 computes the strip table used by the crossflow integral, the displacement, centre of buoyancy and
 wetted area, and fits the resistance form factor to the Liu & Huang (1998) towing-tank data.
-``python -m tools.derive_suboff70`` prints the ``[geometry]`` numbers; a test checks that the
+``python -m subeps.tools.derive_suboff70`` prints the ``[geometry]`` numbers; a test checks that the
 shipped vehicle file holds exactly what this derivation gives.
 """
 

@@ -15,7 +15,7 @@ The heave inertia m − Z_ẇ (for tonnes) comes from the vehicle file: m = ρ�
 MBTs flooded) and Z_ẇ = Z_ẇ'·½ρL³.
 
 Written to ``firmware_py/data/heave_model_<vehicle>.json`` with the command that made it.
-``python -m tools.heave_model``.
+``python -m subeps.tools.heave_model``.
 """
 
 from __future__ import annotations
@@ -29,9 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_py.autopilot import Autopilot, load_gains
-from sim.trim import KNOT, trim_level
-from sim.vehicle import load_vehicle
+from subeps.firmware_py.autopilot import Autopilot, load_gains
+from subeps.sim.trim import KNOT, trim_level
+from subeps.sim.vehicle import load_vehicle
 
 OUT_DIR = Path(__file__).resolve().parents[1] / "firmware_py" / "data"
 REGRESSORS = ("u*q", "u*w", "w*|w|", "u^2*stern_plane", "u^2*sail_plane", "q*|q|")
@@ -97,7 +97,7 @@ def identify(vehicle: str = "suboff70") -> dict:
     return {"schema": 1, "vehicle": v.name, "vehicle_sha256": v.sha256,
             "autopilot_sha256": hashlib.sha256(
                 (OUT_DIR / f"autopilot_{v.name}.toml").read_bytes()).hexdigest(),
-            "command": "python -m tools.heave_model --vehicle " + v.name,
+            "command": "python -m subeps.tools.heave_model --vehicle " + v.name,
             "model": "wdot = sum(c_i * phi_i) + heaviness_kg * g / heave_inertia_kg",
             "regressors": list(REGRESSORS),
             "c": [float(a) for a in c],

@@ -11,7 +11,7 @@ with b₀ = −a₀ and c₀ = 0 (each loop settles on its order); what the fit 
 modelling error the network learns.
 
 The table is written to ``firmware_py/data/eps_model_<vehicle>.json`` with the command that made
-it; the firmware schedules the coefficients on speed. ``python -m tools.linear_model``.
+it; the firmware schedules the coefficients on speed. ``python -m subeps.tools.linear_model``.
 """
 
 from __future__ import annotations
@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_py.autopilot import Autopilot, load_gains
-from sim.trim import KNOT, trim_level
-from sim.vehicle import load_vehicle
+from subeps.firmware_py.autopilot import Autopilot, load_gains
+from subeps.sim.trim import KNOT, trim_level
+from subeps.sim.vehicle import load_vehicle
 
 OUT_DIR = Path(__file__).resolve().parents[1] / "firmware_py" / "data"
 SPEEDS_KN = (4.0, 8.0, 12.0, 16.0, 20.0)
@@ -103,7 +103,7 @@ def identify(vehicle: str = "suboff70") -> dict:
     return {"schema": 1, "vehicle": v.name, "vehicle_sha256": v.sha256,
             "autopilot_sha256": hashlib.sha256(
                 (OUT_DIR / f"autopilot_{v.name}.toml").read_bytes()).hexdigest(),
-            "command": "python -m tools.linear_model --vehicle " + v.name,
+            "command": "python -m subeps.tools.linear_model --vehicle " + v.name,
             "models": {"depth": "zdd = a1*zd + a0*z + b0*z_order + c0",
                        "pitch": "thdd = a1*thd + a0*th + b0*th_cmd + c0",
                        "speed": "ud = a0*u + b0*u_order + c0"},

@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.simulate import Event, Trajectory, simulate
-from sim.trim import KNOT, trim_level
-from sim.vehicle import load_vehicle
+from subeps.sim.simulate import Event, Trajectory, simulate
+from subeps.sim.trim import KNOT, trim_level
+from subeps.sim.vehicle import load_vehicle
 
 SCENARIOS = ("crash_stop", "jam", "blow", "flooding")
 
@@ -105,7 +105,7 @@ def plot(tr: Trajectory, summary: dict, path: Path, title: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.link:
-        from hil.plant_process import run_cli
+        from subeps.hil.plant_process import run_cli
 
         return run_cli(args)
     if args.scenario not in SCENARIOS:

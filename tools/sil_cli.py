@@ -14,8 +14,8 @@ from pathlib import Path
 
 
 def run_sil_cli(args: argparse.Namespace) -> int:
-    from hil.scenario import ScenarioError, load_scenario
-    from hil.sil import format_table, run_sil
+    from subeps.hil.scenario import ScenarioError, load_scenario
+    from subeps.hil.sil import format_table, run_sil
 
     try:
         sc = load_scenario(args.scenario).with_link(args.link)
@@ -31,19 +31,19 @@ def run_sil_cli(args: argparse.Namespace) -> int:
 
 
 def _firmware(args: argparse.Namespace) -> int:
-    from hil.firmware_process import run_cli
+    from subeps.hil.firmware_process import run_cli
 
     return run_cli(args)
 
 
 def _plant(args: argparse.Namespace) -> int:
-    from hil.plant_process import run_cli
+    from subeps.hil.plant_process import run_cli
 
     return run_cli(args)
 
 
 def register(sub) -> None:
-    from hil import firmware_process, plant_process
+    from subeps.hil import firmware_process, plant_process
 
     p = sub.add_parser("sil", help="run a SIL scenario (plant + firmware processes)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -67,11 +67,11 @@ def register(sub) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tools.sil_cli")
+    parser = argparse.ArgumentParser(prog="python -m subeps.tools.sil_cli")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     register(sub)
     try:
-        from tools import decode
+        from subeps.tools import decode
 
         decode.register(sub)
     except ImportError:

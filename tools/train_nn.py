@@ -30,7 +30,7 @@ float prior and linear + quantised prior, and the stated quantisation bound of Î
 two evaluations) against the largest quantised-vs-float difference seen on the box samples and
 on the held-out inputs inside the box. The full run takes about a minute.
 
-``python -m tools.train_nn --vehicle suboff70 --seed 1``
+``python -m subeps.tools.train_nn --vehicle suboff70 --seed 1``
 """
 
 from __future__ import annotations
@@ -45,8 +45,8 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import minimize
 
-from firmware_py.autopilot import Autopilot, load_gains
-from firmware_py.nn import (
+from subeps.firmware_py.autopilot import Autopilot, load_gains
+from subeps.firmware_py.nn import (
     OnlineNetwork,
     Quantisation,
     float_outputs,
@@ -54,9 +54,9 @@ from firmware_py.nn import (
     quantised_outputs,
     save_weights,
 )
-from firmware_py.schedule import SpeedSchedule
-from sim.trim import KNOT, trim_level
-from sim.vehicle import load_vehicle
+from subeps.firmware_py.schedule import SpeedSchedule
+from subeps.sim.trim import KNOT, trim_level
+from subeps.sim.vehicle import load_vehicle
 
 OUT_DIR = Path(__file__).resolve().parents[1] / "firmware_py" / "data"
 CHANNELS = ("depth", "pitch", "speed")
@@ -405,7 +405,7 @@ def train(vehicle: str = "suboff70", seed: int = 1, cfg: TrainConfig | None = No
 
 def command_line(vehicle: str, seed: int, cfg: TrainConfig) -> str:
     extra = cfg.args()
-    return (f"python -m tools.train_nn --vehicle {vehicle} --seed {seed}"
+    return (f"python -m subeps.tools.train_nn --vehicle {vehicle} --seed {seed}"
             + (f" {extra}" if extra else ""))
 
 

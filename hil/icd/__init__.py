@@ -7,7 +7,7 @@
 Neither side imports the other's code: both import only this package.
 """
 
-from hil.icd.messages import *  # noqa: F403
-from hil.icd.messages import __all__ as _messages_all
+from subeps.hil.icd.messages import *  # noqa: F403
+from subeps.hil.icd.messages import __all__ as _messages_all
 
 __all__ = list(_messages_all)

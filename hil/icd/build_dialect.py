@@ -6,7 +6,7 @@ that the installed pymavlink ships (``pymavlink/dialects/v20``). The output is d
 a given pymavlink version; a header records that version and the sources' SHA-256 so a test can
 tell a stale module from a changed generator.
 
-Usage: ``python -m hil.icd.build_dialect [--output PATH]``
+Usage: ``python -m subeps.hil.icd.build_dialect [--output PATH]``
 """
 
 from __future__ import annotations

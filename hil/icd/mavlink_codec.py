@@ -29,8 +29,8 @@ import math
 from collections import Counter
 from typing import Any
 
-from hil.icd.generated import subeps_dialect as mav
-from hil.icd.messages import (
+from subeps.hil.icd.generated import subeps_dialect as mav
+from subeps.hil.icd.messages import (
     NAN,
     ActuatorFrame,
     BallastStatus,

@@ -22,7 +22,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hil.icd.generated import subeps_dialect as mav
+from subeps.hil.icd.generated import subeps_dialect as mav
 
 MSG = mav.MAVLink_message
 SIGNING_EPOCH_S = 1420070400  # 2015-01-01T00:00:00Z, MAVLink signing timestamp origin

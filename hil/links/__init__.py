@@ -6,6 +6,6 @@ Back ends: :mod:`hil.links.mavlink_udp` (MAVLink 2 over UDP), :mod:`hil.links.ca
 :mod:`hil.links.can_log`.
 """
 
-from hil.links.base import Link, LinkStats
+from subeps.hil.links.base import Link, LinkStats
 
 __all__ = ["Link", "LinkStats"]

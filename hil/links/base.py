@@ -13,7 +13,7 @@ from collections import Counter, deque
 from dataclasses import dataclass, field
 from types import TracebackType
 
-from hil.icd.messages import IcdMessage
+from subeps.hil.icd.messages import IcdMessage
 
 
 class Closing:

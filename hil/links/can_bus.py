@@ -14,11 +14,11 @@ from typing import Any
 
 import can
 
-from hil.icd.can_codec import CanCodec
-from hil.icd.messages import IcdMessage
-from hil.links.base import Link
-from hil.links.can_log import CanLogWriter
-from hil.links.can_loopback import LoopbackBus
+from subeps.hil.icd.can_codec import CanCodec
+from subeps.hil.icd.messages import IcdMessage
+from subeps.hil.links.base import Link
+from subeps.hil.links.can_log import CanLogWriter
+from subeps.hil.links.can_loopback import LoopbackBus
 
 LOOPBACK_INTERFACE = "subeps_loopback"
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import can
 
-from hil.links.base import Closing
+from subeps.hil.links.base import Closing
 
 
 class CanLogWriter(Closing):

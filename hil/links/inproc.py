@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import queue
 
-from hil.icd.messages import IcdMessage
-from hil.links.base import Link
+from subeps.hil.icd.messages import IcdMessage
+from subeps.hil.links.base import Link
 
 
 class InprocLink(Link):

@@ -15,12 +15,12 @@ import select
 import socket
 from pathlib import Path
 
-from hil.icd.generated import subeps_dialect as mav
-from hil.icd.mavlink_codec import MavlinkCodec
-from hil.icd.mavlink_wire import MavlinkWire, SigningConfig
-from hil.icd.messages import IcdMessage
-from hil.links.base import Link
-from hil.links.tlog import TlogWriter
+from subeps.hil.icd.generated import subeps_dialect as mav
+from subeps.hil.icd.mavlink_codec import MavlinkCodec
+from subeps.hil.icd.mavlink_wire import MavlinkWire, SigningConfig
+from subeps.hil.icd.messages import IcdMessage
+from subeps.hil.links.base import Link
+from subeps.hil.links.tlog import TlogWriter
 
 Address = tuple[str, int]
 MAX_DATAGRAM = 65535

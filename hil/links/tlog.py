@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from hil.links.base import Closing
+from subeps.hil.links.base import Closing
 
 _STAMP = struct.Struct(">Q")
 DIALECT_NAME = "subeps_dialect"
@@ -30,7 +30,7 @@ def register_dialect() -> str:
     """
     import pymavlink.dialects.v20 as v20
 
-    from hil.icd.generated import subeps_dialect
+    from subeps.hil.icd.generated import subeps_dialect
 
     os.environ.setdefault("MAVLINK20", "1")
     sys.modules[f"{v20.__name__}.{DIALECT_NAME}"] = subeps_dialect

@@ -40,7 +40,7 @@ import math
 import numba as nb
 import numpy as np
 
-from sim.schema import F, Field
+from subeps.sim.schema import F, Field
 
 # --------------------------------------------------------------------------------------------
 # Vehicle-file schema

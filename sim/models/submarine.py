@@ -23,7 +23,7 @@ from collections import namedtuple
 import numba as nb
 import numpy as np
 
-from sim.physics.ballast import (
+from subeps.sim.physics.ballast import (
     R_AIR,
     bank_state,
     compartment_pressure,
@@ -32,10 +32,10 @@ from sim.physics.ballast import (
     tank_air_volume,
     valve_mass_flow,
 )
-from sim.physics.kinematics import euler_kinematics
-from sim.physics.linalg import solve6
-from sim.physics.propeller import four_quadrant_thrust_torque, shaft_acceleration
-from sim.schema import F, Field
+from subeps.sim.physics.kinematics import euler_kinematics
+from subeps.sim.physics.linalg import solve6
+from subeps.sim.physics.propeller import four_quadrant_thrust_torque, shaft_acceleration
+from subeps.sim.schema import F, Field
 
 # ---------------------------------------------------------------------------------------------
 # Vehicle file schema

@@ -12,14 +12,14 @@ from collections.abc import Callable
 
 import numpy as np
 
-from firmware_py.command_limiter import ChannelLimiter, CommandLimiter
-from firmware_py.estimator import LimitParameterEstimator
-from firmware_py.fixed_point import DynamicTrimSolver
-from firmware_py.nn import OnlineNetwork, quantise
-from firmware_py.pid import PID
-from firmware_py.prefilter import CommandPrefilter
-from firmware_py.schedule import SpeedSchedule
-from firmware_py.validate import SensorValidator
+from subeps.firmware_py.command_limiter import ChannelLimiter, CommandLimiter
+from subeps.firmware_py.estimator import LimitParameterEstimator
+from subeps.firmware_py.fixed_point import DynamicTrimSolver
+from subeps.firmware_py.nn import OnlineNetwork, quantise
+from subeps.firmware_py.pid import PID
+from subeps.firmware_py.prefilter import CommandPrefilter
+from subeps.firmware_py.schedule import SpeedSchedule
+from subeps.firmware_py.validate import SensorValidator
 
 FIELDS = ("depth", "depth_rate", "pitch", "pitch_rate", "roll", "roll_rate", "heading",
           "yaw_rate", "speed", "shaft_rpm")

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from firmware_py.io import COMMAND_FIELDS, SENSOR_FIELDS
+from subeps.firmware_py.io import COMMAND_FIELDS, SENSOR_FIELDS
 
 
 def sensor_vector(v, x: np.ndarray, out: np.ndarray) -> np.ndarray:

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from firmware_py.autopilot import Autopilot, load_gains
-from sim.trim import KNOT, trim_level
-from sim.vehicle import load_vehicle
+from subeps.firmware_py.autopilot import Autopilot, load_gains
+from subeps.sim.trim import KNOT, trim_level
+from subeps.sim.vehicle import load_vehicle
 
 DT = 0.05
 

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_py.command_limiter import (
+from subeps.firmware_py.command_limiter import (
     TIER_ADVISORY,
     TIER_HARD,
     TIER_NONE,

@@ -14,9 +14,9 @@ import math
 import numpy as np
 import pytest
 
-from firmware_py.eps import build_eps
-from firmware_py.nn import _network_layout
-from firmware_py.schedule import SpeedSchedule
+from subeps.firmware_py.eps import build_eps
+from subeps.firmware_py.nn import _network_layout
+from subeps.firmware_py.schedule import SpeedSchedule
 
 FIELDS = ("u_lim", "converged", "status", "iterations", "residual", "slope", "relaxation",
           "failures")

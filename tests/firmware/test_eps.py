@@ -16,10 +16,10 @@ import harness
 import numpy as np
 import pytest
 
-from firmware_py.eps import ACTIVE_DEPTH_HI, STATUS_FIELDS, Eps
-from firmware_py.firmware import Firmware
-from sim.trim import KNOT, trim_level
-from sim.vehicle import load_vehicle
+from subeps.firmware_py.eps import ACTIVE_DEPTH_HI, STATUS_FIELDS, Eps
+from subeps.firmware_py.firmware import Firmware
+from subeps.sim.trim import KNOT, trim_level
+from subeps.sim.vehicle import load_vehicle
 
 SOE = Path(__file__).with_name("data") / "soe_synthetic.json"
 TABLE = json.loads(SOE.read_text())

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from eps_blocks import pitch_schedule
 
-from firmware_py.estimator import LimitParameterEstimator
-from firmware_py.fixed_point import CONVERGED
-from firmware_py.nn import OnlineNetwork
-from firmware_py.schedule import SpeedSchedule
+from subeps.firmware_py.estimator import LimitParameterEstimator
+from subeps.firmware_py.fixed_point import CONVERGED
+from subeps.firmware_py.nn import OnlineNetwork
+from subeps.firmware_py.schedule import SpeedSchedule
 
 DT = 0.02
 SPEED = 6.0

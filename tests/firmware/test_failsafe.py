@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from firmware_py.firmware import Firmware
-from firmware_py.io import (
+from subeps.firmware_py.firmware import Firmware
+from subeps.firmware_py.io import (
     FS_ACTUATOR_DISAGREE,
     FS_SENSOR_INVALID,
     FS_SENSOR_STALE,

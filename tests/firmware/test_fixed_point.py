@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from firmware_py.fixed_point import (
+from subeps.firmware_py.fixed_point import (
     CONVERGED,
     DIVERGED,
     MAX_ITERATIONS,
@@ -14,7 +14,7 @@ from firmware_py.fixed_point import (
     SATURATED,
     DynamicTrimSolver,
 )
-from firmware_py.nn import OnlineNetwork, quantise
+from subeps.firmware_py.nn import OnlineNetwork, quantise
 
 # closed-loop pitch as a second-order system: a₀ = −ω², b₀ = ω² (so u_lim = y_lim − Δ̂/ω²)
 A0, B0, C0 = -0.25, 0.25, 0.01

@@ -10,13 +10,13 @@ import harness
 import numpy as np
 import pytest
 
-from firmware_py.firmware import Firmware
-from firmware_py.heave import DATA_DIR, HeavinessObserver, load_heave_model
-from firmware_py.io import MODE_FLOOD_RECOVERY, MODE_NORMAL
-from sim.sensors import SensorFault, SensorModel
-from sim.trim import trim_level
-from sim.vehicle import load_vehicle
-from tools.soe.spec import load_spec
+from subeps.firmware_py.firmware import Firmware
+from subeps.firmware_py.heave import DATA_DIR, HeavinessObserver, load_heave_model
+from subeps.firmware_py.io import MODE_FLOOD_RECOVERY, MODE_NORMAL
+from subeps.sim.sensors import SensorFault, SensorModel
+from subeps.sim.trim import trim_level
+from subeps.sim.vehicle import load_vehicle
+from subeps.tools.soe.spec import load_spec
 
 HOLE_T = 20.0
 
@@ -69,7 +69,7 @@ def test_a_gap_in_the_plane_feedback_is_not_flooding(v):
 
 def test_heave_model_file_matches_the_vehicle(v):
     m = json.loads((DATA_DIR / "heave_model_suboff70.json").read_text())
-    assert m["vehicle_sha256"] == v.sha256, "re-run python -m tools.heave_model"
+    assert m["vehicle_sha256"] == v.sha256, "re-run python -m subeps.tools.heave_model"
     assert m["rms_residual_t"] < 1.0
 
 
@@ -142,9 +142,9 @@ def test_a_feedback_bias_is_an_offset_not_flooding(v):
 
 def test_firmware_emergency_rise_is_the_procedure_the_soe_assumes(v):
     """The firmware's recovery data (casualty_suboff70.toml) is the SOE spec's emergency rise."""
-    from firmware_py.firmware import load_casualty_config
-    from sim.casualty import PitchHold
-    from tools.soe.spec import resolve
+    from subeps.firmware_py.firmware import load_casualty_config
+    from subeps.sim.casualty import PitchHold
+    from subeps.tools.soe.spec import resolve
 
     spec = load_spec()
     fl, cc = spec["flooding"], load_casualty_config("suboff70")

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_py.nn import (
+from subeps.firmware_py.nn import (
     LUT_SIZE,
     OnlineNetwork,
     QuantisedNetwork,

@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_py.eps import Eps, ModelErrorNetwork, load_config, load_prior
-from firmware_py.nn import (
+from subeps.firmware_py.eps import Eps, ModelErrorNetwork, load_config, load_prior
+from subeps.firmware_py.nn import (
     OnlineNetwork,
     QuantisedNetwork,
     WeightsFileError,
@@ -33,7 +33,7 @@ from firmware_py.nn import (
     quantised_outputs,
     weights_checksum,
 )
-from tools import train_nn
+from subeps.tools import train_nn
 
 DATA = Path(train_nn.OUT_DIR)
 SOE = Path(__file__).with_name("data") / "soe_synthetic.json"
@@ -169,7 +169,7 @@ def test_weights_files_load_with_checksum_and_provenance():
                 {k: np.array(v["data"], dtype=np.dtype(v["dtype"])).reshape(v["shape"])
                  for k, v in doc["arrays"].items()})
             assert net.provenance == {
-                "command": "python -m tools.train_nn --vehicle suboff70 --seed 1", "seed": 1}
+                "command": "python -m subeps.tools.train_nn --vehicle suboff70 --seed 1", "seed": 1}
         q = load_prior("suboff70", c)
         assert q.Vq.dtype == np.int8 and q.Wq.dtype == np.int8
         assert q.acc1.dtype == np.int32 and q.acc2.dtype == np.int32
@@ -192,7 +192,7 @@ def test_trainer_is_reproducible_from_its_seed(tmp_path):
         assert a == (tmp_path / "1" / name).read_bytes()
         doc = json.loads(a)
         assert doc["provenance"]["command"] == (
-            "python -m tools.train_nn --vehicle suboff70 --seed 1 --runs 4 --holdout-runs 0 "
+            "python -m subeps.tools.train_nn --vehicle suboff70 --seed 1 --runs 4 --holdout-runs 0 "
             "--duration-s 150 --iterations 15")
     other, _, _ = train_nn.train("suboff70", 2, SMALL, holdout=False)
     assert train_nn.write(other, "suboff70", 2, SMALL, tmp_path / "2") != sums[0]

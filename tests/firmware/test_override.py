@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from test_eps import SOE, soe_exceedance
 
-from firmware_py.eps import ACTIVE_OVERRIDE, STATUS_FIELDS, Eps
-from firmware_py.firmware import Firmware
-from firmware_py.override import (
+from subeps.firmware_py.eps import ACTIVE_OVERRIDE, STATUS_FIELDS, Eps
+from subeps.firmware_py.firmware import Firmware
+from subeps.firmware_py.override import (
     ACCEPTED,
     ARMED,
     DENIED,
@@ -25,8 +25,8 @@ from firmware_py.override import (
     OverrideConfig,
     OverrideProcedure,
 )
-from sim.trim import trim_level
-from sim.vehicle import load_vehicle
+from subeps.sim.trim import trim_level
+from subeps.sim.vehicle import load_vehicle
 
 CFG = OverrideConfig(confirm_min_s=1.0, confirm_window_s=10.0, duration_s=600.0)
 

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from firmware_py.pid import PID
-from firmware_py.schedule import SpeedSchedule
+from subeps.firmware_py.pid import PID
+from subeps.firmware_py.schedule import SpeedSchedule
 
 
 def step_response(pid: PID, target: float = 10.0, t_end: float = 120.0, dt: float = 0.05):

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from firmware_py.prefilter import CommandPrefilter
+from subeps.firmware_py.prefilter import CommandPrefilter
 
 
 def continuous_step(t: np.ndarray, wn: float, z: float) -> np.ndarray:

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from firmware_py.schedule import SpeedSchedule
+from subeps.firmware_py.schedule import SpeedSchedule
 
 
 def test_interpolates_holds_ends_and_ignores_nan():

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from firmware_py.validate import (
+from subeps.firmware_py.validate import (
     FRAME_STALE,
     JUMP,
     MALFORMED,

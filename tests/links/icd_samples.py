@@ -7,7 +7,7 @@ from dataclasses import fields
 
 from hypothesis import strategies as st
 
-from hil.icd.messages import (
+from subeps.hil.icd.messages import (
     ActuatorFrame,
     BallastStatus,
     CommandAck,

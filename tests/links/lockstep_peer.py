@@ -14,8 +14,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from hil.icd.messages import ActuatorFrame, SensorFrame  # noqa: E402
-from hil.links.base import Link  # noqa: E402
+from subeps.hil.icd.messages import ActuatorFrame, SensorFrame  # noqa: E402
+from subeps.hil.links.base import Link  # noqa: E402
 
 
 def answer(frame: SensorFrame) -> ActuatorFrame:
@@ -53,12 +53,12 @@ def main() -> int:
     parser.add_argument("--channel", default="")
     args = parser.parse_args()
     if args.backend == "mavlink":
-        from hil.links.mavlink_udp import MavlinkUdpLink
+        from subeps.hil.links.mavlink_udp import MavlinkUdpLink
 
         link: Link = MavlinkUdpLink(system_id=1, component_id=1)
         print(f"READY {link.address[1]}", flush=True)
     else:
-        from hil.links.can_bus import CanLink
+        from subeps.hil.links.can_bus import CanLink
 
         link = CanLink.open(args.interface, args.channel)
         print("READY", flush=True)

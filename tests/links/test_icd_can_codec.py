@@ -11,8 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from icd_samples import actuator, actuator_frames, assert_close, eps, eps_statuses, sensor_frames
 
-from hil.icd.can_codec import CAN_GROUPS, DBC_PATH, CanCodec, crc8_j1850, frame_crc
-from hil.icd.messages import (
+from subeps.hil.icd.can_codec import CAN_GROUPS, DBC_PATH, CanCodec, crc8_j1850, frame_crc
+from subeps.hil.icd.messages import (
     ActuatorFrame,
     BallastStatus,
     EpsStatus,

@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from icd_samples import actuator
 
-from hil.icd.can_codec import CAN_GROUPS, CanCodec, _from_signal, frame_crc
-from hil.icd.messages import ActuatorFrame, EpsStatus, SensorFrame
+from subeps.hil.icd.can_codec import CAN_GROUPS, CanCodec, _from_signal, frame_crc
+from subeps.hil.icd.messages import ActuatorFrame, EpsStatus, SensorFrame
 
 FAST, REF = CanCodec(), CanCodec(fast=False)
 ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True) | st.floats(-10.0, 10.0)

@@ -8,15 +8,15 @@ from pathlib import Path
 
 import pytest
 
-from hil.icd import build_dialect
-from hil.icd.generated import subeps_dialect as mav
-from hil.icd.messages import ControlMode, EpsChannel, EpsLimit, EpsOverride, Failsafe, SensorValid
+from subeps.hil.icd import build_dialect
+from subeps.hil.icd.generated import subeps_dialect as mav
+from subeps.hil.icd.messages import ControlMode, EpsChannel, EpsLimit, EpsOverride, Failsafe, SensorValid
 
 
 def test_generated_module_matches_dialect_xml() -> None:
     header = build_dialect.read_header()
     assert header["subeps_xml_sha256"] == build_dialect.dialect_digest(), (
-        "subeps.xml changed: run `python -m hil.icd.build_dialect` and commit the module"
+        "subeps.xml changed: run `python -m subeps.hil.icd.build_dialect` and commit the module"
     )
 
 

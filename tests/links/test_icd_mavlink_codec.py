@@ -17,10 +17,10 @@ from icd_samples import (
     sensor_frames,
 )
 
-from hil.icd.generated import subeps_dialect as mav
-from hil.icd.mavlink_codec import MavlinkCodec, euler_to_quaternion, quaternion_to_euler
-from hil.icd.mavlink_wire import MavlinkWire
-from hil.icd.messages import (
+from subeps.hil.icd.generated import subeps_dialect as mav
+from subeps.hil.icd.mavlink_codec import MavlinkCodec, euler_to_quaternion, quaternion_to_euler
+from subeps.hil.icd.mavlink_wire import MavlinkWire
+from subeps.hil.icd.messages import (
     OperatorOrder,
     SensorFrame,
     SensorValid,

@@ -9,10 +9,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from icd_samples import actuator, sensor
 
-from hil.icd import mavlink_wire as wire_module
-from hil.icd.generated import subeps_dialect as mav
-from hil.icd.mavlink_codec import MavlinkCodec
-from hil.icd.mavlink_wire import (
+from subeps.hil.icd import mavlink_wire as wire_module
+from subeps.hil.icd.generated import subeps_dialect as mav
+from subeps.hil.icd.mavlink_codec import MavlinkCodec
+from subeps.hil.icd.mavlink_wire import (
     MavlinkWire,
     SigningConfig,
     load_key,

@@ -9,9 +9,9 @@ import can
 import pytest
 from icd_samples import actuator, assert_close, eps, sensor
 
-from hil.icd.messages import SensorFrame, normalise_validity
-from hil.links.can_bus import LOOPBACK_INTERFACE, CanLink, vcan_available
-from hil.links.can_loopback import LoopbackBus, LoopbackHub
+from subeps.hil.icd.messages import SensorFrame, normalise_validity
+from subeps.hil.links.can_bus import LOOPBACK_INTERFACE, CanLink, vcan_available
+from subeps.hil.links.can_loopback import LoopbackBus, LoopbackHub
 
 TOL = {"depth_m": 1e-4, "hp_air_bar": 0.01, "shaft_rpm": 0.1, "rpm_cmd": 0.1}
 

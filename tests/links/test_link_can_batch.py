@@ -9,10 +9,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from icd_samples import actuator, eps, sensor
 
-from hil.icd.can_codec import CanCodec
-from hil.links.can_bus import LOOPBACK_INTERFACE, CanLink
-from hil.links.can_loopback import LoopbackBus, LoopbackHub, pack_frame, split_records, unpack_frame
-from hil.links.inproc import inproc_pair
+from subeps.hil.icd.can_codec import CanCodec
+from subeps.hil.links.can_bus import LOOPBACK_INTERFACE, CanLink
+from subeps.hil.links.can_loopback import LoopbackBus, LoopbackHub, pack_frame, split_records, unpack_frame
+from subeps.hil.links.inproc import inproc_pair
 
 
 def wire(frames: list[can.Message]) -> list[tuple]:

@@ -8,7 +8,7 @@ import time
 import pytest
 from icd_samples import EXAMPLES, actuator, sensor
 
-from hil.links.inproc import inproc_pair
+from subeps.hil.links.inproc import inproc_pair
 
 
 def test_messages_pass_unchanged_both_ways() -> None:

@@ -16,11 +16,11 @@ from pathlib import Path
 import pytest
 from icd_samples import sensor
 
-from hil.icd.messages import ActuatorFrame
-from hil.links.base import Link
-from hil.links.can_bus import LOOPBACK_INTERFACE, CanLink
-from hil.links.can_loopback import LoopbackHub
-from hil.links.mavlink_udp import MavlinkUdpLink
+from subeps.hil.icd.messages import ActuatorFrame
+from subeps.hil.links.base import Link
+from subeps.hil.links.can_bus import LOOPBACK_INTERFACE, CanLink
+from subeps.hil.links.can_loopback import LoopbackHub
+from subeps.hil.links.mavlink_udp import MavlinkUdpLink
 
 PEER = Path(__file__).with_name("lockstep_peer.py")
 ROOT = Path(__file__).resolve().parents[2]

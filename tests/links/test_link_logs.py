@@ -3,6 +3,7 @@ python-can, and a killed writer leaves a readable log."""
 
 from __future__ import annotations
 
+import importlib.metadata
 import os
 import shutil
 import subprocess
@@ -15,12 +16,12 @@ import pytest
 from icd_samples import EXAMPLES, actuator, assert_close, eps, sensor
 from pymavlink import mavutil
 
-from hil.icd.can_codec import DBC_PATH, CanCodec
-from hil.icd.mavlink_codec import MavlinkCodec
-from hil.icd.messages import SensorFrame, normalise_validity
-from hil.links.can_bus import CanLink
-from hil.links.mavlink_udp import MavlinkUdpLink
-from hil.links.tlog import register_dialect
+from subeps.hil.icd.can_codec import DBC_PATH, CanCodec
+from subeps.hil.icd.mavlink_codec import MavlinkCodec
+from subeps.hil.icd.messages import SensorFrame, normalise_validity
+from subeps.hil.links.can_bus import CanLink
+from subeps.hil.links.mavlink_udp import MavlinkUdpLink
+from subeps.hil.links.tlog import register_dialect
 
 ROOT = Path(__file__).resolve().parents[2]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT), MAVLINK20="1")
@@ -82,10 +83,18 @@ def test_tlog_decodes_back_to_the_same_messages(tlog: Path) -> None:
         assert_close(got, want, MAV_TOL, default=1e-5, angles=ANGLES)
 
 
+def _installed_script(name: str) -> str | None:
+    """The script pymavlink installed (from its record, not PATH: a pyenv shim is no script)."""
+    for f in importlib.metadata.distribution("pymavlink").files or ():
+        if f.name == name and f.locate().is_file():
+            return str(f.locate())
+    return shutil.which(name)
+
+
 @pytest.mark.parametrize("how", ["module", "script"])
 def test_mavlogdump_reads_tlog(tlog: Path, how: str) -> None:
     if how == "script":
-        script = shutil.which("mavlogdump.py")
+        script = _installed_script("mavlogdump.py")
         if script is None:
             pytest.skip("mavlogdump.py script not installed")
         cmd = [sys.executable, script, str(tlog)]
@@ -100,7 +109,7 @@ def test_mavlogdump_with_subeps_dialect(tlog: Path) -> None:
     code = textwrap.dedent(
         f"""
         import runpy, sys
-        from hil.links.tlog import register_dialect
+        from subeps.hil.links.tlog import register_dialect
         sys.argv = ["mavlogdump.py", "--dialect", register_dialect(), {str(tlog)!r}]
         runpy.run_module("pymavlink.tools.mavlogdump", run_name="__main__")
         """
@@ -182,12 +191,12 @@ def test_killed_writer_leaves_readable_logs(tmp_path: Path) -> None:
     code = textwrap.dedent(
         f"""
         import os, signal
-        from hil.icd.can_codec import CanCodec
-        from hil.icd.mavlink_codec import MavlinkCodec
-        from hil.icd.mavlink_wire import MavlinkWire
-        from hil.icd.messages import ActuatorFrame
-        from hil.links.can_log import CanLogWriter
-        from hil.links.tlog import TlogWriter
+        from subeps.hil.icd.can_codec import CanCodec
+        from subeps.hil.icd.mavlink_codec import MavlinkCodec
+        from subeps.hil.icd.mavlink_wire import MavlinkWire
+        from subeps.hil.icd.messages import ActuatorFrame
+        from subeps.hil.links.can_log import CanLogWriter
+        from subeps.hil.links.tlog import TlogWriter
         tlog = TlogWriter({str(tmp_path / "k.tlog")!r})
         clog = CanLogWriter({str(tmp_path / "k.log")!r})
         wire, mc, cc = MavlinkWire(1, 1), MavlinkCodec(), CanCodec()

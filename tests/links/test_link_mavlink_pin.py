@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import time
 
-from hil.icd.messages import ActuatorFrame
-from hil.links.mavlink_udp import MavlinkUdpLink
+from subeps.hil.icd.messages import ActuatorFrame
+from subeps.hil.links.mavlink_udp import MavlinkUdpLink
 
 
 def _frame(seq: int, t_us: int) -> ActuatorFrame:

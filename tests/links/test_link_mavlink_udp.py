@@ -9,10 +9,10 @@ from collections.abc import Iterator
 import pytest
 from icd_samples import EXAMPLES, actuator, assert_close, sensor
 
-from hil.icd.generated import subeps_dialect as mav
-from hil.icd.mavlink_wire import SigningConfig, passphrase_key
-from hil.icd.messages import Heartbeat, SensorFrame, normalise_validity
-from hil.links.mavlink_udp import MavlinkUdpLink
+from subeps.hil.icd.generated import subeps_dialect as mav
+from subeps.hil.icd.mavlink_wire import SigningConfig, passphrase_key
+from subeps.hil.icd.messages import Heartbeat, SensorFrame, normalise_validity
+from subeps.hil.links.mavlink_udp import MavlinkUdpLink
 
 KEY = passphrase_key("udp test")
 

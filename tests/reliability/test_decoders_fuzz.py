@@ -13,10 +13,10 @@ import can
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hil.icd.can_codec import CanCodec, frame_crc
-from hil.icd.mavlink_codec import MavlinkCodec
-from hil.icd.mavlink_wire import MavlinkWire
-from hil.icd.messages import ActuatorFrame
+from subeps.hil.icd.can_codec import CanCodec, frame_crc
+from subeps.hil.icd.mavlink_codec import MavlinkCodec
+from subeps.hil.icd.mavlink_wire import MavlinkWire
+from subeps.hil.icd.messages import ActuatorFrame
 
 MAV_KINDS = ("junk", "truncated", "oversized", "bad_crc", "bad_len", "unknown_id", "trailing")
 CAN_KINDS = ("bad_crc", "short_dlc", "counter_repeat", "unknown_id", "extended_id", "remote",

@@ -1,11 +1,11 @@
 """The real processes through the impairment proxy (hil/netem.py) and kill -9 of either one.
 
 Lockstep, suboff70 at 10 kn / 100 m holding its live state, the plant's lockstep reply timeout
-50 ms (``python -m hil.plant_process --reply-timeout 0.05``, the firmware told the same). Every
+50 ms (``python -m subeps.hil.plant_process --reply-timeout 0.05``, the firmware told the same). Every
 run is bounded (timeout) and every child process is killed in ``run_impaired``'s ``finally``.
 The full matrix (1/10/50 % per direction, delay, duplication, reordering, 0.5 s / 5 s /
 forever blackouts, real time) is
-``python -m tools.reliability``; the slow test below runs the blackouts.
+``python -m subeps.tools.reliability``; the slow test below runs the blackouts.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ import math
 
 import pytest
 
-from hil.netem import Impairment
-from tools.reliability import (
+from subeps.hil.netem import Impairment
+from subeps.tools.reliability import (
     RATE_HZ,
     Event,
     command_jump_at_resume,
@@ -72,9 +72,9 @@ def test_kill_plant_firmware_commands_the_safe_state(tmp_path) -> None:
     """kill -9 of the plant at t≈5 s: after the lockstep idle timeout (max(2.5 × 50 ms, 1 s))
     the firmware ticks on its own clock with stale sensors, commands the safe state (planes 0,
     slow ahead), and exits rc 3 LOST_RUN_S = 5 s later; the logs keep all but ≤ 1 s."""
-    from firmware_py.io import MODE_FAILSAFE
-    from hil.firmware_process import LOST_RUN_S, lockstep_idle_s
-    from hil.sil import read_csv
+    from subeps.firmware_py.io import MODE_FAILSAFE
+    from subeps.hil.firmware_process import LOST_RUN_S, lockstep_idle_s
+    from subeps.hil.sil import read_csv
 
     r = run_impaired(scenario_text(20.0), tmp_path, timeout_s=60.0,
                      events=[Event(5.0, "kill_plant")])
@@ -135,7 +135,7 @@ def test_actuator_link_outage_is_not_a_jam(tmp_path) -> None:
 
 
 def _scenario(tmp_path, text: str):
-    from hil.scenario import load_scenario
+    from subeps.hil.scenario import load_scenario
 
     p = tmp_path / "scenario.toml"
     p.write_text(text)
@@ -143,9 +143,9 @@ def _scenario(tmp_path, text: str):
 
 
 def test_lockstep_duplicates_are_skipped_and_counted_through_run_sil(tmp_path) -> None:
-    """hil.sil.run_sil with the plant routed through a NetemRoute (20 % duplication up):
+    """subeps.hil.sil.run_sil with the plant routed through a NetemRoute (20 % duplication up):
     every seq is ticked once, each duplicate counted, the proxy counters in summary.json."""
-    from hil.sil import NetemRoute, run_sil
+    from subeps.hil.sil import NetemRoute, run_sil
 
     route = NetemRoute(up=Impairment(duplicate=0.2), seed=5, max_run_s=60.0)
     s = run_sil(_scenario(tmp_path, scenario_text(8.0)), tmp_path / "run", timeout_s=60.0,
@@ -162,7 +162,7 @@ def test_realtime_sensor_outage_fails_safe_and_resumes(tmp_path) -> None:
     """Real time, no sensor frames for 5 s (t = 3…8 s) and 20 % reordering up: the firmware
     keeps ticking (no exit), goes safe ≈ 0.5 s after the last frame, resumes when frames return,
     and counts the reordered frames."""
-    from hil.sil import NetemRoute, run_sil
+    from subeps.hil.sil import NetemRoute, run_sil
 
     route = NetemRoute(up=Impairment(blackouts=((60, 100),), reorder=0.2, hold_max_s=0.12),
                        seed=7, max_run_s=60.0)

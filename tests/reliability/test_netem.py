@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from hil.netem import Impairment, NetemProxy
+from subeps.hil.netem import Impairment, NetemProxy
 
 
 @pytest.fixture

@@ -14,14 +14,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hil.firmware_process import FirmwareNode
-from hil.icd.mavlink_codec import MavlinkCodec
-from hil.icd.mavlink_wire import MavlinkWire
-from hil.icd.messages import EpsOverride, OperatorOrder
-from hil.links.inproc import inproc_pair
-from hil.plant_process import Plant, wait_for
-from hil.scenario import load_scenario
-from tools.reliability import scenario_text
+from subeps.hil.firmware_process import FirmwareNode
+from subeps.hil.icd.mavlink_codec import MavlinkCodec
+from subeps.hil.icd.mavlink_wire import MavlinkWire
+from subeps.hil.icd.messages import EpsOverride, OperatorOrder
+from subeps.hil.links.inproc import inproc_pair
+from subeps.hil.plant_process import Plant, wait_for
+from subeps.hil.scenario import load_scenario
+from subeps.tools.reliability import scenario_text
 
 
 def test_override_survives_the_wire() -> None:
@@ -93,7 +93,7 @@ def test_signed_arm_and_confirm_engages_and_every_step_is_logged(tmp_path) -> No
     assert [t for t in texts if t in ("off", "armed", "engaged")] == ["armed", "engaged", "off"]
     assert any("released" in t for t in texts)
     rows = node.rows
-    from hil.firmware_process import _eps_fields
+    from subeps.hil.firmware_process import _eps_fields
 
     i_cmd = 3 + 4 + 8 + _eps_fields().index("depth_cmd_m")
     i_hi = 3 + 4 + 8 + _eps_fields().index("depth_hi_m")
@@ -106,8 +106,8 @@ def test_unsigned_hil_udpin_follows_any_sender() -> None:
     """The firmware's HIL end is a ``udpin`` link without signing: it answers whoever last sent
     it a valid frame, so any process on 127.0.0.1 that sends one valid sensor frame takes the
     actuator stream over (documented behaviour of MavlinkUdpLink; measured here as a gap)."""
-    from hil.icd.messages import SensorFrame
-    from hil.links.mavlink_udp import MavlinkUdpLink
+    from subeps.hil.icd.messages import SensorFrame
+    from subeps.hil.links.mavlink_udp import MavlinkUdpLink
 
     def frame(k: int) -> SensorFrame:
         nan = float("nan")

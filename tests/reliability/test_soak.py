@@ -14,7 +14,7 @@ import math
 
 import pytest
 
-from tools.reliability import RATE_HZ, fw_summary, random_scenario, run_impaired
+from subeps.tools.reliability import RATE_HZ, fw_summary, random_scenario, run_impaired
 
 DT = 1.0 / RATE_HZ
 WARM_UP_S = 120.0
@@ -86,8 +86,8 @@ def test_short_link_loss_during_a_dive_is_not_flooding(tmp_path) -> None:
     while the boat dives at ~1.7 m/s towards a 194 m order at 13 kn gives FAILSAFE 360.4 →
     NORMAL 360.7 and then FLOOD_RECOVERY (emergency blow) at 377.9 s; without that one fault
     there is no flooding detection."""
-    from hil.scenario import load_scenario
-    from hil.sil import run_sil
+    from subeps.hil.scenario import load_scenario
+    from subeps.hil.sil import run_sil
 
     text, _, _ = random_scenario(7200.0, 22)
     p = tmp_path / "repro.toml"

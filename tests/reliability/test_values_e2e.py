@@ -16,11 +16,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from hil.firmware_process import FirmwareNode
-from hil.links.inproc import inproc_pair
-from hil.plant_process import Plant, wait_for
-from hil.scenario import load_scenario
-from tools.reliability import scenario_text
+from subeps.hil.firmware_process import FirmwareNode
+from subeps.hil.links.inproc import inproc_pair
+from subeps.hil.plant_process import Plant, wait_for
+from subeps.hil.scenario import load_scenario
+from subeps.tools.reliability import scenario_text
 
 DT = 0.05
 BAD = {                    # step -> corruption of that one frame

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from tools.bench_sil import bench_sil
+from subeps.tools.bench_sil import bench_sil
 
 
 def test_bench_sil_smoke() -> None:

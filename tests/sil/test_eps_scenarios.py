@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-from hil.firmware_process import build_eps_or_reason
-from hil.scenario import load_scenario
-from hil.sil import run_sil
+from subeps.hil.firmware_process import build_eps_or_reason
+from subeps.hil.scenario import load_scenario
+from subeps.hil.sil import run_sil
 
 EPS, NOTE = build_eps_or_reason(load_scenario("depth_change_eps"))
 needs_eps = pytest.mark.skipif(EPS is None, reason=NOTE)

@@ -55,7 +55,7 @@ def test_mavproxy_detects_the_firmware(short_scenario, tmp_path) -> None:
         [MAVPROXY, f"--master=udpin:127.0.0.1:{port}", "--daemon", "--non-interactive"],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     fw = subprocess.Popen(
-        [sys.executable, "-m", "hil.firmware_process", "--scenario", str(short_scenario()),
+        [sys.executable, "-m", "subeps.hil.firmware_process", "--scenario", str(short_scenario()),
          "--gcs-peer", f"127.0.0.1:{port}", "--idle-heartbeat", "--out", str(tmp_path / "fw")],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env)
     try:

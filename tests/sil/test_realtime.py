@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import pytest
 
-from hil.scenario import load_scenario
-from hil.sil import run_sil
+from subeps.hil.scenario import load_scenario
+from subeps.hil.sil import run_sil
 
 LOSS = """\
 lockstep = false

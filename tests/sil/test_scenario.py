@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from hil.scenario import SCENARIO_DIR, ScenarioError, load_scenario, parse_scenario
+from subeps.hil.scenario import SCENARIO_DIR, ScenarioError, load_scenario, parse_scenario
 
 
 @pytest.mark.parametrize("path", sorted(SCENARIO_DIR.glob("*.toml")), ids=lambda p: p.stem)
@@ -63,7 +63,7 @@ def test_unknown_key_in_file(tmp_path) -> None:
 def test_to_toml_round_trips(path, tmp_path) -> None:
     from dataclasses import replace
 
-    from hil.scenario import write_scenario
+    from subeps.hil.scenario import write_scenario
 
     sc = load_scenario(path)
     again = write_scenario(sc, tmp_path / path.name)
@@ -71,7 +71,7 @@ def test_to_toml_round_trips(path, tmp_path) -> None:
 
 
 def test_signing_key_path_is_relative_to_the_scenario(tmp_path) -> None:
-    from hil.scenario import write_scenario
+    from subeps.hil.scenario import write_scenario
 
     p = tmp_path / "signed.toml"
     p.write_text('gcs_signing_key = "keys/gcs.key"\n')

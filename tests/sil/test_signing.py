@@ -8,12 +8,12 @@ import os
 
 import pytest
 
-from hil.firmware_process import FirmwareNode, gcs_signing
-from hil.icd.messages import OperatorOrder
-from hil.links.inproc import inproc_pair
-from hil.links.mavlink_udp import MavlinkUdpLink
-from hil.scenario import load_scenario
-from hil.sil import run_sil
+from subeps.hil.firmware_process import FirmwareNode, gcs_signing
+from subeps.hil.icd.messages import OperatorOrder
+from subeps.hil.links.inproc import inproc_pair
+from subeps.hil.links.mavlink_udp import MavlinkUdpLink
+from subeps.hil.scenario import load_scenario
+from subeps.hil.sil import run_sil
 
 KEY = 'gcs_signing_key = "gcs.key"\n'
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import json
 
-from hil.scenario import load_scenario
-from hil.sil import DETERMINISTIC_KEYS, run_sil
+from subeps.hil.scenario import load_scenario
+from subeps.hil.sil import DETERMINISTIC_KEYS, run_sil
 
 ORDER_M = 110.0
 STEPS = 80 * 20
@@ -28,7 +28,7 @@ def check_physics(s: dict) -> None:
 def test_mavlink_lockstep_sil(short_scenario, tmp_path) -> None:
     from pymavlink import mavutil
 
-    from hil.links.tlog import register_dialect
+    from subeps.hil.links.tlog import register_dialect
 
     s = run_sil(load_scenario(short_scenario("mavlink")), tmp_path / "run", **RUN)
     check_physics(s)
@@ -50,7 +50,7 @@ def test_mavlink_lockstep_sil(short_scenario, tmp_path) -> None:
     assert sub_hb == STEPS // 20
     assert counts["SUBEPS_BALLAST_STATUS"] == STEPS // 20          # 1 Hz
     assert s["ballast_status_msgs"] == STEPS // 20 and s["min_hp_air_bar"] == 250.0
-    from tools.decode import decode
+    from subeps.tools.decode import decode
 
     files = {f.name: f for f in decode(tmp_path / "run" / "firmware.tlog", tmp_path / "dec")}
     assert "tlog.png" in files and "VFR_HUD.csv" in files
@@ -67,7 +67,7 @@ def test_realtime_mode_paces_with_the_wall_clock(short_scenario, tmp_path) -> No
 
 
 def test_can_lockstep_sil(short_scenario, tmp_path) -> None:
-    from tools.decode import can_tables
+    from subeps.tools.decode import can_tables
 
     s = run_sil(load_scenario(short_scenario("can")), tmp_path / "run", **RUN)
     check_physics(s)
@@ -114,7 +114,7 @@ def test_flooding_blow_shows_in_ballast_fields(tmp_path) -> None:
                 make_plot=False)
     assert s["flood_recovery"]
     assert s["min_mbt_water_frac"] < 0.1 and s["min_hp_air_bar"] < 200.0   # blown with HP air
-    from hil.sil import read_csv
+    from subeps.hil.sil import read_csv
 
     pl = read_csv(tmp_path / "plant.csv")
     assert pl["mbt_fwd_water_frac"][0] == 1.0 and pl["hp_air_bar"][0] == 250.0

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.models import npsauv
-from sim.vehicle import load_vehicle
+from subeps.sim.models import npsauv
+from subeps.sim.vehicle import load_vehicle
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "npsauv_reference_cases.json"
 REF = json.loads(DATA.read_text())

@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from sim.models.submarine import resistance_coefficient, tank_status
-from sim.physics.propeller import four_quadrant_thrust_torque
-from sim.simulate import Event, simulate
-from sim.trim import KNOT, trim_level
-from sim.vehicle import load_vehicle
-from tools.derive_suboff70 import L_PP_MODEL_M, NU_TANK, RESISTANCE_DATA, RHO_TANK, derive
+from subeps.sim.models.submarine import resistance_coefficient, tank_status
+from subeps.sim.physics.propeller import four_quadrant_thrust_torque
+from subeps.sim.simulate import Event, simulate
+from subeps.sim.trim import KNOT, trim_level
+from subeps.sim.vehicle import load_vehicle
+from subeps.tools.derive_suboff70 import L_PP_MODEL_M, NU_TANK, RESISTANCE_DATA, RHO_TANK, derive
 
 DT = 0.05
 
@@ -301,7 +301,7 @@ def test_batch_equals_single_runs_with_per_row_commands_and_faults(v):
 
 
 def test_same_inputs_give_bit_identical_runs(v):
-    from sim.sensors import SensorModel
+    from subeps.sim.sensors import SensorModel
     t = trim_level(v, 10.0, 100.0)
     ev = [Event(3.0, {"stern_plane_jammed": 1.0, "stern_plane_jam_rad": 0.3})]
     a = simulate(v, t.x, t.u, DT, 60.0, ev)

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.schema import SchemaError
-from sim.vehicle import VEHICLE_DIR, available_vehicles, load_vehicle
+from subeps.sim.schema import SchemaError
+from subeps.sim.vehicle import VEHICLE_DIR, available_vehicles, load_vehicle
 
 SUBOFF = (VEHICLE_DIR / "suboff70.toml").read_text()
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from sim.vehicle import load_vehicle
-from tools.soe.spec import load_spec
+from subeps.sim.vehicle import load_vehicle
+from subeps.tools.soe.spec import load_spec
 
 
 @pytest.fixture(scope="session")

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from soe_specs import coarse, with_overrides
 
-from sim import casualty as C
-from tools.soe.boundary import Casualty, compute_speed
-from tools.soe.spec import resolve
+from subeps.sim import casualty as C
+from subeps.tools.soe.boundary import Casualty, compute_speed
+from subeps.tools.soe.spec import resolve
 
 
 def _bands(vehicle, spec, speeds, name):

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from sim import casualty as C
+from subeps.sim import casualty as C
 
 JAM = math.radians(25.0)
 

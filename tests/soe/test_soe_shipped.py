@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from tools.soe.spec import load_spec, speed_grid
-from tools.soe.table import SCHEMA_VERSION, load_table
+from subeps.tools.soe.spec import load_spec, speed_grid
+from subeps.tools.soe.table import SCHEMA_VERSION, load_table
 
 SHIPPED = Path(__file__).resolve().parents[2] / "firmware_py" / "data" / "soe"
 REBUILD = ("rebuild it: subeps soe --out runs/soe && "

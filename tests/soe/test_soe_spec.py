@@ -8,8 +8,8 @@ import tomllib
 
 import pytest
 
-from sim.schema import SchemaError
-from tools.soe.spec import DEFAULT_SPEC, load_spec, resolve, speed_grid
+from subeps.sim.schema import SchemaError
+from subeps.tools.soe.spec import DEFAULT_SPEC, load_spec, resolve, speed_grid
 
 
 def _write(tmp_path, text: str):

@@ -10,9 +10,9 @@ import pytest
 import tomli_w
 from soe_specs import coarse
 
-from tools.soe import cli
-from tools.soe.sweep import InProcessExecutor, executor_for, sweep
-from tools.soe.table import SCHEMA_VERSION, build_table, load_table, table_json
+from subeps.tools.soe import cli
+from subeps.tools.soe.sweep import InProcessExecutor, executor_for, sweep
+from subeps.tools.soe.table import SCHEMA_VERSION, build_table, load_table, table_json
 
 
 def _tiny(default_spec):

@@ -10,7 +10,7 @@ Measures (after a warm-up that compiles the integrator):
   N = 8 … 64 (time per start should stay flat or fall as the batch fills both threads).
 
 :func:`bench_soe` returns the results dict that ``tools.bench`` prints and writes as JSON;
-``python -m tools.soe.bench`` runs it on its own and writes ``bench/results/soe.json``.
+``python -m subeps.tools.soe.bench`` runs it on its own and writes ``bench/results/soe.json``.
 """
 
 from __future__ import annotations
@@ -40,11 +40,11 @@ def _slope_check(xs: list[float], ts: list[float]) -> dict:
 
 
 def bench_soe(args: argparse.Namespace) -> dict:
-    from sim import casualty
-    from sim.vehicle import load_vehicle
-    from tools.soe.cli import build
-    from tools.soe.spec import load_spec, resolve
-    from tools.soe.sweep import sweep
+    from subeps.sim import casualty
+    from subeps.sim.vehicle import load_vehicle
+    from subeps.tools.soe.cli import build
+    from subeps.tools.soe.spec import load_spec, resolve
+    from subeps.tools.soe.sweep import sweep
 
     vehicle_name = getattr(args, "vehicle", "suboff70")
     repeats = max(1, min(int(getattr(args, "repeats", 1) or 1), 2))
@@ -116,7 +116,7 @@ def bench_soe(args: argparse.Namespace) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tools.soe.bench", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m subeps.tools.soe.bench", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--vehicle", default="suboff70")
     p.add_argument("--spec")

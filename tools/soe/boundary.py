@@ -28,9 +28,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from sim import casualty
-from sim.vehicle import Vehicle, load_vehicle
-from tools.soe.spec import Resolved, resolve
+from subeps.sim import casualty
+from subeps.sim.vehicle import Vehicle, load_vehicle
+from subeps.tools.soe.spec import Resolved, resolve
 
 DEEP = ("jam_dive", "flooding")
 # The plant's Euler angles are singular at |θ| = 90°: a run past this pitch has left the

@@ -17,7 +17,7 @@ import sys
 import time
 from pathlib import Path
 
-from sim.schema import SchemaError
+from subeps.sim.schema import SchemaError
 
 
 def _fmt(v, nd=1):
@@ -49,10 +49,10 @@ def build(vehicle_name: str, spec_path: str | None, out: Path, workers: int | No
           scheduler: str | None = None, plots: bool = True, progress: bool = True,
           quiet: bool = False) -> dict:
     """Build and write an SOE; return {"table", "raw", "paths", "wall_s"}."""
-    from sim.vehicle import load_vehicle
-    from tools.soe.spec import load_spec, resolve
-    from tools.soe.sweep import executor_for, sweep
-    from tools.soe.table import build_table, write_outputs
+    from subeps.sim.vehicle import load_vehicle
+    from subeps.tools.soe.spec import load_spec, resolve
+    from subeps.tools.soe.sweep import executor_for, sweep
+    from subeps.tools.soe.table import build_table, write_outputs
 
     t0 = time.perf_counter()
     vehicle = load_vehicle(vehicle_name)
@@ -63,7 +63,7 @@ def build(vehicle_name: str, spec_path: str | None, out: Path, workers: int | No
     table = build_table(spec, vehicle, raw)
     paths = write_outputs(table, raw, out, vehicle.name)
     if plots:
-        from tools.soe.plot import plot_diagram, plot_histories
+        from subeps.tools.soe.plot import plot_diagram, plot_histories
 
         paths["png"] = plot_diagram(table, out / f"{vehicle.name}.png")
         paths["histories_png"] = plot_histories(raw, table, out / f"{vehicle.name}_histories.png")
@@ -106,7 +106,7 @@ def register(sub) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tools.soe.cli")
+    parser = argparse.ArgumentParser(prog="python -m subeps.tools.soe.cli")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     register(sub)
     argv = list(sys.argv[1:] if argv is None else argv)

@@ -10,8 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sim.trim import KNOT  # noqa: E402
-from tools.soe.table import CASUALTY_TITLES  # noqa: E402
+from subeps.sim.trim import KNOT  # noqa: E402
+from subeps.tools.soe.table import CASUALTY_TITLES  # noqa: E402
 
 COLORS = {"jam_dive": "tab:red", "flooding": "tab:blue", "jam_rise": "tab:green"}
 

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sim import casualty
-from sim.schema import Field, SchemaError, validate_tree
-from sim.vehicle import Vehicle
+from subeps.sim import casualty
+from subeps.sim.schema import Field, SchemaError, validate_tree
+from subeps.sim.vehicle import Vehicle
 
 DEFAULT_SPEC = Path(__file__).with_name("default_spec.toml")
 SPEC_VERSION = 1

@@ -18,9 +18,9 @@ from contextlib import contextmanager
 
 from tqdm import tqdm
 
-from sim.vehicle import Vehicle
-from tools.soe.boundary import compute_speed
-from tools.soe.spec import resolve, speed_grid
+from subeps.sim.vehicle import Vehicle
+from subeps.tools.soe.boundary import compute_speed
+from subeps.tools.soe.spec import resolve, speed_grid
 
 
 class InProcessExecutor(cf.Executor):
@@ -60,7 +60,7 @@ def executor_for(workers: int | None = None, scheduler: str | None = None):
 def in_process_executor() -> cf.Executor:
     """Threads in this process, one per CPU (``SUBEPS_THREADS`` caps them, as for the batch
     integrator); a plain in-thread executor on one CPU."""
-    from sim.integrate import _THREADS
+    from subeps.sim.integrate import _THREADS
 
     return cf.ThreadPoolExecutor(_THREADS, "subeps-soe") if _THREADS > 1 else InProcessExecutor()
 

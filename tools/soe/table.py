@@ -25,8 +25,8 @@ import json
 import math
 from pathlib import Path
 
-from sim.vehicle import Vehicle
-from tools.soe.spec import SPEC_VERSION, resolve
+from subeps.sim.vehicle import Vehicle
+from subeps.tools.soe.spec import SPEC_VERSION, resolve
 
 SCHEMA_VERSION = 1
 CASUALTY_TITLES = {"jam_dive": "jam to dive", "flooding": "flooding", "jam_rise": "jam to rise"}
