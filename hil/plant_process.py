@@ -27,7 +27,8 @@ grow with the run; without one (unit tests) the rows stay in ``Plant.rows``.
 Timing (``plant_stats.json``): in lockstep ``rtt_us`` is the round trip measured here, from
 sending SensorFrame k until ActuatorFrame k arrives (p50 / p99 / max over the run).
 
-Run: ``python -m subeps.hil.plant_process --scenario FILE --link mavlink --port P`` (the firmware's HIL
+Run: ``python -m subeps.hil.plant_process --scenario FILE --link mavlink --port P`` (the
+firmware's HIL
 port) or ``--link can --channel 127.0.0.1:PORT`` (a :class:`LoopbackHub`).
 """
 

@@ -138,7 +138,8 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
 
             hub = LoopbackHub().start()
             common += ["--channel", hub.channel]
-        fw = _spawn("subeps.hil.firmware_process", [*common, "--out", str(out)], out / "firmware.err")
+        fw = _spawn("subeps.hil.firmware_process", [*common, "--out", str(out)],
+                    out / "firmware.err")
         line = read_line(fw, timeout_s=START_TIMEOUT_S)
         ready = dict(kv.split("=", 1) for kv in line.split()[1:3])
         gcs = MavlinkUdpLink(peer=("127.0.0.1", int(ready["gcs"])), system_id=255,
@@ -148,7 +149,8 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
         port = int(ready["hil"])
         if plant_via is not None:
             port = plant_via(port)
-        plant = _spawn("subeps.hil.plant_process", [*common, "--port", str(port), "--out", str(out)],
+        plant = _spawn("subeps.hil.plant_process",
+                       [*common, "--port", str(port), "--out", str(out)],
                        out / "plant.err")
         pending = list(sc.orders)
         deadline = start + timeout_s

@@ -33,7 +33,13 @@ import cantools
 from cantools.database.can import Message as DbcMessage
 from cantools.database.namedsignalvalue import NamedSignalValue
 
-from subeps.hil.icd.messages import ActuatorFrame, EpsStatus, IcdMessage, SensorFrame, normalise_validity
+from subeps.hil.icd.messages import (
+    ActuatorFrame,
+    EpsStatus,
+    IcdMessage,
+    SensorFrame,
+    normalise_validity,
+)
 
 DBC_PATH = Path(__file__).resolve().with_name("subeps.dbc")
 NA = "NA"

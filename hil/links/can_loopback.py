@@ -7,7 +7,8 @@ and our :class:`~hil.links.can_bus.CanLink` work on it unchanged. Frames sent wh
 is not yet connected are lost to it, as on a real bus.
 
 Once the project declares the entry point
-``[project.entry-points."can.interface"] subeps_loopback = "subeps.hil.links.can_loopback:LoopbackBus"``
+``[project.entry-points."can.interface"]``
+``subeps_loopback = "subeps.hil.links.can_loopback:LoopbackBus"``
 it is also ``can.Bus(interface="subeps_loopback", channel="127.0.0.1:PORT")``.
 
 Run a standalone hub: ``python -m subeps.hil.links.can_loopback --port 0`` (prints the address).

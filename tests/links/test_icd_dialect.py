@@ -10,7 +10,14 @@ import pytest
 
 from subeps.hil.icd import build_dialect
 from subeps.hil.icd.generated import subeps_dialect as mav
-from subeps.hil.icd.messages import ControlMode, EpsChannel, EpsLimit, EpsOverride, Failsafe, SensorValid
+from subeps.hil.icd.messages import (
+    ControlMode,
+    EpsChannel,
+    EpsLimit,
+    EpsOverride,
+    Failsafe,
+    SensorValid,
+)
 
 
 def test_generated_module_matches_dialect_xml() -> None:

@@ -11,7 +11,13 @@ from icd_samples import actuator, eps, sensor
 
 from subeps.hil.icd.can_codec import CanCodec
 from subeps.hil.links.can_bus import LOOPBACK_INTERFACE, CanLink
-from subeps.hil.links.can_loopback import LoopbackBus, LoopbackHub, pack_frame, split_records, unpack_frame
+from subeps.hil.links.can_loopback import (
+    LoopbackBus,
+    LoopbackHub,
+    pack_frame,
+    split_records,
+    unpack_frame,
+)
 from subeps.hil.links.inproc import inproc_pair
 
 

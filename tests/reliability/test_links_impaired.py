@@ -1,8 +1,8 @@
 """The real processes through the impairment proxy (hil/netem.py) and kill -9 of either one.
 
 Lockstep, suboff70 at 10 kn / 100 m holding its live state, the plant's lockstep reply timeout
-50 ms (``python -m subeps.hil.plant_process --reply-timeout 0.05``, the firmware told the same). Every
-run is bounded (timeout) and every child process is killed in ``run_impaired``'s ``finally``.
+50 ms (``python -m subeps.hil.plant_process --reply-timeout 0.05``, the firmware told the same).
+Every run is bounded (timeout) and every child process is killed in ``run_impaired``'s ``finally``.
 The full matrix (1/10/50 % per direction, delay, duplication, reordering, 0.5 s / 5 s /
 forever blackouts, real time) is
 ``python -m subeps.tools.reliability``; the slow test below runs the blackouts.
