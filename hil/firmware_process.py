@@ -146,6 +146,7 @@ class FirmwareNode:
         self.order_timeouts = 0
         self.events: list[dict] = []
         self.rows: list[tuple] = []         # only without open logs (in-process, unit tests)
+        self.last_row: tuple | None = None   # the row of the last tick (hil.loop records it)
         self.n_rows = 0
         self._out: Path | None = None
         self._log = None
@@ -348,6 +349,7 @@ class FirmwareNode:
         eps = fw.eps
         st = eps.status.tolist() if eps is not None else [math.nan] * len(_eps_fields())
         row = (t, fw.mode, fw.failsafe, *fw.orders.tolist(), *fw.cmd.tolist(), *st)
+        self.last_row = row
         self.n_rows += 1
         if self._csv is None:
             self.rows.append(row)

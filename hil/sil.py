@@ -202,41 +202,13 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
 
 
 def run_inproc(sc: Scenario, out: Path) -> dict:
-    """Plant and firmware in this process over queue links (orders straight from the file)."""
-    from subeps.hil.firmware_process import FirmwareNode
-    from subeps.hil.links.inproc import inproc_pair
-    from subeps.hil.plant_process import Plant, wait_for
+    """Plant and firmware in this process (:func:`subeps.hil.loop.run`), logs written to
+    ``out`` as the processes write them (orders straight from the file)."""
+    from subeps.hil.loop import run
 
-    a, b = inproc_pair()
-    plant = Plant(sc)
-    node = FirmwareNode(sc, b)
-    plant.open_log(out / "plant.csv")
-    node.open_logs(out)
-    start = time.monotonic()
-    error = ""
-    try:
-        for k in range(sc.steps):
-            plant.apply_faults(k * plant.dt)
-            a.send(plant.sensor_frame(k))
-            msg = b.recv(0.0)
-            if msg is not None:
-                node.on_sensor(msg)
-            act = wait_for(a, k, 0.0)
-            plant.record(k, plant.command(k, act))
-            plant.step()
-    except Exception as e:  # noqa: BLE001
-        error = f"{type(e).__name__}: {e}"
-    finally:
-        plant.close_log()
-    wall = time.monotonic() - start
-    stats = {"steps": plant.n_rows, "stale_steps": plant.stale_steps,
-             "lost_frames": plant.lost_frames, "wall_s": wall,
-             "realtime_factor": plant.n_rows * plant.dt / wall, "error": error,
-             "rejected": {}}
-    (out / "plant_stats.json").write_text(json.dumps(stats, indent=2) + "\n")
-    node.write(out)
-    return {"statustexts": [], "heartbeats": 0, "timed_out": False, "wall_s": wall,
-            "firmware_rc": 0, "plant_rc": 1 if error else 0}
+    rec = run(sc, out)
+    return {"statustexts": [], "heartbeats": 0, "timed_out": False, "wall_s": rec.wall_s,
+            "firmware_rc": 0, "plant_rc": 1 if rec.plant_stats["error"] else 0}
 
 
 # ---------------------------------------------------------------- summary
