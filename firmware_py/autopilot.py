@@ -1,167 +1,231 @@
-"""Autopilot: depth → pitch → stern planes (sail planes on depth rate), heading → rudder,
-speed → rpm. Gains and schedules are data (``autopilot_<vehicle>.toml``), not literals here.
+"""Autopilot: depth → pitch → planes, heading → rudder, speed → rpm. Gains are data
+(``autopilot_<vehicle>.toml``); every loop's sign lives in its gains.
 
 The depth loop is split in two stages so that the EPS can act between them, as the paper's
-command-limiting architecture does: ``depth_stage`` turns the (limited, prefiltered) depth order
-into a pitch command; the EPS clips that pitch command; ``attitude_stage`` flies it with the
-planes. Each stage is scalar arithmetic on preallocated state and allocates nothing.
+command-limiting architecture does: :func:`depth_stage` turns the (limited) depth order into a
+pitch command through a prefilter and a PID; the EPS clips that pitch command (and
+:func:`pitch_command_used` tells the depth PID what was flown, so its integrator does not wind
+up against the EPS); :func:`attitude_stage` flies it with the planes. The speed order goes
+through a reference that never asks more acceleration than the shaft can give
+(``speed_accel_mps2``), so the speed loop tracks it without the overshoot a wound-up integrator
+gives. A surface left out after a casualty (``stern_ok``/``sail_ok``/``rudder_ok`` false) is not
+commanded; the remaining plane flies the pitch.
 
 Signs: depth z positive down; pitch θ positive bow up; plane angles positive = dive (both
-planes); rudder positive turns the boat to port (negative yaw rate), as in the plant.
+planes); rudder positive turns the boat to port (negative yaw rate).
 """
 
 from __future__ import annotations
 
-import math
 import tomllib
-from dataclasses import dataclass
 from pathlib import Path
 
-from subeps.firmware_py.pid import PID
-from subeps.firmware_py.prefilter import CommandPrefilter
-from subeps.firmware_py.schedule import SpeedSchedule
+from subeps.firmware_py import pid, prefilter
+from subeps.firmware_py.arith import clip, lerp_table, wrap_pi
+from subeps.firmware_py.record import F, ParameterError, Record, fill, kernel
+from subeps.firmware_py.signals import KNOT_MPS
 
 DATA_DIR = Path(__file__).with_name("data")
-KNOT = 0.514444
+MAX_BREAKPOINTS = 12
+
+PARAMS = Record("autopilot_params", (
+    F("dt_s", "s", "tick period", lo=1e-4),
+    F("depth_ki", "rad/(m·s)", "depth loop integral gain (negative: deeper → bow up)"),
+    F("pitch_cmd_max_rad", "rad", "pitch-command limit of the depth loop", lo=0.0),
+    F("pitch_kp", "rad/rad", "stern plane per rad of pitch error (negative)"),
+    F("pitch_ki", "rad/(rad·s)", "stern plane integral gain (negative)"),
+    F("pitch_kq", "rad/(rad/s)", "stern plane per rad/s of pitch rate (positive: up → dive)"),
+    F("sail_kzdot", "rad/(m/s)", "sail plane per m/s of depth-rate error"),
+    F("sail_pitch_share", "1", "sail planes' share of a pitch command when the stern "
+      "planes are out", lo=0.0),
+    F("stern_max_rad", "rad", "stern-plane command limit", lo=0.0),
+    F("sail_max_rad", "rad", "sail-plane command limit", lo=0.0),
+    F("heading_kp", "rad/rad", "rudder per rad of heading error (negative)"),
+    F("heading_kr", "rad/(rad/s)", "rudder per rad/s of yaw rate"),
+    F("rudder_max_rad", "rad", "rudder command limit", lo=0.0),
+    F("speed_kp", "rpm/(m/s)", "speed loop proportional gain"),
+    F("speed_ki", "rpm/m", "speed loop integral gain"),
+    F("speed_accel_mps2", "m/s²", "acceleration of the speed reference", lo=1e-4),
+    F("rpm_max", "rpm", "shaft order limit", lo=0.0),
+    F("plane_ref_speed_mps", "m/s", "speed at which the plane gains are nominal", lo=0.1),
+    F("plane_gain_max", "1", "largest low-speed plane-gain factor (U_ref/U)²", lo=1.0),
+    F("depth_rate_limit_mps", "m/s", "depth reference rate limit", lo=0.0),
+    F("depth_rate_per_speed2", "1/(m/s)", "reference rate per (m/s)² of speed", lo=0.0),
+    F("depth_rate_min_mps", "m/s", "smallest reference rate limit", lo=0.0),
+    F("depth_filter", dtype=prefilter.PARAMS),
+    F("depth_pid", dtype=pid.PARAMS),
+    F("pitch_pid", dtype=pid.PARAMS),
+    F("speed_pid", dtype=pid.PARAMS),
+    F("n_rpm_ff", "", "rpm feed-forward breakpoints", "i8"),
+    F("rpm_ff_speed_mps", "m/s", "", shape=(MAX_BREAKPOINTS,)),
+    F("rpm_ff_rpm", "rpm", "", shape=(MAX_BREAKPOINTS,)),
+    F("n_depth_gains", "", "depth gain breakpoints", "i8"),
+    F("depth_gain_speed_mps", "m/s", "", shape=(MAX_BREAKPOINTS,)),
+    F("depth_kp", "rad/m", "depth loop proportional gain (negative)", shape=(MAX_BREAKPOINTS,)),
+    F("depth_kd", "rad/(m/s)", "depth-rate gain (negative)", shape=(MAX_BREAKPOINTS,)),
+))
+
+STATE = Record("autopilot_state", (
+    F("depth_filter", dtype=prefilter.STATE),
+    F("depth_pid", dtype=pid.STATE),
+    F("pitch_pid", dtype=pid.STATE),
+    F("speed_pid", dtype=pid.STATE),
+    F("depth_ref_m", "m", "prefiltered depth reference"),
+    F("speed_ref_mps", "m/s", "acceleration-limited speed reference"),
+    F("pitch_cmd_rad", "rad", "the depth stage's pitch command"),
+    F("stern_cmd_rad", "rad", "stern-plane command"),
+    F("sail_cmd_rad", "rad", "sail-plane command"),
+    F("rudder_cmd_rad", "rad", "rudder command"),
+    F("rpm_cmd", "rpm", "shaft order"),
+))
+
+_SCALARS = ("depth_ki", "pitch_cmd_max_rad", "pitch_kp", "pitch_ki", "pitch_kq", "sail_kzdot",
+            "sail_pitch_share", "stern_max_rad", "sail_max_rad", "heading_kp", "heading_kr",
+            "rudder_max_rad", "speed_kp", "speed_ki", "speed_accel_mps2", "rpm_max",
+            "plane_ref_speed_mps", "plane_gain_max", "depth_rate_limit_mps",
+            "depth_rate_per_speed2", "depth_rate_min_mps")
 
 
-@dataclass(frozen=True)
-class AutopilotGains:
-    """Gains and limits of every loop, loaded from the vehicle's autopilot file."""
-
-    depth_ki: float
-    pitch_cmd_max_rad: float
-    pitch_kp: float
-    pitch_ki: float
-    pitch_kq: float
-    sail_kzdot: float
-    stern_max_rad: float
-    sail_max_rad: float
-    heading_kp: float
-    heading_kr: float
-    rudder_max_rad: float
-    speed_kp: float
-    speed_ki: float
-    rpm_max: float
-    plane_ref_speed_mps: float
-    depth_prefilter_omega: float
-    depth_prefilter_zeta: float
-    depth_rate_limit_mps: float
-    depth_rate_per_speed2: float
-    rpm_ff_speed_kn: tuple[float, ...]
-    rpm_ff_rpm: tuple[float, ...]
-    depth_speed_kn: tuple[float, ...]
-    depth_kp: tuple[float, ...]
-    depth_kd: tuple[float, ...]
-
-
-def load_gains(vehicle: str = "suboff70", path: str | Path | None = None) -> AutopilotGains:
-    """Read ``firmware_py/data/autopilot_<vehicle>.toml`` (or ``path``); unknown keys are errors."""
-    p = Path(path) if path else DATA_DIR / f"autopilot_{vehicle}.toml"
-    raw = tomllib.loads(p.read_text())
+def load_params(p, vehicle: str = "suboff70", dt: float = 0.05,
+                path: str | Path | None = None) -> None:
+    """Fill the autopilot's parameter record view ``p`` from its data file."""
+    f = Path(path) if path else DATA_DIR / f"autopilot_{vehicle}.toml"
+    raw = tomllib.loads(f.read_text())
     raw.pop("source", None)
-    ff = raw.pop("rpm_feedforward")
-    ds = raw.pop("depth_schedule")
-    tables = {"rpm_ff_speed_kn", "rpm_ff_rpm", "depth_speed_kn", "depth_kp", "depth_kd"}
-    names = {f for f in AutopilotGains.__dataclass_fields__} - tables
-    unknown = set(raw) - names
-    missing = names - set(raw)
-    if unknown or missing:
-        raise ValueError(f"{p}: unknown keys {sorted(unknown)}, missing keys {sorted(missing)}")
-    return AutopilotGains(**{k: float(v) for k, v in raw.items()},
-                          rpm_ff_speed_kn=tuple(ff["speed_kn"]), rpm_ff_rpm=tuple(ff["rpm"]),
-                          depth_speed_kn=tuple(ds["speed_kn"]), depth_kp=tuple(ds["kp"]),
-                          depth_kd=tuple(ds["kd"]))
+    tables = {k: raw.pop(k, None) for k in ("rpm_feedforward", "depth_schedule",
+                                             "depth_prefilter")}
+    for k, t in tables.items():
+        if not isinstance(t, dict):
+            raise ParameterError(f"{f}: missing table [{k}]")
+    scal = {k: v for k, v in raw.items()}
+    fill(Record("autopilot_scalars", tuple(PARAMS.field(n) for n in _SCALARS)), p, scal,
+         str(f))
+    p["dt_s"] = dt
+    pf = dict(tables["depth_prefilter"])
+    pf.pop("source", None)
+    fill(prefilter.PARAMS, p["depth_filter"], pf, str(f), "depth_prefilter.")
+    for name, lo, hi, track in (("depth_pid", -p["pitch_cmd_max_rad"], p["pitch_cmd_max_rad"], 0.0),
+                                ("pitch_pid", -p["stern_max_rad"], p["stern_max_rad"], 0.0),
+                                ("speed_pid", -p["rpm_max"], p["rpm_max"], 0.0)):
+        q = p[name]
+        q["out_min"], q["out_max"], q["tf_s"], q["tracking_s"] = lo, hi, 0.0, track
+    _table(f, "rpm_feedforward", tables["rpm_feedforward"], ("speed_kn", "rpm"), p,
+           "n_rpm_ff", ("rpm_ff_speed_mps", "rpm_ff_rpm"))
+    _table(f, "depth_schedule", tables["depth_schedule"], ("speed_kn", "kp", "kd"), p,
+           "n_depth_gains", ("depth_gain_speed_mps", "depth_kp", "depth_kd"))
 
 
-def wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+def _table(f: Path, name: str, t: dict, keys: tuple[str, ...], p, count: str,
+           cols: tuple[str, ...]) -> None:
+    t = {k: v for k, v in t.items() if k != "source"}
+    if set(t) != set(keys):
+        raise ParameterError(f"{f}: [{name}] needs keys {list(keys)}, got {sorted(t)}")
+    n = len(t[keys[0]])
+    if not 1 <= n <= MAX_BREAKPOINTS or any(len(t[k]) != n for k in keys):
+        raise ParameterError(f"{f}: [{name}]: 1..{MAX_BREAKPOINTS} breakpoints, equal lengths")
+    xs = [float(v) * KNOT_MPS for v in t[keys[0]]]
+    if any(b <= a for a, b in zip(xs, xs[1:], strict=False)):
+        raise ParameterError(f"{f}: [{name}].{keys[0]} must increase strictly")
+    p[count] = n
+    p[cols[0]][:n] = xs
+    for k, c in zip(keys[1:], cols[1:], strict=True):
+        p[c][:n] = [float(v) for v in t[k]]
 
 
-class Autopilot:
-    """The boat's autopilot. Orders in: depth (m), heading (rad), speed (m/s)."""
+@kernel
+def reset(s, p, depth_m: float, speed_mps: float) -> None:
+    """Bumpless start from the measured state."""
+    prefilter.reset(s.depth_filter, depth_m, 0.0)
+    pid.set_gains(s.depth_pid, p.depth_pid, lerp_table(p.depth_gain_speed_mps, p.depth_kp,
+                                                       p.n_depth_gains, speed_mps),
+                  p.depth_ki, 0.0)
+    pid.reset(s.depth_pid, p.depth_pid, 0.0)
+    pid.set_gains(s.pitch_pid, p.pitch_pid, p.pitch_kp, p.pitch_ki, 0.0)
+    pid.reset(s.pitch_pid, p.pitch_pid, 0.0)
+    pid.set_gains(s.speed_pid, p.speed_pid, p.speed_kp, p.speed_ki, 0.0)
+    pid.reset(s.speed_pid, p.speed_pid, 0.0)
+    s.depth_ref_m = depth_m
+    s.speed_ref_mps = speed_mps if speed_mps == speed_mps else 0.0
 
-    def __init__(self, gains: AutopilotGains, dt: float):
-        g = gains
-        self.g = g
-        self.dt = dt
-        self.depth_filter = CommandPrefilter(g.depth_prefilter_omega, g.depth_prefilter_zeta,
-                                             rate_limit=g.depth_rate_limit_mps)
-        self.depth_gains = SpeedSchedule(g.depth_speed_kn, {"kp": g.depth_kp, "kd": g.depth_kd})
-        self.depth_gains.at(g.plane_ref_speed_mps / KNOT)
-        self.depth_pid = PID(self.depth_gains.values[0], g.depth_ki, 0.0, -g.pitch_cmd_max_rad,
-                             g.pitch_cmd_max_rad, anti_windup="back_calculation")
-        self.pitch_pid = PID(g.pitch_kp, g.pitch_ki, 0.0, -g.stern_max_rad, g.stern_max_rad,
-                             anti_windup="back_calculation")
-        self.speed_pid = PID(g.speed_kp, g.speed_ki, 0.0, -g.rpm_max, g.rpm_max,
-                             anti_windup="back_calculation")
-        self.rpm_ff = SpeedSchedule(g.rpm_ff_speed_kn, {"rpm": g.rpm_ff_rpm})
-        self.depth_ref = 0.0
-        self.pitch_cmd = 0.0
-        self.stern_cmd = 0.0
-        self.sail_cmd = 0.0
-        self.rudder_cmd = 0.0
-        self.rpm_cmd = 0.0
 
-    def reset(self, depth_m: float, speed_mps: float) -> None:
-        """Bumpless start from the measured state."""
-        self.depth_filter.reset(depth_m)
-        self.depth_pid.reset()
-        self.pitch_pid.reset()
-        self.rpm_ff.at(speed_mps / KNOT)
-        self.speed_pid.reset()
-        self.depth_ref = depth_m
+@kernel
+def plane_gain(p, speed_mps: float) -> float:
+    """(U_ref/U)² between 1 and ``plane_gain_max``: plane lift falls with U², so below the
+    reference speed the plane gains grow; above it they are held (the hull is unstable there
+    and needs the full gain)."""
+    k = (p.plane_ref_speed_mps / max(abs(speed_mps), 1.0)) ** 2
+    return clip(k, 1.0, p.plane_gain_max)
 
-    def depth_stage(self, depth_order_m: float, depth_m: float, depth_rate_mps: float,
-                    speed_mps: float = math.nan) -> float:
-        """Prefilter the depth order and return the pitch command (rad) that flies it.
 
-        The reference's rate limit grows with U² (plane authority does), so the reference does
-        not run away from a slow boat and wind up the depth loop's integrator. kp and the
-        depth-rate gain kd are scheduled on speed (``[depth_schedule]``).
-        """
-        g = self.g
-        dg = self.depth_gains
-        if math.isfinite(speed_mps):
-            self.depth_filter.rate_limit = min(g.depth_rate_limit_mps,
-                                               max(0.1, g.depth_rate_per_speed2 * speed_mps ** 2))
-            dg.at(speed_mps / KNOT)
-            self.depth_pid.set_gains(dg.values[0], g.depth_ki, 0.0)
-        ref = self.depth_filter.update(depth_order_m, self.dt)
-        self.depth_ref = ref
-        # deeper than the reference → bow up; descending fast → bow up (rate damping)
-        self.pitch_cmd = self.depth_pid.update(
-            depth_m, ref, self.dt,
-            feedforward=dg.values[1] * (depth_rate_mps - self.depth_filter.rate))
-        return self.pitch_cmd
+@kernel
+def depth_stage(s, p, depth_order_m: float, depth_m: float, depth_rate_mps: float,
+                speed_mps: float) -> float:
+    """Prefilter the depth order and return the pitch command (rad) that flies it.
 
-    def attitude_stage(self, pitch_cmd_rad: float, pitch_rad: float, q_radps: float,
-                       depth_rate_mps: float, speed_mps: float) -> None:
-        """Stern planes fly the pitch command; sail planes damp the depth-rate error.
+    The reference's rate limit grows with U² (plane authority does), so the reference does not
+    run away from a slow boat and wind up the integrator; kp and kd are scheduled on speed.
+    """
+    dt = p.dt_s
+    if abs(speed_mps) < 1e300:
+        s.depth_filter.rate_limit = min(p.depth_rate_limit_mps,
+                                        max(p.depth_rate_min_mps,
+                                            p.depth_rate_per_speed2 * speed_mps * speed_mps))
+        kp = lerp_table(p.depth_gain_speed_mps, p.depth_kp, p.n_depth_gains, speed_mps)
+        pid.set_gains(s.depth_pid, p.depth_pid, kp, p.depth_ki, 0.0)
+    ref = prefilter.update(s.depth_filter, p.depth_filter, depth_order_m, dt)
+    s.depth_ref_m = ref
+    kd = lerp_table(p.depth_gain_speed_mps, p.depth_kd, p.n_depth_gains, speed_mps)
+    s.pitch_cmd_rad = pid.update(s.depth_pid, p.depth_pid, ref, depth_m, dt,
+                                 kd * (s.depth_filter.rate - depth_rate_mps))
+    return s.pitch_cmd_rad
 
-        Below the reference speed plane gains grow with (U_ref/U)² (plane lift falls with U²),
-        up to 4×; above it they are held (the hull is unstable there and needs full gain).
-        """
-        g = self.g
-        k = min(max((g.plane_ref_speed_mps / max(abs(speed_mps), 1.0)) ** 2, 1.0), 4.0)
-        self.pitch_pid.set_gains(k * g.pitch_kp, k * g.pitch_ki, 0.0)
-        # bow higher than commanded (θ > θ_c) → planes to dive (positive)
-        self.stern_cmd = self.pitch_pid.update(pitch_rad, pitch_cmd_rad, self.dt,
-                                               feedforward=k * g.pitch_kq * q_radps)
-        sail = g.sail_kzdot * k * (self.depth_filter.rate - depth_rate_mps)
-        self.sail_cmd = max(-g.sail_max_rad, min(g.sail_max_rad, sail))
 
-    def heading_stage(self, heading_order_rad: float, heading_rad: float, r_radps: float,
-                      speed_mps: float) -> float:
-        g = self.g
-        k = min(max((g.plane_ref_speed_mps / max(abs(speed_mps), 1.0)) ** 2, 1.0), 4.0)
-        cmd = k * (g.heading_kp * wrap_pi(heading_rad - heading_order_rad)
-                   + g.heading_kr * r_radps)
-        self.rudder_cmd = max(-g.rudder_max_rad, min(g.rudder_max_rad, cmd))
-        return self.rudder_cmd
+@kernel
+def pitch_command_used(s, p, used_rad: float) -> None:
+    """The pitch command actually flown (after the EPS or a pitch order): the depth PID's
+    integrator is tracked to it, as to its own saturation (back-calculation)."""
+    d = s.depth_pid
+    if used_rad == used_rad and used_rad != s.pitch_cmd_rad:
+        g = d.aw_rate * p.dt_s
+        d.integral += (g if g < 1.0 else 1.0) * (used_rad - s.pitch_cmd_rad)
 
-    def speed_stage(self, speed_order_mps: float, speed_mps: float) -> float:
-        self.rpm_ff.at(speed_order_mps / KNOT)
-        self.rpm_cmd = self.speed_pid.update(speed_order_mps, speed_mps, self.dt,
-                                             feedforward=self.rpm_ff.values[0])
-        return self.rpm_cmd
+
+@kernel
+def attitude_stage(s, p, pitch_cmd_rad: float, pitch_rad: float, q_radps: float,
+                   depth_rate_mps: float, speed_mps: float, stern_ok: bool,
+                   sail_ok: bool) -> None:
+    """The stern planes fly the pitch command, the sail planes damp the depth-rate error;
+    with the stern planes out, the sail planes fly the pitch."""
+    k = plane_gain(p, speed_mps)
+    pid.set_gains(s.pitch_pid, p.pitch_pid, k * p.pitch_kp, k * p.pitch_ki, 0.0)
+    pitch = pid.update(s.pitch_pid, p.pitch_pid, pitch_cmd_rad, pitch_rad, p.dt_s,
+                       k * p.pitch_kq * q_radps)
+    sail = p.sail_kzdot * k * (s.depth_filter.rate - depth_rate_mps)
+    if stern_ok:
+        s.stern_cmd_rad = pitch
+    else:
+        s.stern_cmd_rad = 0.0
+        sail = p.sail_pitch_share * pitch
+    s.sail_cmd_rad = clip(sail, -p.sail_max_rad, p.sail_max_rad) if sail_ok else 0.0
+
+
+@kernel
+def heading_stage(s, p, heading_order_rad: float, heading_rad: float, r_radps: float,
+                  speed_mps: float, rudder_ok: bool) -> float:
+    k = plane_gain(p, speed_mps)
+    cmd = k * (p.heading_kp * wrap_pi(heading_order_rad - heading_rad) + p.heading_kr * r_radps)
+    s.rudder_cmd_rad = clip(cmd, -p.rudder_max_rad, p.rudder_max_rad) if rudder_ok else 0.0
+    return s.rudder_cmd_rad
+
+
+@kernel
+def speed_stage(s, p, speed_order_mps: float, speed_mps: float) -> float:
+    """rpm = feed-forward(reference) + PI(reference − speed); the reference moves toward the
+    order at no more than ``speed_accel_mps2``."""
+    step = p.speed_accel_mps2 * p.dt_s
+    if speed_order_mps == speed_order_mps:
+        s.speed_ref_mps += clip(speed_order_mps - s.speed_ref_mps, -step, step)
+    ref = s.speed_ref_mps
+    ff = lerp_table(p.rpm_ff_speed_mps, p.rpm_ff_rpm, p.n_rpm_ff, ref)
+    s.rpm_cmd = pid.update(s.speed_pid, p.speed_pid, ref, speed_mps, p.dt_s, ff)
+    return s.rpm_cmd

@@ -1,360 +1,585 @@
-"""The fixed-rate firmware tick: sensors → validate → autopilot ⇄ EPS → casualty logic → commands.
+"""The fixed-rate firmware tick: sensors → validate → navigation → autopilot ⇄ EPS → casualty
+detectors → recovery → commands.
 
-One ``tick(now_s, sensor, frame_time_s, feedback)`` per period over preallocated state. Time is an
-input (the same clock as the frames' ``time_usec``; in lockstep the plant's); there is no
-wall-clock read, no I/O and no allocation inside, and nothing raises out of it: an internal
-error is caught, counted and answered with the safe state. Same inputs → same outputs, bit for
-bit.
+:class:`Firmware` is the front end: it loads the vehicle's data files into one parameter record
+and keeps one state record (:data:`PARAMS`, :data:`STATE`, composed of the blocks' records), and
+``tick(now_s, sensor, frame_time_s)`` runs :func:`tick`, one compiled period over them. Time is
+an input (the same clock as the frames' ``time_usec``; in lockstep the plant's); there is no
+wall-clock read, no I/O and no allocation inside, and nothing raises out of it. Same inputs →
+same outputs, bit for bit.
 
 Order of a tick (DESIGN.md "The firmware loop"):
 
 1. validate the sensor vector (NaN, range, jumps, staleness; held last-good values);
-2. the operator's orders (depth, speed, heading, or a pitch order that replaces the depth loop);
-3. EPS on the speed and depth orders (limits from the SOE table at the current speed);
-4. depth stage of the autopilot → pitch command; EPS on the pitch command; attitude stage;
-5. casualty logic: a plane jam (feedback against a model of the servo) or flooding (a growing
-   heaviness the heave model cannot explain, :mod:`firmware_py.heave`; or, as a backstop,
-   sinking against full-rise planes) starts the recovery the SOE assumed, which overrides all
-   else;
-6. failsafe: with stale sensors the planes go to zero and the shaft to slow ahead.
+2. navigation: depth rate and heave velocity estimated from depth, attitude, log speed and the
+   INS/DVL velocity (:mod:`subeps.firmware_py.nav`);
+3. the operator's orders (depth, speed, heading, or a pitch order that replaces the depth loop);
+   EPS on the speed and depth orders (limits from the SOE table at the present speed);
+4. depth stage → pitch command; EPS on the pitch command; attitude, heading and speed stages;
+5. casualty detectors (a jam per control surface, flooding from the heaviness observer, the
+   sinking backstop); a detection starts the recovery the SOE assumed, which takes the
+   actuators until its end, then the boat is held safe until the operator acknowledges;
+6. failsafe: with stale sensors the planes go to zero and the shaft to slow ahead (a running
+   recovery goes on).
 """
 
 from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from subeps.firmware_py.autopilot import KNOT, Autopilot, load_gains
-from subeps.firmware_py.heave import HeavinessObserver, load_heave_model
-from subeps.firmware_py.io import (
-    COMMAND_FIELDS,
-    FEEDBACK_FIELDS,
+from subeps.firmware_py import autopilot, detectors, eps, heave, nav, recovery, validate
+from subeps.firmware_py.arith import finite
+from subeps.firmware_py.record import F, ParameterError, Record, fill, kernel
+from subeps.firmware_py.signals import (
+    CASUALTY_FLOODING,
+    CASUALTY_NONE,
+    CASUALTY_RUDDER_JAM,
+    CASUALTY_SAIL_JAM_DIVE,
+    CASUALTY_SAIL_JAM_RISE,
+    CASUALTY_STERN_JAM_DIVE,
+    CASUALTY_STERN_JAM_RISE,
+    CMD,
+    COMMAND,
+    EPS_STATUS,
     FS_ACTUATOR_DISAGREE,
-    FS_INTERNAL,
+    FS_EPS_OVERRIDDEN,
+    FS_FLOODING_DETECTED,
+    FS_INTERNAL_ERROR,
+    FS_JAM_DETECTED,
     FS_SENSOR_INVALID,
     FS_SENSOR_STALE,
+    KNOT_MPS,
     MODE_FAILSAFE,
-    MODE_FLOOD_RECOVERY,
-    MODE_JAM_RECOVERY,
+    MODE_HOLD,
     MODE_NORMAL,
-    SENSOR_FIELDS,
+    MODE_RECOVERY,
+    N_COMMAND,
+    N_ORDER,
+    N_SENSOR,
+    ORD,
+    ORDER,
+    OVERRIDE_ENGAGED,
+    SENSOR,
+    SNS,
+    Casualty,
+    Mode,
 )
-from subeps.firmware_py.validate import STALE, SensorValidator
 
 DATA_DIR = Path(__file__).with_name("data")
 
+PARAMS = Record("firmware_params", (
+    F("dt_s", "s", "tick period", lo=1e-4),
+    F("eps_enabled", "", "the EPS limits the orders", "?"),
+    F("safe_rpm", "rpm", "shaft order of the stale-sensor safe state"),
+    F("validator", dtype=validate.PARAMS),
+    F("nav", dtype=nav.PARAMS),
+    F("autopilot", dtype=autopilot.PARAMS),
+    F("eps", dtype=eps.PARAMS),
+    F("heave", dtype=heave.PARAMS),
+    F("stern_jam", dtype=detectors.JAM_PARAMS),
+    F("sail_jam", dtype=detectors.JAM_PARAMS),
+    F("rudder_jam", dtype=detectors.JAM_PARAMS),
+    F("flood", dtype=detectors.FLOOD_PARAMS),
+    F("sinking", dtype=detectors.SINK_PARAMS),
+    F("recovery", dtype=recovery.PARAMS),
+))
 
-@dataclass(frozen=True)
-class CasualtyConfig:
-    """Detection thresholds and recovery actions (from ``casualty_<vehicle>.toml``)."""
-
-    servo_tau_s: float
-    servo_rate_radps: float
-    servo_max_rad: float
-    jam_threshold_rad: float
-    jam_min_angle_rad: float
-    jam_persist_s: float
-    flood_observer_bandwidth_radps: float
-    flood_heaviness_t: float
-    flood_heaviness_rate_tps: float
-    flood_heavy_persist_s: float
-    flood_observer_settle_s: float
-    flood_min_depth_m: float
-    flood_sink_rate_mps: float
-    flood_depth_error_m: float
-    flood_persist_s: float
-    flood_grace_s: float
-    rpm_max: float
-    sail_max_rad: float
-    stern_max_rad: float
-    safe_rpm: float
-    crew_period_s: float
-    rise_pitch_hold_rad: float
-    rise_hold_k_theta: float
-    rise_hold_k_q: float
-    rise_bow_blow_below_rad: float
-    rise_stern_blow_above_rad: float
-    rise_stern_vent_below_rad: float
-    rise_bow_vent_above_rad: float
-    rise_valve_lead_s: float
-    rise_stern_max_rad: float
-    rise_sail_max_rad: float
+STATE = Record("firmware_state", (
+    F("validator", dtype=validate.STATE),
+    F("nav", dtype=nav.STATE),
+    F("autopilot", dtype=autopilot.STATE),
+    F("eps", dtype=eps.STATE),
+    F("heave", dtype=heave.STATE),
+    F("stern_jam", dtype=detectors.JAM_STATE),
+    F("sail_jam", dtype=detectors.JAM_STATE),
+    F("rudder_jam", dtype=detectors.JAM_STATE),
+    F("flood", dtype=detectors.FLOOD_STATE),
+    F("sinking", dtype=detectors.SINK_STATE),
+    F("recovery", dtype=recovery.STATE),
+    F("orders", "", "the operator's orders (signals.ORDER layout; NaN: none)",
+      shape=(N_ORDER,), init=math.nan),
+    F("cmd", "", "the commands of the last tick (signals.COMMAND layout)", shape=(N_COMMAND,)),
+    F("mode", "", "signals.Mode", "i8"),
+    F("casualty", "", "signals.Casualty being answered (or last answered)", "i8"),
+    F("failsafe", "", "signals.Failsafe bits", "i8"),
+    F("stern_ok", "", "the stern planes are in use", "?", init=1),
+    F("sail_ok", "", "the sail planes are in use", "?", init=1),
+    F("rudder_ok", "", "the rudder is in use", "?", init=1),
+    F("hold_depth_m", "m", "depth held by a surface-jam recovery", init=math.nan),
+    F("detected_s", "s", "when the casualty was detected", init=math.nan),
+    F("started", "", "the control loop runs (reset after a failsafe)", "?"),
+    F("since_start_s", "s", "time since the control loop (re)started"),
+    F("ticks", "", "ticks run", "i8"),
+    F("failsafe_ticks", "", "ticks in the stale-sensor safe state", "i8"),
+    F("failsafe_entries", "", "entries into the stale-sensor safe state", "i8"),
+    F("internal_errors", "", "ticks whose commands were not finite", "i8"),
+    F("acks", "", "casualty acknowledgements taken", "i8"),
+))
 
 
-def load_casualty_config(vehicle: str = "suboff70", path: str | Path | None = None):
-    p = Path(path) if path else DATA_DIR / f"casualty_{vehicle}.toml"
-    raw = tomllib.loads(p.read_text())
-    raw.pop("source", None)
-    names = set(CasualtyConfig.__dataclass_fields__)
-    if set(raw) != names:
-        raise ValueError(f"{p}: unknown keys {sorted(set(raw) - names)}, "
-                         f"missing keys {sorted(names - set(raw))}")
-    return CasualtyConfig(**{k: float(v) for k, v in raw.items()})
+LOG = Record("firmware_log", (
+    F("t_s", "s", "tick time"),
+    F("mode", "", "signals.Mode", "i8"),
+    F("casualty", "", "signals.Casualty", "i8"),
+    F("failsafe", "", "signals.Failsafe bits", "i8"),
+    *(F("order_" + sig.name, sig.unit, sig.doc) for sig in ORDER.signals),
+    *(F(sig.name, sig.unit, sig.doc) for sig in COMMAND.signals),
+    F("depth_est_m", "m", "navigation depth estimate"),
+    F("depth_rate_est_mps", "m/s", "navigation depth-rate estimate"),
+    F("heave_est_mps", "m/s", "navigation heave-velocity estimate"),
+    F("heaviness_t", "t", "heaviness observer ΔŴ"),
+    F("heaviness_rate_tps", "t/s", "its rate"),
+    F("pitch_cmd_rad", "rad", "pitch command flown (after the EPS)"),
+    F("depth_ref_m", "m", "prefiltered depth reference"),
+    F("speed_ref_mps", "m/s", "speed reference"),
+    *(F("eps_" + sig.name, sig.unit, sig.doc, sig.dtype) for sig in EPS_STATUS.signals),
+), "The firmware's own log: one row per tick (the firmware process's firmware.csv header).")
+
+
+@kernel
+def log_row(S, row, t_s: float) -> None:
+    """Copy this tick's outputs into the log row ``row`` (a LOG record view)."""
+    s = S[0]
+    row.t_s = t_s
+    row.mode = s.mode
+    row.casualty = s.casualty
+    row.failsafe = s.failsafe
+    o, c = s.orders, s.cmd
+    row.order_depth_m = o[ORD.depth_m]
+    row.order_speed_mps = o[ORD.speed_mps]
+    row.order_heading_rad = o[ORD.heading_rad]
+    row.order_pitch_rad = o[ORD.pitch_rad]
+    row.stern_plane_cmd_rad = c[CMD.stern_plane_cmd_rad]
+    row.sail_plane_cmd_rad = c[CMD.sail_plane_cmd_rad]
+    row.rudder_cmd_rad = c[CMD.rudder_cmd_rad]
+    row.rpm_cmd = c[CMD.rpm_cmd]
+    row.blow_fwd = c[CMD.blow_fwd]
+    row.blow_aft = c[CMD.blow_aft]
+    row.vent_fwd = c[CMD.vent_fwd]
+    row.vent_aft = c[CMD.vent_aft]
+    row.depth_est_m = s.nav.z_m
+    row.depth_rate_est_mps = s.nav.depth_rate_mps
+    row.heave_est_mps = s.nav.w_mps
+    row.heaviness_t = s.heave.heaviness_t
+    row.heaviness_rate_tps = s.heave.heaviness_rate_tps
+    row.pitch_cmd_rad = s.autopilot.pitch_cmd_rad
+    row.depth_ref_m = s.autopilot.depth_ref_m
+    row.speed_ref_mps = s.autopilot.speed_ref_mps
+    e = s.eps.status
+    row.eps_active_limits = e.active_limits
+    row.eps_speed_margin_mps = e.speed_margin_mps
+    row.eps_depth_margin_m = e.depth_margin_m
+    row.eps_pitch_margin_rad = e.pitch_margin_rad
+    row.eps_trim_speed_mps = e.trim_speed_mps
+    row.eps_trim_depth_m = e.trim_depth_m
+    row.eps_trim_pitch_rad = e.trim_pitch_rad
+    row.eps_speed_requested_mps = e.speed_requested_mps
+    row.eps_depth_requested_m = e.depth_requested_m
+    row.eps_pitch_requested_rad = e.pitch_requested_rad
+    row.eps_speed_limited_mps = e.speed_limited_mps
+    row.eps_depth_limited_m = e.depth_limited_m
+    row.eps_pitch_limited_rad = e.pitch_limited_rad
+    row.eps_converged = e.converged
+    row.eps_iterations = e.iterations
+    row.eps_speed_hi_mps = e.speed_hi_mps
+    row.eps_speed_lo_mps = e.speed_lo_mps
+    row.eps_depth_hi_m = e.depth_hi_m
+    row.eps_depth_lo_m = e.depth_lo_m
+    row.eps_pitch_hi_rad = e.pitch_hi_rad
+    row.eps_pitch_lo_rad = e.pitch_lo_rad
+    row.eps_z_max_m = e.z_max_m
+    row.eps_z_min_m = e.z_min_m
+    row.eps_interventions = e.interventions
+
+
+# ------------------------------------------------------------------------------ the tick
+@kernel
+def _restart(s, p, h) -> None:
+    """(Re)start the control loop from the live state (bumpless)."""
+    z, u = h[SNS.depth_m], h[SNS.speed_mps]
+    autopilot.reset(s.autopilot, p.autopilot, z, u)
+    nav.reset(s.nav, p.nav, z, h[SNS.q_radps])
+    heave.reset(s.heave)
+    s.flood.timer_s = 0.0
+    s.sinking.timer_s = 0.0
+    detectors.jam_reset(s.stern_jam, h[SNS.stern_plane_rad])
+    detectors.jam_reset(s.sail_jam, h[SNS.sail_plane_rad])
+    detectors.jam_reset(s.rudder_jam, h[SNS.rudder_rad])
+    s.since_start_s = 0.0
+    o = s.orders
+    if not finite(o[ORD.depth_m]):
+        o[ORD.depth_m] = z
+    if not finite(o[ORD.speed_mps]):
+        o[ORD.speed_mps] = u
+    if not finite(o[ORD.heading_rad]):
+        o[ORD.heading_rad] = h[SNS.yaw_rad]
+    s.started = True
+
+
+@kernel
+def _safe_state(s, p) -> None:
+    """Sensors lost: planes and rudder to zero, shaft to slow ahead, no blow; a running
+    recovery keeps the actuators (it acts on the last good values)."""
+    c = s.cmd
+    for i in range(N_COMMAND):
+        c[i] = 0.0
+    c[CMD.rpm_cmd] = p.safe_rpm
+    if s.mode == MODE_NORMAL:
+        s.mode = MODE_FAILSAFE
+
+
+@kernel
+def _detect(s, p, now_s: float) -> None:
+    """Start the recovery of a newly detected casualty (a jam first: it explains the rest)."""
+    c = CASUALTY_NONE
+    if s.stern_jam.detected:
+        c = CASUALTY_STERN_JAM_DIVE if s.stern_jam.direction > 0 else CASUALTY_STERN_JAM_RISE
+        s.stern_ok = False
+    elif s.sail_jam.detected:
+        c = CASUALTY_SAIL_JAM_DIVE if s.sail_jam.direction > 0 else CASUALTY_SAIL_JAM_RISE
+        s.sail_ok = False
+    elif s.rudder_jam.detected:
+        c = CASUALTY_RUDDER_JAM
+        s.rudder_ok = False
+    elif s.flood.detected or s.sinking.detected:
+        c = CASUALTY_FLOODING
+    if c != CASUALTY_NONE:
+        s.mode = MODE_RECOVERY
+        s.casualty = c
+        s.detected_s = now_s
+        s.hold_depth_m = s.validator.held[SNS.depth_m]
+        recovery.start(s.recovery, c, now_s)
+
+
+@kernel
+def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
+    """One control period over the state ``S`` and parameters ``P`` (1-element records)."""
+    s = S[0]
+    p = P[0]
+    dt = p.dt_s
+    s.ticks += 1
+    status = validate.validate(s.validator, p.validator, sensor, frame_time_s, now_s)
+    h = s.validator.held
+    z, th, phi, psi = h[SNS.depth_m], h[SNS.pitch_rad], h[SNS.roll_rad], h[SNS.yaw_rad]
+    r, u = h[SNS.r_radps], h[SNS.speed_mps]
+    fs = 0
+    if status & (validate.STALE | validate.FRAME_STALE) or not finite(z + th + u):
+        fs |= FS_SENSOR_STALE
+    elif status:
+        fs |= FS_SENSOR_INVALID
+    if fs & FS_SENSOR_STALE:
+        if not s.failsafe & FS_SENSOR_STALE:
+            s.failsafe_entries += 1
+        s.failsafe_ticks += 1
+        _safe_state(s, p)
+        if s.mode == MODE_RECOVERY:
+            recovery.update(s.recovery, p.recovery, dt, s.cmd, th, s.nav.q_radps, z,
+                            s.nav.depth_rate_mps, u)
+        elif s.mode == MODE_HOLD:
+            recovery.hold(p.recovery, s.cmd)
+        s.failsafe = fs
+        s.started = False
+        return
+    if s.mode == MODE_FAILSAFE:             # sensors are back: resume from the live state
+        s.mode = MODE_NORMAL
+    if not s.started:
+        _restart(s, p, h)
+    s.since_start_s += dt
+    vs = s.validator
+    nav.update(s.nav, p.nav, dt, z, validate.usable(vs, SNS.depth_m), th, phi, u,
+               h[SNS.q_radps], h[SNS.v_mps], h[SNS.w_mps],
+               validate.usable(vs, SNS.v_mps) and validate.usable(vs, SNS.w_mps))
+    zd = s.nav.depth_rate_mps
+    q = s.nav.q_radps
+
+    # ---- orders and the EPS
+    o = s.orders
+    depth_order = o[ORD.depth_m]
+    speed_order = o[ORD.speed_mps]
+    heading_order = o[ORD.heading_rad]
+    pitch_order = o[ORD.pitch_rad]
+    c = s.casualty
+    surface_jam = s.mode == MODE_RECOVERY and (c == CASUALTY_SAIL_JAM_DIVE
+                                               or c == CASUALTY_SAIL_JAM_RISE
+                                               or c == CASUALTY_RUDDER_JAM)
+    if surface_jam:
+        depth_order = s.hold_depth_m
+        speed_order = p.recovery.surface_jam.speed_mps
+        pitch_order = math.nan
+    ap = s.autopilot
+    e = s.eps
+    if p.eps_enabled:
+        eps.measure(e, p.eps, now_s, z, zd, th, q, u, dt)
+        speed_order = eps.limit_speed(e, p.eps, speed_order, z, u, dt)
+        depth_order = eps.limit_depth(e, p.eps, depth_order, z, u, dt)
+    pitch_cmd = autopilot.depth_stage(ap, p.autopilot, depth_order, z, zd, u)
+    if finite(pitch_order):
+        pitch_cmd = pitch_order
+        if p.eps_enabled:
+            pitch_cmd = eps.guard_pitch_order(e, p.eps, pitch_cmd, z)
+    if p.eps_enabled:
+        pitch_cmd = eps.limit_pitch(e, p.eps, pitch_cmd, th, u, dt)
+    autopilot.pitch_command_used(ap, p.autopilot, pitch_cmd)
+    autopilot.attitude_stage(ap, p.autopilot, pitch_cmd, th, q, zd, u, s.stern_ok, s.sail_ok)
+    autopilot.heading_stage(ap, p.autopilot, heading_order, psi, r, u, s.rudder_ok)
+    autopilot.speed_stage(ap, p.autopilot, speed_order, u)
+
+    # ---- casualty detectors: feedback against the commands sent last tick
+    last = s.cmd
+    sj = detectors.jam_update(s.stern_jam, p.stern_jam, dt, last[CMD.stern_plane_cmd_rad],
+                              h[SNS.stern_plane_rad], validate.usable(vs, SNS.stern_plane_rad))
+    detectors.jam_update(s.sail_jam, p.sail_jam, dt, last[CMD.sail_plane_cmd_rad],
+                         h[SNS.sail_plane_rad], validate.usable(vs, SNS.sail_plane_rad))
+    detectors.jam_update(s.rudder_jam, p.rudder_jam, dt, last[CMD.rudder_cmd_rad],
+                         h[SNS.rudder_rad], validate.usable(vs, SNS.rudder_rad))
+    disagree = s.stern_jam.disagree or s.sail_jam.disagree or s.rudder_jam.disagree
+    if disagree:
+        fs |= FS_ACTUATOR_DISAGREE
+    if s.stern_jam.stuck:
+        s.stern_ok = False
+    if s.sail_jam.stuck:
+        s.sail_ok = False
+    if s.rudder_jam.stuck:
+        s.rudder_ok = False
+    hv = s.heave
+    heave.update(hv, p.heave, dt, u, s.nav.w_mps, th, phi, q, h[SNS.stern_plane_rad],
+                 h[SNS.sail_plane_rad])
+    detectors.flood_update(s.flood, p.flood, dt, hv.heaviness_t, hv.heaviness_rate_tps,
+                           hv.age_s, z, disagree or sj)
+    full_rise = (ap.stern_cmd_rad <= -p.sinking.full_rise_share * p.autopilot.stern_max_rad
+                 or ap.pitch_cmd_rad >= p.sinking.full_rise_share
+                 * p.autopilot.pitch_cmd_max_rad)
+    detectors.sinking_update(s.sinking, p.sinking, dt, zd, z, ap.depth_ref_m, full_rise,
+                             not finite(o[ORD.pitch_rad]), s.since_start_s)
+
+    # ---- commands: the autopilot's, or the recovery's, or the held safe state
+    cmd = s.cmd
+    cmd[CMD.stern_plane_cmd_rad] = ap.stern_cmd_rad
+    cmd[CMD.sail_plane_cmd_rad] = ap.sail_cmd_rad
+    cmd[CMD.rudder_cmd_rad] = ap.rudder_cmd_rad
+    cmd[CMD.rpm_cmd] = ap.rpm_cmd
+    cmd[CMD.blow_fwd] = cmd[CMD.blow_aft] = cmd[CMD.vent_fwd] = cmd[CMD.vent_aft] = 0.0
+    if s.mode == MODE_NORMAL:
+        _detect(s, p, now_s)
+    if s.mode == MODE_RECOVERY:
+        if recovery.update(s.recovery, p.recovery, dt, cmd, th, q, z, zd, u):
+            s.mode = MODE_HOLD
+            s.recovery.ended_s = now_s
+    if s.mode == MODE_HOLD:
+        recovery.hold(p.recovery, cmd)
+    if s.casualty != CASUALTY_NONE and s.mode != MODE_NORMAL:
+        fs |= FS_FLOODING_DETECTED if s.casualty == CASUALTY_FLOODING else FS_JAM_DETECTED
+    if p.eps_enabled and e.override_state == OVERRIDE_ENGAGED:
+        fs |= FS_EPS_OVERRIDDEN
+    ok = True
+    for i in range(N_COMMAND):
+        ok = ok and finite(cmd[i])
+    if not ok:                               # never send a non-finite command
+        s.internal_errors += 1
+        fs |= FS_INTERNAL_ERROR
+        _safe_state(s, p)
+    s.failsafe = fs
+
+
+# ------------------------------------------------------------------------------ front end
+def _table(raw: dict, key: str, file: str) -> dict:
+    t = raw.get(key)
+    if not isinstance(t, dict):
+        raise ParameterError(f"{file}: missing table [{key}]")
+    return {k: v for k, v in t.items() if k != "source"}
+
+
+def load_params(vehicle: str = "suboff70", rate_hz: float = 20.0, *, eps_enabled: bool = True,
+                soe_path: str | Path | None = None, data_dir: Path = DATA_DIR,
+                **eps_options) -> np.ndarray:
+    """The firmware's parameter record for ``vehicle`` at ``rate_hz`` from its data files.
+
+    With ``eps_enabled`` the EPS must load (its data, the SOE table, the networks): anything
+    missing or malformed raises, so a firmware that was asked to protect never runs without.
+    """
+    if not (rate_hz > 0.0 and math.isfinite(rate_hz)):
+        raise ParameterError(f"rate_hz must be a positive number, got {rate_hz}")
+    P = PARAMS.new()
+    p = P[0]
+    dt = 1.0 / rate_hz
+    p["dt_s"] = dt
+    p["eps_enabled"] = eps_enabled
+    validate.load_params(p["validator"])
+    f = data_dir / f"nav_{vehicle}.toml"
+    fill(nav.PARAMS, p["nav"], {k: v for k, v in _load(f).items() if k != "source"}, str(f))
+    autopilot.load_params(p["autopilot"], vehicle, dt,
+                          path=data_dir / f"autopilot_{vehicle}.toml")
+    f = data_dir / f"casualty_{vehicle}.toml"
+    raw = _load(f)
+    known = {"source", "failsafe", "stern_jam", "sail_jam", "rudder_jam", "heave_observer",
+             "flood_detector", "sinking_backstop", "recovery"}
+    if set(raw) - known:
+        raise ParameterError(f"{f}: unknown keys {sorted(set(raw) - known)}")
+    fill(Record("failsafe", (PARAMS.field("safe_rpm"),)), p, _table(raw, "failsafe", str(f)),
+         str(f), "failsafe.")
+    for name in ("stern_jam", "sail_jam", "rudder_jam"):
+        fill(detectors.JAM_PARAMS, p[name], _table(raw, name, str(f)), str(f), name + ".")
+    fill(detectors.FLOOD_PARAMS, p["flood"], _table(raw, "flood_detector", str(f)), str(f),
+         "flood_detector.")
+    fill(detectors.SINK_PARAMS, p["sinking"], _table(raw, "sinking_backstop", str(f)), str(f),
+         "sinking_backstop.")
+    hv = _table(raw, "heave_observer", str(f))
+    if set(hv) != {"bandwidth_radps"}:
+        raise ParameterError(f"{f}: [heave_observer] needs exactly bandwidth_radps")
+    heave.load_params(p["heave"], vehicle, float(hv["bandwidth_radps"]),
+                      path=data_dir / f"heave_model_{vehicle}.json")
+    rec = _table(raw, "recovery", str(f))
+    subs = {k: rec.pop(k, None) for k in ("jam_dive", "jam_rise", "flooding", "surface_jam")}
+    fill(recovery.PARAMS, p["recovery"], rec, str(f), "recovery.",
+         skip=("jam_dive", "jam_rise", "flooding", "surface_jam"))
+    for k, rtype in (("jam_dive", recovery.CRASH_PARAMS), ("jam_rise", recovery.CRASH_PARAMS),
+                     ("flooding", recovery.RISE_PARAMS), ("surface_jam", recovery.SLOW_PARAMS)):
+        if not isinstance(subs[k], dict):
+            raise ParameterError(f"{f}: missing table [recovery.{k}]")
+        fill(rtype, p["recovery"][k], {a: b for a, b in subs[k].items() if a != "source"},
+             str(f), f"recovery.{k}.")
+    if eps_enabled:
+        eps.load_params(p["eps"], vehicle, dt, soe_path=soe_path, **eps_options)
+    return P
+
+
+def _load(f: Path) -> dict:
+    try:
+        return tomllib.loads(f.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise ParameterError(f"{f}: {e}") from e
 
 
 class Firmware:
     """Autopilot + EPS + casualty logic for one vehicle, ticking at ``rate_hz``.
 
-    Outputs after each tick: ``cmd`` (COMMAND_FIELDS order), ``mode``, ``failsafe`` (bits),
-    ``eps`` (the EPS status object, or None when the EPS is off) and the counters.
+    ``state`` and ``params`` are the records the compiled tick works on; after each tick
+    ``cmd`` (signals.COMMAND layout), ``mode``, ``casualty``, ``failsafe`` and the EPS status
+    (``eps_status``) hold its outputs. ``eps=True`` builds the EPS or raises.
     """
 
-    def __init__(self, vehicle: str = "suboff70", rate_hz: float = 20.0, eps=None):
+    def __init__(self, vehicle: str = "suboff70", rate_hz: float = 20.0, eps: bool = True,
+                 **eps_options):
         self.vehicle = vehicle
-        self.dt = 1.0 / rate_hz
-        self.rate_hz = rate_hz
-        self.autopilot = Autopilot(load_gains(vehicle), self.dt)
-        self.casualty = load_casualty_config(vehicle)
-        self.validator = SensorValidator(SENSOR_FIELDS)
-        self.eps = eps
-        self.heaviness = HeavinessObserver(load_heave_model(vehicle),
-                                           self.casualty.flood_observer_bandwidth_radps)
-        v = self.validator
-        self._iz, self._izd = v.index("depth"), v.index("depth_rate")
-        self._ith, self._iq = v.index("pitch"), v.index("pitch_rate")
-        self._ipsi, self._ir = v.index("heading"), v.index("yaw_rate")
-        self._iphi = v.index("roll")
-        self._iu = v.index("speed")
-        self.cmd = np.zeros(len(COMMAND_FIELDS))
-        self.orders = np.full(4, np.nan)          # depth m, speed m/s, heading rad, pitch rad
-        self.servo_model = np.zeros(len(FEEDBACK_FIELDS))
-        self.mode = MODE_NORMAL
-        self.failsafe = 0
-        self.ticks = 0
-        self.failsafe_ticks = 0
-        self.failsafe_entries = 0
-        self.internal_errors = 0
-        self.jam_detected_at = math.nan
-        self.flood_detected_at = math.nan
-        self._jam_timer = 0.0
-        self._flood_timer = 0.0
-        self._heavy_timer = 0.0
-        self._since_start = 0.0
-        self._rise = np.zeros(6)         # held emergency-rise orders: stern, sail, 4 valves
-        self._rise_timer = math.inf
-        self._started = False
-        self._last_now = -math.inf
+        self.rate_hz = float(rate_hz)
+        self.dt = 1.0 / self.rate_hz
+        self.eps_enabled = bool(eps)
+        self.params = load_params(vehicle, rate_hz, eps_enabled=bool(eps), **eps_options)
+        self.state = STATE.new()
+        self.s = self.state[0]
+        self.p = self.params[0]
+        self.cmd = self.s["cmd"]
+        self.orders = self.s["orders"]
+        self.internal_exceptions = 0
+        self._warm_up()
 
-    # ---- outside the tick ------------------------------------------------------------------
+    def _warm_up(self) -> None:
+        """Compile (or load from the cache) on a scratch copy, so the first tick is fast."""
+        scratch = self.state.copy()
+        tick(scratch, self.params, SENSOR.new(0.0).view(np.float64), 0.0, 0.0)
+
+    # ---- outside the tick ---------------------------------------------------------------
     def set_orders(self, depth_m: float = math.nan, speed_kn: float = math.nan,
                    heading_deg: float = math.nan, pitch_deg: float = math.nan) -> None:
-        """Operator orders; NaN leaves an axis as it was. A pitch order replaces the depth
-        loop until a depth order is given again."""
+        """Operator orders in operator units; NaN leaves an axis as it was. A pitch order
+        replaces the depth loop until a depth order is given again."""
+        o = self.orders
         if math.isfinite(depth_m):
-            self.orders[0] = depth_m
-            self.orders[3] = math.nan
+            o[ORD.depth_m] = depth_m
+            o[ORD.pitch_rad] = math.nan
         if math.isfinite(speed_kn):
-            self.orders[1] = speed_kn * KNOT
+            o[ORD.speed_mps] = speed_kn * KNOT_MPS
         if math.isfinite(heading_deg):
-            self.orders[2] = math.radians(heading_deg)
+            o[ORD.heading_rad] = math.radians(heading_deg)
         if math.isfinite(pitch_deg):
-            self.orders[3] = math.radians(pitch_deg)
+            o[ORD.pitch_rad] = math.radians(pitch_deg)
 
     def request_override(self, kind: int, now_s: float, authenticated: bool) -> tuple[int, str]:
-        """An operator's EPS override request (outside the tick): (MAV_RESULT, log text).
-        See :mod:`firmware_py.override` for the procedure."""
-        if self.eps is None:
+        """An operator's EPS override request (outside the tick): (MAV_RESULT, log text)."""
+        if not self.eps_enabled:
             return 3, "EPS override: no EPS running (unsupported)"
-        return self.eps.override.request(kind, now_s, authenticated)
+        return eps.override_request(self.s["eps"], self.p["eps"], kind, now_s, authenticated)
 
-    # ---- the tick --------------------------------------------------------------------------
-    def tick(self, now_s: float, sensor: np.ndarray, frame_time_s: float,
-             feedback: np.ndarray) -> None:
-        """One control period. Never raises."""
+    def acknowledge(self, now_s: float) -> tuple[bool, str]:
+        """The operator's acknowledgement of a ended recovery: control returns to the autopilot
+        (orders: hold the present depth, speed and heading; a jammed surface stays out)."""
+        s = self.s
+        if int(s["mode"]) != MODE_HOLD:
+            return False, f"acknowledge: nothing to acknowledge (mode {self.mode_name})"
+        held = s["validator"]["held"]
+        o = self.orders
+        o[ORD.depth_m] = held[SNS.depth_m]
+        o[ORD.speed_mps] = held[SNS.speed_mps]
+        o[ORD.heading_rad] = held[SNS.yaw_rad]
+        o[ORD.pitch_rad] = math.nan
+        s["mode"] = MODE_NORMAL
+        s["acks"] += 1
+        s["started"] = False                  # bumpless restart of the loops from the state
+        return True, (f"acknowledged {Casualty(int(s['casualty'])).name} recovery at "
+                      f"t={now_s:.2f}s: autopilot holding {held[SNS.depth_m]:.1f} m")
+
+    # ---- the tick -------------------------------------------------------------------------
+    def tick(self, now_s: float, sensor: np.ndarray, frame_time_s: float) -> None:
+        """One control period on the sensor vector (signals.SENSOR layout). Never raises."""
         try:
-            self._tick(now_s, sensor, frame_time_s, feedback)
-        except Exception:  # noqa: BLE001 - the loop must survive anything; counted, safe state
-            self.internal_errors += 1
-            self.failsafe |= FS_INTERNAL
-            self._safe_state()
-        self.ticks += 1
+            tick(self.state, self.params, sensor, frame_time_s, now_s)
+        except Exception:  # noqa: BLE001 - a wrong input type must not stop the loop
+            self.internal_exceptions += 1
+            self.s["internal_errors"] += 1
+            self.cmd[:] = 0.0
+            self.cmd[CMD.rpm_cmd] = self.p["safe_rpm"]
 
-    def _tick(self, now_s: float, sensor: np.ndarray, frame_time_s: float,
-              feedback: np.ndarray) -> None:
-        dt = self.dt
-        status = self.validator.validate(sensor, frame_time_s, now_s)
-        h = self.validator.held
-        z, zd, th, q = h[self._iz], h[self._izd], h[self._ith], h[self._iq]
-        psi, r, u = h[self._ipsi], h[self._ir], h[self._iu]
-        fs = 0
-        if status & STALE or not (math.isfinite(z) and math.isfinite(th) and math.isfinite(u)):
-            fs |= FS_SENSOR_STALE
-        elif status:
-            fs |= FS_SENSOR_INVALID
-        if fs & FS_SENSOR_STALE:
-            if not self.failsafe & FS_SENSOR_STALE:
-                self.failsafe_entries += 1
-            self.failsafe = fs
-            self.failsafe_ticks += 1
-            self._safe_state()
-            self._started = False
-            return
-        ap = self.autopilot
-        if self.mode == MODE_FAILSAFE:            # sensors are back: resume from the live state
-            self.mode = MODE_NORMAL
-        if not self._started:
-            ap.reset(z, u)
-            self.heaviness.reset()
-            self._heavy_timer = self._flood_timer = 0.0
-            for i in range(3):
-                self.servo_model[i] = feedback[i] if math.isfinite(feedback[i]) else 0.0
-            self._since_start = 0.0
-            if not math.isfinite(self.orders[0]):
-                self.orders[0] = z
-            if not math.isfinite(self.orders[1]):
-                self.orders[1] = u
-            if not math.isfinite(self.orders[2]):
-                self.orders[2] = psi
-            self._started = True
+    # ---- outputs ----------------------------------------------------------------------------
+    @property
+    def mode(self) -> int:
+        return int(self.s["mode"])
 
-        depth_order = self.orders[0]
-        speed_order = self.orders[1]
-        eps = self.eps
-        if eps is not None:
-            eps.measure(now_s, z, zd, th, q, u, dt)
-            speed_order = eps.limit_speed(speed_order, z, u, dt)
-            depth_order = eps.limit_depth(depth_order, z, u, dt)
-        pitch_cmd = ap.depth_stage(depth_order, z, zd, u)
-        if math.isfinite(self.orders[3]):
-            pitch_cmd = self.orders[3]
-            if eps is not None:
-                pitch_cmd = eps.guard_pitch_order(pitch_cmd, z)
-        if eps is not None:
-            pitch_cmd = eps.limit_pitch(pitch_cmd, th, u, dt)
-        ap.attitude_stage(pitch_cmd, th, q, zd, u)
-        ap.heading_stage(self.orders[2], psi, r, u)
-        ap.speed_stage(speed_order, u)
-        c = self.cmd
-        c[0] = ap.stern_cmd
-        c[1] = ap.sail_cmd
-        c[2] = ap.rudder_cmd
-        c[3] = ap.rpm_cmd
-        c[4] = c[5] = c[6] = c[7] = 0.0
+    @property
+    def mode_name(self) -> str:
+        return Mode(self.mode).name
 
-        self.heaviness.update(dt, u, zd, th, h[self._iphi], q, feedback[0], feedback[1])
-        fs |= self._casualty(now_s, z, zd, feedback, dt)
-        self._apply_recovery()
-        self.failsafe = fs
-        self._last_now = now_s
+    @property
+    def casualty(self) -> int:
+        return int(self.s["casualty"])
 
-    def _casualty(self, now_s: float, z: float, zd: float, feedback: np.ndarray,
-                  dt: float) -> int:
-        """Jam: stern-plane feedback departs from the servo model; flooding: a heaviness that
-        is large and growing (the observer's residual of the heave model), or sinking while the
-        depth loop already asks for full rise. Returns failsafe bits."""
-        cc = self.casualty
-        fs = 0
-        # servo model: first-order lag with rate and position limits, as the plant's servos
-        target = min(max(self.cmd[0], -cc.servo_max_rad), cc.servo_max_rad)
-        rate = (target - self.servo_model[0]) / cc.servo_tau_s
-        rate = min(max(rate, -cc.servo_rate_radps), cc.servo_rate_radps)
-        self.servo_model[0] += rate * dt
-        fb = feedback[0]
-        if math.isfinite(fb) and abs(fb - self.servo_model[0]) > cc.jam_threshold_rad:
-            self._jam_timer += dt
-            fs |= FS_ACTUATOR_DISAGREE
-        else:
-            self._jam_timer = 0.0
-        # a jam to dive holds the plane well over to dive; a plane at zero against its command
-        # is the plant's stale-command behaviour (actuator frames lost), not a jam
-        if (self.mode == MODE_NORMAL and self._jam_timer >= cc.jam_persist_s
-                and fb > cc.jam_min_angle_rad):
-            self.mode = MODE_JAM_RECOVERY
-            self.jam_detected_at = now_s
-        # flooding, first sign: weight the heave model cannot explain, large and still growing
-        # (a sensor bias gives an offset without growth); judged once the observer has
-        # settled after a (re)start and below the depth where surface effects enter
-        self._since_start += dt
-        hv = self.heaviness
-        heavy = (hv.heaviness_t > cc.flood_heaviness_t
-                 and hv.heaviness_rate_tps > cc.flood_heaviness_rate_tps
-                 and z > cc.flood_min_depth_m and hv.age_s > cc.flood_observer_settle_s)
-        self._heavy_timer = self._heavy_timer + dt if heavy else 0.0
-        # backstop, the depth-rate trend: sinking well below the reference although the depth
-        # loop already asks for its full bow-up angle or the planes are at full rise (not under
-        # a pitch order, which flies the boat instead of the depth loop); not judged
-        # in the grace period after a (re)start, when the reference was just reset to a depth
-        # the boat may still be passing through at speed
-        ap = self.autopilot
-        full_rise = (self.cmd[0] <= -0.9 * cc.stern_max_rad
-                     or ap.pitch_cmd >= 0.9 * ap.g.pitch_cmd_max_rad)
-        sinking = (zd > cc.flood_sink_rate_mps and full_rise
-                   and not math.isfinite(self.orders[3])      # the depth loop is flying
-                   and z > self.autopilot.depth_ref + cc.flood_depth_error_m
-                   and self._since_start > cc.flood_grace_s)
-        self._flood_timer = self._flood_timer + dt if sinking else 0.0
-        if self.mode == MODE_NORMAL and (self._flood_timer >= cc.flood_persist_s
-                                         or self._heavy_timer >= cc.flood_heavy_persist_s):
-            self.mode = MODE_FLOOD_RECOVERY
-            self.flood_detected_at = now_s
-            self._rise_timer = math.inf          # the crew acts at once, then every period
-        return fs
+    @property
+    def failsafe(self) -> int:
+        return int(self.s["failsafe"])
 
-    def _apply_recovery(self) -> None:
-        cc = self.casualty
-        c = self.cmd
-        if self.mode == MODE_JAM_RECOVERY:        # crash stop, sail planes full rise, blow
-            c[1] = -cc.sail_max_rad
-            c[3] = -cc.rpm_max
-            c[4] = c[5] = 1.0
-        elif self.mode == MODE_FLOOD_RECOVERY:    # emergency rise: the SOE's procedure
-            self._rise_timer += self.dt
-            if self._rise_timer >= cc.crew_period_s:
-                self._rise_timer = 0.0
-                h = self.validator.held
-                self._emergency_rise(h[self._ith], h[self._iq])
-            r = self._rise
-            c[0], c[1] = r[0], r[1]
-            c[3] = cc.rpm_max
-            c[4], c[5], c[6], c[7] = r[2], r[3], r[4], r[5]
+    @property
+    def ticks(self) -> int:
+        return int(self.s["ticks"])
 
-    def _emergency_rise(self, th: float, q: float) -> None:
-        """The emergency rise the SOE assumes (tools/soe/default_spec.toml [flooding],
-        sim.casualty.PitchHold and BlowControl), set once per crew period and held: both
-        planes hold the up-angle, δ = clip(k_θ(θ − θ_hold) + k_q·q, ±max) (positive = dive);
-        on the pitch predicted ``lead`` s ahead the bow (fwd) group blows below its angle and
-        vents above another, the stern (aft) group blows above its angle and vents below it.
-        Full ahead throughout; the hole is not assumed to close."""
-        cc = self.casualty
-        r = self._rise
-        if not (math.isfinite(th) and math.isfinite(q)):
-            r[0], r[1] = -cc.rise_stern_max_rad, -cc.rise_sail_max_rad   # full rise, blow all
-            r[2] = r[3] = 1.0
-            r[4] = r[5] = 0.0
-            return
-        d = cc.rise_hold_k_theta * (th - cc.rise_pitch_hold_rad) + cc.rise_hold_k_q * q
-        r[0] = min(max(d, -cc.rise_stern_max_rad), cc.rise_stern_max_rad)
-        r[1] = min(max(d, -cc.rise_sail_max_rad), cc.rise_sail_max_rad)
-        tp = th + cc.rise_valve_lead_s * q
-        r[2] = 1.0 if tp < cc.rise_bow_blow_below_rad else 0.0        # blow fwd
-        r[3] = 1.0 if tp > cc.rise_stern_blow_above_rad else 0.0      # blow aft
-        r[4] = 1.0 if tp > cc.rise_bow_vent_above_rad else 0.0        # vent fwd
-        r[5] = 1.0 if tp < cc.rise_stern_vent_below_rad else 0.0      # vent aft
-
-    def _safe_state(self) -> None:
-        """Sensors lost: planes and rudder to zero, shaft to slow ahead, no blow (documented)."""
-        c = self.cmd
-        c[0] = c[1] = c[2] = 0.0
-        c[3] = self.casualty.safe_rpm
-        c[4] = c[5] = c[6] = c[7] = 0.0
-        if self.mode == MODE_NORMAL:
-            self.mode = MODE_FAILSAFE
-        self._apply_recovery()
+    @property
+    def eps_status(self):
+        """The EPS status record view (signals.EPS_STATUS fields), or None with the EPS off."""
+        return self.s["eps"]["status"] if self.eps_enabled else None
 
     def counters(self) -> dict:
         """Counters for reports (allocates; not for the tick)."""
-        return {"ticks": self.ticks, "failsafe_ticks": self.failsafe_ticks,
-                "failsafe_entries": self.failsafe_entries,
-                "internal_errors": self.internal_errors,
-                "jam_detected_at_s": self.jam_detected_at,
-                "flood_detected_at_s": self.flood_detected_at,
-                "heaviness_t": self.heaviness.heaviness_t,
-                "heaviness_rate_tps": self.heaviness.heaviness_rate_tps,
-                "heaviness_rejected": self.heaviness.rejected,
-                "eps_override": (self.eps.override.counters() if self.eps is not None
-                                 else None),
-                "validator": self.validator.counts()}
+        s = self.s
+        hv = s["heave"]
+        return {"ticks": int(s["ticks"]), "failsafe_ticks": int(s["failsafe_ticks"]),
+                "failsafe_entries": int(s["failsafe_entries"]),
+                "internal_errors": int(s["internal_errors"]),
+                "casualty": Casualty(int(s["casualty"])).name,
+                "detected_at_s": _f(s["detected_s"]),
+                "recovery_ended_at_s": _f(s["recovery"]["ended_s"]),
+                "acknowledgements": int(s["acks"]),
+                "surfaces_in_use": {"stern_plane": bool(s["stern_ok"]),
+                                    "sail_plane": bool(s["sail_ok"]),
+                                    "rudder": bool(s["rudder_ok"])},
+                "heaviness_t": float(hv["heaviness_t"]),
+                "heaviness_rate_tps": float(hv["heaviness_rate_tps"]),
+                "heaviness_rejected": int(hv["rejected"]),
+                "nav_skipped": int(s["nav"]["skipped"]),
+                "validator": validate.counts(s["validator"])}
+
+
+def _f(v) -> float | None:
+    v = float(v)
+    return v if math.isfinite(v) else None

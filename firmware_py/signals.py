@@ -17,6 +17,7 @@ of the sensor fields are data with their source (``sensor_limits.toml``), not li
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
 
@@ -206,6 +207,13 @@ class SignalGroup:
     def unit(self, name: str) -> str:
         return self[name].unit
 
+    @property
+    def index(self):
+        """Named positions of the fields in a flat float vector of this group
+        (``SENSOR.index.depth_m``): a namedtuple, frozen as constants by compiled code."""
+        return namedtuple(f"{self.name.title().replace('_', '')}Index", self.names)(
+            *range(len(self.signals)))
+
     def __getitem__(self, name: str) -> Signal:
         for s in self.signals:
             if s.name == name:
@@ -297,3 +305,12 @@ def limit_bit_names(bits: int) -> list[str]:
 def failsafe_names(bits: int) -> list[str]:
     """Names of the Failsafe bits set in ``bits`` (reports)."""
     return [m.name.lower() for m in Failsafe if m.value & int(bits)]
+
+
+SNS = SENSOR.index
+"""Positions of the sensor fields in the firmware's sensor vector (compiled code)."""
+CMD = COMMAND.index
+"""Positions of the command fields in the firmware's command vector (compiled code)."""
+ORD = ORDER.index
+"""Positions of the order fields in the firmware's order vector (compiled code)."""
+N_SENSOR, N_COMMAND, N_ORDER = len(SENSOR.signals), len(COMMAND.signals), len(ORDER.signals)

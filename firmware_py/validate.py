@@ -1,41 +1,37 @@
 """Sensor frame validation: reject implausible values, hold the last good ones, count every fault.
 
-Each tick the firmware hands the latest sensor frame (a float64 vector in a fixed field order),
-the frame's own timestamp and the tick time. For a new frame each field is checked in turn:
+Each tick the firmware hands the latest sensor vector (``signals.SENSOR`` order), the frame's
+own timestamp and the tick time. For a new frame each field is checked in turn:
 
-* ``NONFINITE``   NaN or ±inf;
+* ``NONFINITE``    NaN or ±inf (a cleared validity bit reads NaN);
 * ``OUT_OF_RANGE`` outside the field's physical range ``[min, max]``;
-* ``JUMP``        changed from the last good value by more than ``noise + max_rate·Δt`` (Δt since
-  that value; angles with a ``wrap`` period compared modulo it), so a single corrupt frame is
+* ``JUMP``         changed from the last good value by more than ``noise + max_rate·Δt`` (Δt since
+  that value; angles with a ``wrap`` period compared modulo it), so one corrupt frame is
   rejected while a genuine change is accepted once time has allowed for it;
 
 and the field's held value is updated only when it passes. Then, every tick:
 
-* ``STALE``       per field: no good value for longer than ``timeout``;
-* ``FRAME_STALE`` no frame with every field good for longer than ``timeout`` (never yet counts);
-* ``TIME_REGRESSION`` the frame's timestamp went backwards (or is not finite): the frame is
-  ignored;
-* ``MALFORMED``   the frame has the wrong number of entries: it is ignored.
+* ``STALE``        per field: no good value for longer than the timeout;
+* ``FRAME_STALE``  no frame with every *required* field good for longer than the timeout;
+* ``TIME_REGRESSION`` the frame's timestamp went backwards (or is not finite): frame ignored.
 
-A repeated timestamp is an old frame, not a fault. The ranges are data (``sensor_limits.toml``
-beside this module, each with its source), not literals in code. ``validate`` returns the OR of
-all bits, keeps per-field bits in ``field_status`` and the held values in ``held`` (NaN until a
-field's first good value), counts rejections per field and reason in ``field_counts`` and stale
-events (rising edges) and frame totals in ``frame_counts``. It never raises and allocates
-nothing: one compiled kernel over arrays made in ``__init__``. The frame time and the tick time
-must be on the same clock (in lockstep both are the plant's ``time_usec``).
+A repeated timestamp is an old frame, not a fault. Required fields (depth, attitude, rates,
+log speed) make the status that starts the stale-sensor failsafe; an optional field (plane
+feedback, shaft, ballast gauges, INS/DVL velocity) only marks itself, and its users fall back.
+Limits are data (``sensor_limits.toml``, each with its source). Counts per field and reason,
+and frame totals, are kept in the state record. Compiled; never raises, never allocates.
 """
 
 from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
-import numba as nb
 import numpy as np
+
+from subeps.firmware_py.record import F, ParameterError, Record, kernel
+from subeps.firmware_py.signals import N_SENSOR, SENSOR
 
 SENSOR_LIMITS_PATH = Path(__file__).with_name("sensor_limits.toml")
 
@@ -45,99 +41,96 @@ JUMP = 4
 STALE = 8
 FRAME_STALE = 16
 TIME_REGRESSION = 32
-MALFORMED = 64
-REASONS = ("nonfinite", "out_of_range", "jump", "stale")  # columns of field_counts
-FRAME_COUNTS = ("frames", "valid_frames", "rejected_frames", "stale_events", "time_regressions",
-                "malformed")
+REASONS = ("nonfinite", "out_of_range", "jump", "stale")
+"""Columns of ``field_counts``."""
+FRAME_COUNTS = ("frames", "valid_frames", "rejected_frames", "stale_events", "time_regressions")
+"""Entries of ``frame_counts``."""
+
+PARAMS = Record("validator_params", (
+    F("timeout_s", "s", "staleness timeout", lo=1e-3),
+    F("lo", "", "lower plausible value per field", shape=(N_SENSOR,)),
+    F("hi", "", "upper plausible value per field", shape=(N_SENSOR,)),
+    F("max_rate", "/s", "fastest true change per field", shape=(N_SENSOR,)),
+    F("noise", "", "noise band per field", shape=(N_SENSOR,)),
+    F("wrap", "", "period of an angle field (0: none)", shape=(N_SENSOR,)),
+    F("required", "", "a stale field is the stale-sensor failsafe (0/1)", "u1",
+      shape=(N_SENSOR,)),
+))
+
+STATE = Record("validator_state", (
+    F("held", "", "last good value per field (NaN before the first)", shape=(N_SENSOR,),
+      init=math.nan),
+    F("held_time", "s", "frame time of the held value", shape=(N_SENSOR,), init=-math.inf),
+    F("good", "", "the field has had a good value (0/1)", "u1", shape=(N_SENSOR,)),
+    F("field_status", "", "reason bits per field", "i8", shape=(N_SENSOR,)),
+    F("field_counts", "", "rejections per field and reason", "i8",
+      shape=(N_SENSOR, len(REASONS))),
+    F("frame_counts", "", "frame totals (FRAME_COUNTS)", "i8", shape=(len(FRAME_COUNTS),)),
+    F("last_frame_s", "s", "time of the newest frame", init=-math.inf),
+    F("last_valid_s", "s", "time of the newest frame with every required field good",
+      init=-math.inf),
+    F("seen_frame", "", "a frame has arrived", "?"),
+    F("seen_valid", "", "a valid frame has arrived", "?"),
+    F("stale_latch", "", "FRAME_STALE is being counted", "?"),
+    F("status", "", "OR of the required fields' bits and the frame bits", "i8"),
+    F("optional_status", "", "OR of the optional fields' bits", "i8"),
+))
 
 
-@dataclass(frozen=True)
-class FieldLimits:
-    """Plausibility limits of one field (see ``sensor_limits.toml``)."""
-
-    name: str
-    unit: str
-    min: float
-    max: float
-    max_rate: float
-    noise: float
-    wrap: float
-    source: str
-
-
-@dataclass(frozen=True)
-class SensorLimits:
-    """The sensor limit table: the staleness timeout and each field's limits."""
-
-    timeout: float
-    fields: dict[str, FieldLimits]
-    path: str
-
-
-def load_sensor_limits(path: str | Path | None = None) -> SensorLimits:
-    """Read and check a sensor limit table (default: the one shipped with the firmware)."""
+def load_params(p, path: str | Path | None = None) -> None:
+    """Fill the validator's parameter record view ``p`` from a sensor limit table."""
     path = SENSOR_LIMITS_PATH if path is None else Path(path)
-    with open(path, "rb") as f:
-        doc = tomllib.load(f)
+    doc = tomllib.loads(Path(path).read_text())
     try:
         timeout = float(doc["frame"]["timeout"])
         entries = doc["fields"]
     except (KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f"{path}: needs [frame] timeout and [fields.*] tables ({exc})") from exc
+        raise ParameterError(f"{path}: needs [frame] timeout and [fields.*] ({exc})") from exc
     if not timeout > 0.0:
-        raise ValueError(f"{path}: frame.timeout must be positive")
-    fields = {}
-    for name, e in entries.items():
-        unknown = set(e) - {"unit", "min", "max", "max_rate", "noise", "wrap", "source"}
-        if unknown:
-            raise ValueError(f"{path}: fields.{name}: unknown key(s) {sorted(unknown)}")
+        raise ParameterError(f"{path}: frame.timeout must be positive")
+    unknown = sorted(set(entries) - set(SENSOR.names))
+    missing = sorted(set(SENSOR.names) - set(entries))
+    if unknown or missing:
+        raise ParameterError(f"{path}: fields: unknown {unknown}, missing {missing} "
+                             f"(the sensor vector is {', '.join(SENSOR.names)})")
+    p["timeout_s"] = timeout
+    keys = {"unit", "min", "max", "max_rate", "noise", "wrap", "required", "source"}
+    for i, name in enumerate(SENSOR.names):
+        e = entries[name]
+        bad = sorted(set(e) - keys)
+        if bad:
+            raise ParameterError(f"{path}: fields.{name}: unknown key(s) {bad}")
         try:
-            fl = FieldLimits(name, str(e.get("unit", "")), float(e["min"]), float(e["max"]),
-                             float(e["max_rate"]), float(e["noise"]), float(e.get("wrap", 0.0)),
-                             str(e["source"]))
+            lo, hi, rate, noise = (float(e[k]) for k in ("min", "max", "max_rate", "noise"))
+            wrap, req, _ = float(e.get("wrap", 0.0)), bool(e["required"]), str(e["source"])
         except KeyError as exc:
-            raise ValueError(f"{path}: fields.{name}: missing {exc}") from exc
-        if not (fl.min < fl.max and fl.max_rate > 0.0 and fl.noise >= 0.0 and fl.wrap >= 0.0):
-            raise ValueError(f"{path}: fields.{name}: need min < max, max_rate > 0, "
-                             "noise ≥ 0, wrap ≥ 0")
-        fields[name] = fl
-    return SensorLimits(timeout, fields, str(path))
+            raise ParameterError(f"{path}: fields.{name}: missing {exc}") from exc
+        if e.get("unit", SENSOR.unit(name)) != SENSOR.unit(name):
+            raise ParameterError(f"{path}: fields.{name}.unit: {e['unit']!r}, the sensor "
+                                 f"vector's unit is {SENSOR.unit(name)!r}")
+        if not (lo < hi and rate > 0.0 and noise >= 0.0 and wrap >= 0.0):
+            raise ParameterError(f"{path}: fields.{name}: need min < max, max_rate > 0, "
+                                 "noise ≥ 0, wrap ≥ 0")
+        p["lo"][i], p["hi"][i], p["max_rate"][i], p["noise"][i] = lo, hi, rate, noise
+        p["wrap"][i], p["required"][i] = wrap, req
 
 
-N_REASONS = len(REASONS)
-N_CLOCK = 5  # last frame time, last valid frame time, seen a frame, seen a valid frame, stale latch
-
-
-@nb.njit(cache=True, nogil=True)
-def _validate_kernel(frame, t_frame, now, timeout, f64, u16, i64):
-    # One buffer per dtype (numba's call cost and its per-array bookkeeping grow with every
-    # array argument); the views below are the validator's named arrays.
-    n = (f64.shape[0] - N_CLOCK) // 7
-    lo = f64[0:n]
-    hi = f64[n:2 * n]
-    max_rate = f64[2 * n:3 * n]
-    noise = f64[3 * n:4 * n]
-    wrap = f64[4 * n:5 * n]
-    held = f64[5 * n:6 * n]
-    held_time = f64[6 * n:7 * n]
-    clock = f64[7 * n:7 * n + N_CLOCK]
-    good = u16[0:n]
-    field_status = u16[n:2 * n]
-    frame_counts = i64[N_REASONS * n:]
-    status = 0
+@kernel
+def validate(s, p, frame, t_frame: float, now: float) -> int:
+    """Check the latest frame at tick time ``now``; returns (and keeps) the status bits."""
+    n = N_SENSOR
+    fc = s.frame_counts
     fresh = False
-    if frame.shape[0] != n:
-        status |= MALFORMED
-        frame_counts[5] += 1
-    elif not (t_frame == t_frame and abs(t_frame) < math.inf) or t_frame < clock[0]:
+    status = 0
+    if not (t_frame == t_frame and abs(t_frame) < math.inf) or t_frame < s.last_frame_s:
         status |= TIME_REGRESSION
-        frame_counts[4] += 1
-    elif t_frame > clock[0] or clock[2] == 0.0:
+        fc[4] += 1
+    elif t_frame > s.last_frame_s or not s.seen_frame:
         fresh = True
-        clock[0] = t_frame
-        clock[2] = 1.0
+        s.last_frame_s = t_frame
+        s.seen_frame = True
     if fresh:
-        frame_counts[0] += 1
+        fc[0] += 1
         all_good = True
         for i in range(n):
             v = frame[i]
@@ -145,101 +138,68 @@ def _validate_kernel(frame, t_frame, now, timeout, f64, u16, i64):
             reason = 0
             if not (v == v and abs(v) < math.inf):
                 bits = NONFINITE
-                reason = 0
-            elif v < lo[i] or v > hi[i]:
+            elif v < p.lo[i] or v > p.hi[i]:
                 bits = OUT_OF_RANGE
                 reason = 1
-            elif good[i]:
-                d = v - held[i]
-                if wrap[i] > 0.0:
-                    d -= wrap[i] * math.floor(d / wrap[i] + 0.5)
-                if abs(d) > noise[i] + max_rate[i] * (t_frame - held_time[i]):
+            elif s.good[i] != 0:
+                d = v - s.held[i]
+                w = p.wrap[i]
+                if w > 0.0:
+                    d -= w * math.floor(d / w + 0.5)
+                if abs(d) > p.noise[i] + p.max_rate[i] * (t_frame - s.held_time[i]):
                     bits = JUMP
                     reason = 2
             if bits == 0:
-                held[i] = v
-                held_time[i] = t_frame
-                good[i] = 1
+                s.held[i] = v
+                s.held_time[i] = t_frame
+                s.good[i] = 1
             else:
-                all_good = False
-                i64[N_REASONS * i + reason] += 1
-            field_status[i] = (field_status[i] & STALE) | bits
+                if p.required[i] != 0:
+                    all_good = False
+                s.field_counts[i, reason] += 1
+            s.field_status[i] = (s.field_status[i] & STALE) | bits
         if all_good:
-            frame_counts[1] += 1
-            clock[1] = t_frame
-            clock[3] = 1.0
+            fc[1] += 1
+            s.last_valid_s = t_frame
+            s.seen_valid = True
         else:
-            frame_counts[2] += 1
+            fc[2] += 1
     clock_ok = now == now and abs(now) < math.inf
+    optional = 0
     for i in range(n):
-        stale = good[i] == 0 or not clock_ok or now - held_time[i] > timeout
-        if stale:
-            if field_status[i] & STALE == 0:
-                i64[N_REASONS * i + 3] += 1
-            field_status[i] |= STALE
+        if s.good[i] == 0 or not clock_ok or now - s.held_time[i] > p.timeout_s:
+            if s.field_status[i] & STALE == 0:
+                s.field_counts[i, 3] += 1
+            s.field_status[i] |= STALE
         else:
-            field_status[i] &= ~STALE
-        status |= field_status[i]
-    if clock[3] == 0.0 or not clock_ok or now - clock[1] > timeout:
-        if clock[4] == 0.0:
-            frame_counts[3] += 1
-        clock[4] = 1.0
+            s.field_status[i] &= ~STALE
+        if p.required[i] != 0:
+            status |= s.field_status[i]
+        else:
+            optional |= s.field_status[i]
+    if not s.seen_valid or not clock_ok or now - s.last_valid_s > p.timeout_s:
+        if not s.stale_latch:
+            fc[3] += 1
+        s.stale_latch = True
         status |= FRAME_STALE
     else:
-        clock[4] = 0.0
+        s.stale_latch = False
+    s.status = status
+    s.optional_status = optional
     return status
 
 
-class SensorValidator:
-    """Validator for frames whose entries are ``fields`` (names in the limit table), in order.
+@kernel
+def usable(s, i: int) -> bool:
+    """Field ``i`` holds a good value that is not stale."""
+    return s.good[i] != 0 and s.field_status[i] & STALE == 0
 
-    ``validate(frame, frame_time, now)`` → status bitmask; see the module docstring.
-    """
 
-    def __init__(self, fields: Sequence[str], limits: SensorLimits | None = None):
-        limits = load_sensor_limits() if limits is None else limits
-        unknown = [f for f in fields if f not in limits.fields]
-        if unknown:
-            raise ValueError(f"validator: field(s) {unknown} not in {limits.path} "
-                             f"(known: {', '.join(limits.fields)})")
-        if not fields:
-            raise ValueError("validator: no fields")
-        self.fields = tuple(fields)
-        self.timeout = float(limits.timeout)
-        n = len(self.fields)
-        self._f64 = np.zeros(7 * n + N_CLOCK)
-        self._u16 = np.zeros(2 * n, dtype=np.uint16)
-        self._i64 = np.zeros(N_REASONS * n + len(FRAME_COUNTS), dtype=np.int64)
-        for row, key in enumerate(("min", "max", "max_rate", "noise", "wrap")):
-            self._f64[row * n:(row + 1) * n] = [getattr(limits.fields[f], key)
-                                                for f in self.fields]
-        self.held = self._f64[5 * n:6 * n]
-        self.held_time = self._f64[6 * n:7 * n]
-        self._clock = self._f64[7 * n:]
-        self.held[:] = np.nan
-        self.held_time[:] = -np.inf
-        self._clock[:2] = -np.inf
-        self.field_status = self._u16[n:]
-        self.field_counts = self._i64[:N_REASONS * n].reshape(n, N_REASONS)
-        self.frame_counts = self._i64[N_REASONS * n:]
-        self.status = 0
-        # compile (or load from cache) on scratch copies, so the first tick runs fast
-        _validate_kernel(np.zeros(n), 0.0, 0.0, self.timeout, self._f64.copy(),
-                         self._u16.copy(), self._i64.copy())
-
-    def index(self, name: str) -> int:
-        """Position of field ``name`` in the frame (set-up time)."""
-        return self.fields.index(name)
-
-    def validate(self, frame: np.ndarray, frame_time: float, now: float) -> int:
-        """Check the latest frame (float64, one entry per field) at tick time ``now``."""
-        self.status = _validate_kernel(frame, frame_time, now, self.timeout, self._f64,
-                                       self._u16, self._i64)
-        return self.status
-
-    def counts(self) -> dict[str, dict[str, int]]:
-        """Counters by field and reason, plus the frame totals (allocates; for reports)."""
-        out = {f: {r: int(self.field_counts[i, k]) for k, r in enumerate(REASONS)}
-               for i, f in enumerate(self.fields)}
-        out["frame"] = {r: int(self.frame_counts[k]) for k, r in enumerate(FRAME_COUNTS)}
-        return out
+def counts(s) -> dict[str, dict[str, int]]:
+    """Counters by field and reason, plus the frame totals (reports; allocates)."""
+    fc = np.asarray(s["field_counts"])
+    out = {f: {r: int(fc[i, k]) for k, r in enumerate(REASONS)}
+           for i, f in enumerate(SENSOR.names)}
+    out["frame"] = {r: int(v) for r, v in zip(FRAME_COUNTS, np.asarray(s["frame_counts"]),
+                                              strict=True)}
+    return out

@@ -19,7 +19,6 @@ is called when the run ends.
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -100,20 +99,45 @@ class NetemRoute:
         return self.proxy.report() if self.proxy is not None else {}
 
 
+def firmware_args(sc: Scenario) -> list[str]:
+    """The firmware process's configuration for a scenario: vehicle, rate, EPS, link, signing
+    (the firmware itself knows no scenario)."""
+    args = ["--vehicle", sc.vehicle, "--rate", repr(sc.rate_hz), "--eps",
+            "on" if sc.eps else "off", "--link", sc.link]
+    if sc.signing_key_path is not None:
+        args += ["--gcs-signing-key", str(sc.signing_key_path)]
+    if not sc.lockstep:
+        args.append("--realtime")
+    return args
+
+
+def stamped_orders(sc: Scenario) -> list:
+    """The scenario's orders as the ground station sends them: each stamped with the simulated
+    time it applies from, so the firmware applies it at exactly that tick."""
+    from subeps.hil.icd.messages import OperatorOrder
+
+    return [OperatorOrder(o.depth_m, o.speed_kn, o.heading_deg, o.pitch_deg,
+                          EPS_OVERRIDE_REQUESTS[o.eps_override], o.t_s,
+                          bool(getattr(o, "acknowledge", False))) for o in sc.orders]
+
+
 def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
                   plant_via: Callable[[int], int] | None = None,
                   reply_timeout_s: float | None = None) -> dict:
     """Fly ``sc`` over MAVLink or CAN with real processes; returns GCS-side facts.
 
+    The ground station (this process) sends every order stamped with its time and waits for
+    the firmware's acknowledgements before the plant starts, so a lockstep run is
+    deterministic; when the plant is done the firmware is stopped (SIGTERM).
     ``plant_via``: see the module docstring (MAVLink only). ``reply_timeout_s``: the plant's
     lockstep reply timeout, given to both processes (default: the plant's 2 s).
     """
     from subeps.hil.firmware_process import gcs_signing
     from subeps.hil.icd.messages import (
         BallastStatus,
+        CommandAck,
         EpsStatus,
         Heartbeat,
-        OperatorOrder,
         StatusText,
         VehicleTelemetry,
     )
@@ -123,62 +147,78 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
     fw = plant = None
     gcs = None
     texts: list[str] = []
-    eps_rows: list[tuple] = []
+    eps_msgs = 0
     heartbeats = 0
     ballast_msgs = 0
+    acks = 0
     min_hp_gcs = math.inf
-    t_sim = -1.0
     start = time.monotonic()
+    timed_out = False
+
+    def take(msg) -> None:
+        nonlocal heartbeats, ballast_msgs, eps_msgs, min_hp_gcs, acks
+        if isinstance(msg, StatusText):
+            texts.append(msg.text)
+        elif isinstance(msg, Heartbeat):
+            heartbeats += 1
+        elif isinstance(msg, BallastStatus):
+            ballast_msgs += 1
+            min_hp_gcs = min(min_hp_gcs, msg.hp_air_bar)
+        elif isinstance(msg, EpsStatus):
+            eps_msgs += 1
+        elif isinstance(msg, CommandAck):
+            acks += 1
+        elif isinstance(msg, VehicleTelemetry):
+            pass
+
     try:
         common = ["--scenario", sc.path, "--link", sc.link]
+        fw_args = firmware_args(sc)
         if reply_timeout_s is not None:
             common += ["--reply-timeout", str(reply_timeout_s)]
+            fw_args += ["--reply-timeout", str(reply_timeout_s)]
         if sc.link == "can":
             from subeps.hil.links.can_loopback import LoopbackHub
 
             hub = LoopbackHub().start()
             common += ["--channel", hub.channel]
-        fw = _spawn("subeps.hil.firmware_process", [*common, "--out", str(out)],
+            fw_args += ["--channel", hub.channel]
+        fw = _spawn("subeps.hil.firmware_process", [*fw_args, "--out", str(out)],
                     out / "firmware.err")
         line = read_line(fw, timeout_s=START_TIMEOUT_S)
         ready = dict(kv.split("=", 1) for kv in line.split()[1:3])
         gcs = MavlinkUdpLink(peer=("127.0.0.1", int(ready["gcs"])), system_id=255,
-                             component_id=190, target=(1, 1), signing=gcs_signing(sc),
-                             tlog=out / "gcs.tlog")
+                             component_id=190, target=(1, 1),
+                             signing=gcs_signing(sc.signing_key_path), tlog=out / "gcs.tlog")
         gcs.send(Heartbeat(mav_type=6))
+        orders = stamped_orders(sc)
+        for o in orders:
+            gcs.send(o)
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while acks < len(orders) and time.monotonic() < deadline:
+            msg = gcs.recv(0.05)
+            if msg is not None:
+                take(msg)
+        if acks < len(orders):
+            raise RuntimeError(f"the firmware acknowledged {acks} of {len(orders)} orders")
         port = int(ready["hil"])
         if plant_via is not None:
             port = plant_via(port)
         plant = _spawn("subeps.hil.plant_process",
                        [*common, "--port", str(port), "--out", str(out)],
                        out / "plant.err")
-        pending = list(sc.orders)
         deadline = start + timeout_s
         while plant.poll() is None and time.monotonic() < deadline:
             msg = gcs.recv(0.05)
             while msg is not None:
-                if isinstance(msg, VehicleTelemetry):
-                    t_sim = msg.time_usec * 1e-6
-                elif isinstance(msg, StatusText):
-                    texts.append(msg.text)
-                elif isinstance(msg, Heartbeat):
-                    heartbeats += 1
-                elif isinstance(msg, BallastStatus):
-                    ballast_msgs += 1
-                    if msg.hp_air_bar < min_hp_gcs:
-                        min_hp_gcs = msg.hp_air_bar
-                elif isinstance(msg, EpsStatus):
-                    eps_rows.append((msg.time_usec * 1e-6, msg.active_limits,
-                                     msg.depth_margin_m, msg.depth_limited_m))
+                take(msg)
                 msg = gcs.recv(0.0)
-            while pending and pending[0].t_s <= t_sim + 1e-6:
-                o = pending.pop(0)
-                gcs.send(OperatorOrder(o.depth_m, o.speed_kn, o.heading_deg, o.pitch_deg,
-                                       EPS_OVERRIDE_REQUESTS[o.eps_override]))
         timed_out = plant.poll() is None
         if timed_out:
             plant.kill()
         _stop(plant)
+        if fw.poll() is None:
+            fw.terminate()
         _stop(fw, 15.0)
     finally:
         for p in (plant, fw):
@@ -186,16 +226,22 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
                 p.kill()
                 p.wait(timeout=5.0)
         if gcs is not None:
+            while True:
+                msg = gcs.recv(0.0)
+                if msg is None:
+                    break
+                take(msg)
             gcs.close()
         if hub is not None:
             hub.stop()
         if plant_via is not None and hasattr(plant_via, "stop"):
             plant_via.stop()
     facts = {"statustexts": texts, "heartbeats": heartbeats, "timed_out": timed_out,
-            "wall_s": time.monotonic() - start, "firmware_rc": fw.returncode,
-            "plant_rc": plant.returncode, "eps_status_msgs": len(eps_rows),
-            "ballast_status_msgs": ballast_msgs,
-            "gcs_min_hp_air_bar": min_hp_gcs if math.isfinite(min_hp_gcs) else None}
+             "wall_s": time.monotonic() - start, "firmware_rc": fw.returncode,
+             "plant_rc": plant.returncode if plant is not None else None,
+             "eps_status_msgs": eps_msgs, "ballast_status_msgs": ballast_msgs,
+             "order_acks": acks,
+             "gcs_min_hp_air_bar": min_hp_gcs if math.isfinite(min_hp_gcs) else None}
     if plant_via is not None and hasattr(plant_via, "report"):
         facts["proxy"] = plant_via.report()
     return facts
@@ -212,15 +258,6 @@ def run_inproc(sc: Scenario, out: Path) -> dict:
 
 
 # ---------------------------------------------------------------- summary
-def read_csv(path: Path) -> dict[str, np.ndarray]:
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    head, body = rows[0], rows[1:]
-    data = np.array([[float(v) if v not in ("", "nan") else math.nan for v in r] for r in body])
-    data = data.reshape(len(body), len(head))
-    return {h: data[:, i] for i, h in enumerate(head)}
-
-
 def soe_boundary(vehicle: str):
     """(speed_kn, z_max, z_min, note) from the firmware's SOE table, else the limit depth."""
     p = ROOT / "firmware_py" / "data" / "soe" / f"{vehicle}.json"
@@ -236,16 +273,26 @@ def soe_boundary(vehicle: str):
             f"no SOE table ({p.relative_to(ROOT)} absent): limit depth {lim:g} m only")
 
 
+def read_run(out: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(plant truth, firmware log) records of a run folder (processes or in-process)."""
+    from subeps.hil.records import LOG, TRUTH, read_records
+
+    truth = read_records(out / f"{TRUTH}.bin")
+    fpath = out / f"{LOG}.bin"
+    log = read_records(fpath) if fpath.exists() else np.zeros(0, dtype=[("t_s", "f8")])
+    return truth, log
+
+
 def summarise(sc: Scenario, out: Path, facts: dict) -> dict:
-    """summary.json from the plant's truth, the firmware's report and the GCS facts."""
+    """summary.json from the plant's truth, the firmware's log and report, the GCS facts."""
     from subeps.sim.vehicle import load_vehicle
 
-    pl = read_csv(out / "plant.csv")
+    truth, log = read_run(out)
     pstats = json.loads((out / "plant_stats.json").read_text())
     fpath = out / "firmware_summary.json"
     fsum = json.loads(fpath.read_text()) if fpath.exists() else {}
-    t, z = pl["t_s"], pl["depth_m"]
-    u_kn = pl["speed_mps"] / KNOT
+    t, z = truth["t_s"], truth["z_m"]
+    u_kn = truth["u_mps"] / KNOT
     spd, zmax_tab, zmin_tab, soe_note = soe_boundary(sc.vehicle)
     zmax = np.interp(u_kn, spd, zmax_tab)
     zmin = (np.interp(u_kn, spd, zmin_tab) if np.all(np.isfinite(zmin_tab))
@@ -253,16 +300,17 @@ def summarise(sc: Scenario, out: Path, facts: dict) -> dict:
     margin = np.minimum(zmax - z, z - zmin)
     outside = margin < 0
     exits = [float(t[i]) for i in range(len(t)) if outside[i] and (i == 0 or not outside[i - 1])]
-    modes = [e for e in fsum.get("events", []) if "mode" in e]
-    water = np.minimum(pl["mbt_fwd_water_frac"], pl["mbt_aft_water_frac"])
-    fw_csv = out / "firmware.csv"
-    fwd = read_csv(fw_csv) if fw_csv.exists() else {}
+    events = fsum.get("events", [])
+    modes = [e for e in events if "mode" in e]
+    casualties = [e for e in events if "casualty" in e]
+    water = np.minimum(truth["mbt_fwd_water_frac"], truth["mbt_aft_water_frac"])
     eps_orders = {}
-    if "eps_depth_cmd_m" in fwd and np.isfinite(fwd["eps_depth_cmd_m"]).any():
-        eps_orders = {"max_depth_order_m": float(np.nanmax(fwd["eps_depth_order_m"])),
-                      "max_depth_after_eps_m": float(np.nanmax(fwd["eps_depth_cmd_m"])),
-                      "max_speed_order_kn": float(np.nanmax(fwd["eps_speed_order_mps"]) / KNOT),
-                      "max_speed_after_eps_kn": float(np.nanmax(fwd["eps_speed_cmd_mps"])
+    if len(log) and "eps_depth_limited_m" in log.dtype.names and sc.eps:
+        eps_orders = {"max_depth_order_m": float(np.nanmax(log["eps_depth_requested_m"])),
+                      "max_depth_after_eps_m": float(np.nanmax(log["eps_depth_limited_m"])),
+                      "max_speed_order_kn": float(np.nanmax(log["eps_speed_requested_mps"])
+                                                  / KNOT),
+                      "max_speed_after_eps_kn": float(np.nanmax(log["eps_speed_limited_mps"])
                                                       / KNOT)}
     summary = {
         "scenario": sc.name, "vehicle": sc.vehicle, "link": sc.link, "lockstep": sc.lockstep,
@@ -270,7 +318,7 @@ def summarise(sc: Scenario, out: Path, facts: dict) -> dict:
         "duration_s": float(t[-1] + sc.dt) if len(t) else 0.0,
         "max_depth_m": float(z.max()), "min_depth_m": float(z.min()),
         "final_depth_m": float(z[-1]),
-        "max_abs_pitch_deg": float(np.degrees(np.abs(pl["pitch_rad"]).max())),
+        "max_abs_pitch_deg": float(np.degrees(np.abs(truth["theta_rad"]).max())),
         "max_speed_kn": float(u_kn.max()), "min_speed_kn": float(u_kn.min()),
         "limit_depth_m": float(load_vehicle(sc.vehicle).values["limits"]["test_depth_m"]),
         "soe": soe_note, "soe_exits": exits,
@@ -278,22 +326,21 @@ def summarise(sc: Scenario, out: Path, facts: dict) -> dict:
         "min_soe_margin_m": float(margin.min()),
         "eps_interventions": fsum.get("eps_interventions", 0),
         "eps_orders": eps_orders,
-        "eps_override": [e for e in fsum.get("events", [])
-                         if "eps_override" in e or "eps_override_state" in e],
-        "failsafes": [e for e in fsum.get("events", []) if "failsafe" in e],
-        "modes": modes, "jam_recovery": any(e["mode"] == "JAM_RECOVERY" for e in modes),
-        "flood_recovery": any(e["mode"] == "FLOOD_RECOVERY" for e in modes),
-        "min_hp_air_bar": float(np.nanmin(pl["hp_air_bar"])),
+        "eps_override": [e for e in events if "eps_override" in e or "eps_override_state" in e],
+        "failsafes": [e for e in events if "failsafe" in e],
+        "modes": modes, "casualties": casualties,
+        "jam_recovery": any("JAM" in e["casualty"] for e in casualties),
+        "flood_recovery": any(e["casualty"] == "FLOODING" for e in casualties),
+        "min_hp_air_bar": float(np.nanmin(truth["hp_air_bar"])),
         "min_mbt_water_frac": float(np.nanmin(water)),
         "ballast_status_msgs": facts.get("ballast_status_msgs", 0),
         "ticks": fsum.get("ticks", 0), "steps": pstats["steps"],
         "dropped_frames": pstats["stale_steps"], "lost_frames": pstats["lost_frames"],
         "rejected_frames": sum(pstats.get("rejected", {}).values())
         + sum(fsum.get("hil_rejected", {}).values()),
-        "orders_received": fsum.get("orders_received", 0),
+        "orders_received": fsum.get("orders_received", len(sc.orders)),
         "gcs_signing": fsum.get("gcs_signing", False),
         "gcs_rejected": fsum.get("gcs_rejected", {}),
-        "order_timeouts": fsum.get("order_timeouts", 0),
         "firmware_loop_errors": fsum.get("loop_errors", 0),
         "statustexts": facts.get("statustexts", []),
         "gcs_heartbeats": facts.get("heartbeats", 0),
@@ -336,47 +383,45 @@ def plot(sc: Scenario, out: Path, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    pl = read_csv(out / "plant.csv")
-    fpath = out / "firmware.csv"
-    fwd = read_csv(fpath) if fpath.exists() else None
-    t = pl["t_s"]
-    u_kn = pl["speed_mps"] / KNOT
+    truth, fwd = read_run(out)
+    has_log = len(fwd) > 0 and "order_depth_m" in fwd.dtype.names
+    t = truth["t_s"]
+    u_kn = truth["u_mps"] / KNOT
     spd, zmax_tab, _, note = soe_boundary(sc.vehicle)
     fig, ax = plt.subplots(4, 1, figsize=(9, 11), sharex=True)
-    ax[0].plot(t, pl["depth_m"], label="depth")
+    ax[0].plot(t, truth["z_m"], label="depth")
     ax[0].plot(t, np.interp(u_kn, spd, zmax_tab), "r--", label=f"deep boundary ({note[:30]})")
-    if fwd is not None:
+    if has_log:
         ax[0].plot(fwd["t_s"], fwd["order_depth_m"], "k:", label="depth order (requested)")
-        if "eps_depth_hi_m" in fwd and np.isfinite(fwd["eps_depth_hi_m"]).any():
+        if sc.eps:
             ax[0].plot(fwd["t_s"], fwd["eps_depth_hi_m"], "g-.", label="EPS depth limit")
-            ax[0].plot(fwd["t_s"], fwd["eps_depth_cmd_m"], "m-", lw=0.8,
+            ax[0].plot(fwd["t_s"], fwd["eps_depth_limited_m"], "m-", lw=0.8,
                        label="depth order after EPS")
     ax[0].invert_yaxis()
     ax[0].set_ylabel("depth [m]")
     ax[0].legend(loc="best", fontsize=8)
-    ax[1].plot(t, np.degrees(pl["pitch_rad"]), label="pitch θ")
-    if fwd is not None and np.isfinite(fwd["order_pitch_rad"]).any():
-        ax[1].plot(fwd["t_s"], np.degrees(fwd["order_pitch_rad"]), "k:", label="pitch order")
-    if (fwd is not None and "eps_pitch_cmd_rad" in fwd
-            and np.isfinite(fwd["eps_pitch_cmd_rad"]).any()):
-        ax[1].plot(fwd["t_s"], np.degrees(fwd["eps_pitch_cmd_rad"]), "g-.", lw=0.8,
-                   label="pitch command after EPS")
+    ax[1].plot(t, np.degrees(truth["theta_rad"]), label="pitch θ")
+    if has_log:
+        if np.isfinite(fwd["order_pitch_rad"]).any():
+            ax[1].plot(fwd["t_s"], np.degrees(fwd["order_pitch_rad"]), "k:", label="pitch order")
+        ax[1].plot(fwd["t_s"], np.degrees(fwd["pitch_cmd_rad"]), "g-.", lw=0.8,
+                   label="pitch command flown")
     ax[1].set_ylabel("pitch [deg]")
     ax[1].legend(loc="best", fontsize=8)
     ax[2].plot(t, u_kn, label="speed")
-    if fwd is not None:
+    if has_log:
         ax[2].plot(fwd["t_s"], fwd["order_speed_mps"] / KNOT, "k:", label="speed order")
-        if "eps_speed_hi_mps" in fwd and np.isfinite(fwd["eps_speed_hi_mps"]).any():
-            ax[2].plot(fwd["t_s"], fwd["eps_speed_cmd_mps"] / KNOT, "g-.",
+        if sc.eps:
+            ax[2].plot(fwd["t_s"], fwd["eps_speed_limited_mps"] / KNOT, "g-.",
                        label="speed order after EPS")
     ax[2].set_ylabel("speed [kn]")
     ax[2].legend(loc="best", fontsize=8)
-    ax[3].plot(t, np.degrees(pl["stern_plane_cmd_rad"]), label="stern plane cmd")
-    ax[3].plot(t, np.degrees(pl["sail_plane_cmd_rad"]), label="sail plane cmd")
-    ax[3].plot(t, np.degrees(pl["stern_plane_rad"]), "--", label="stern plane")
+    ax[3].plot(t, np.degrees(truth["stern_plane_cmd_rad"]), label="stern plane cmd")
+    ax[3].plot(t, np.degrees(truth["sail_plane_cmd_rad"]), label="sail plane cmd")
+    ax[3].plot(t, np.degrees(truth["stern_plane_rad"]), "--", label="stern plane")
     ax[3].set_ylabel("plane [deg] (+dive)")
     tw = ax[3].twinx()
-    tw.plot(t, pl["rpm_cmd"], color="tab:gray", lw=0.8, label="rpm cmd")
+    tw.plot(t, truth["rpm_cmd"], color="tab:gray", lw=0.8, label="rpm cmd")
     tw.set_ylabel("rpm")
     ax[3].legend(loc="upper left", fontsize=8)
     ax[3].set_xlabel("simulated time [s]")
@@ -392,13 +437,14 @@ def run_sil(sc: Scenario, out: str | Path, timeout_s: float = 300.0,
     """Run the scenario, write summary.json (+ sil.png) into ``out`` and return the summary."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    for stale in ("plant.csv", "plant_stats.json", "firmware.csv", "firmware_summary.json"):
+    for stale in ("plant.csv", "plant_stats.json", "firmware.csv", "firmware_summary.json",
+                  "plant_truth.bin", "firmware_log.bin"):
         (out / stale).unlink(missing_ok=True)
     if sc.link == "inproc":
         facts = run_inproc(sc, out)
     else:
         facts = run_processes(sc, out, timeout_s, plant_via, reply_timeout_s)
-    if not (out / "plant.csv").exists():
+    if not (out / "plant_truth.bin").exists():
         err = (out / "plant.err").read_text()[-2000:] if (out / "plant.err").exists() else ""
         raise RuntimeError(f"the plant wrote no trajectory (rc={facts['plant_rc']}): {err}")
     summary = summarise(sc, out, facts)

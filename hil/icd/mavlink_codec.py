@@ -246,8 +246,8 @@ class MavlinkCodec:
                 o.heading_deg,
                 o.pitch_deg,
                 float(o.eps_override),
-                NAN,
-                NAN,
+                o.apply_at_s,
+                1.0 if o.acknowledge else NAN,
             )
         ]
 
@@ -397,7 +397,8 @@ class MavlinkCodec:
     def _decode_command(self, m: MSG, src: Source) -> OperatorOrder | None:
         if m.command == mav.MAV_CMD_SUBEPS_SET_ORDER:
             override = int(m.param5) if math.isfinite(m.param5) else 0
-            return OperatorOrder(m.param1, m.param2, m.param3, m.param4, override)
+            return OperatorOrder(m.param1, m.param2, m.param3, m.param4, override, m.param6,
+                                 m.param7 == 1.0)
         if m.command == mav.MAV_CMD_DO_CHANGE_SPEED:
             speed = m.param2 * KNOTS_PER_MPS if m.param2 >= 0 else NAN  # -1/-2: no change
             return OperatorOrder(speed_kn=speed)

@@ -15,135 +15,43 @@ NaN after any link, and encoders clear the bit of a group that holds a non-finit
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
-from enum import IntEnum, IntFlag
+from dataclasses import dataclass, field, fields, make_dataclass, replace
+
+from subeps.firmware_py.signals import (
+    COMMAND,
+    EPS_STATUS,
+    SENSOR,
+    ControlMode,
+    EpsChannel,
+    EpsLimit,
+    EpsOverride,
+    Failsafe,
+    SensorValid,
+    Severity,
+)
 
 NAN = math.nan
 
 
-class SensorValid(IntFlag):
-    """Validity bits of a SensorFrame (dialect enum SUBEPS_SENSOR_VALID)."""
-
-    DEPTH = 1
-    ATTITUDE = 2
-    RATES = 4
-    SPEED = 8
-    VEL_VW = 16
-    STERN_PLANE = 32
-    SAIL_PLANE = 64
-    RUDDER = 128
-    SHAFT = 256
-    MBT = 512
-    HP_AIR = 1024
-    FLOOD_SENSOR = 2048
-    ALL = 4095
+def _frame_class(name: str, doc: str, head, signals, tail, default: float = NAN) -> type:
+    """An ICD dataclass whose middle fields are a signal group's wire fields (floats)."""
+    cls = make_dataclass(name, [*head, *[(n, float, field(default=default)) for n in signals],
+                                *tail], frozen=True, slots=True)
+    cls.__doc__ = doc
+    cls.__module__ = __name__
+    return cls
 
 
-class EpsLimit(IntFlag):
-    """Limits the EPS is holding (SUBEPS_EPS_LIMIT); HI/LO = upper/lower boundary."""
+SensorFrame = _frame_class(
+    "SensorFrame", "Plant → firmware measurements for lockstep step ``seq`` (fields: "
+    "signals.SENSOR).", (("seq", int), ("time_usec", int)), SENSOR.wire_names,
+    (("flood_alarm", int, field(default=0)),
+     ("valid_flags", int, field(default=int(SensorValid.ALL)))))
 
-    SPEED_HI = 1
-    SPEED_LO = 2
-    DEPTH_HI = 4
-    DEPTH_LO = 8
-    PITCH_HI = 16
-    PITCH_LO = 32
-    OVERRIDE = 64
-
-
-class EpsChannel(IntFlag):
-    """EPS channels, used for per-channel flags such as convergence (SUBEPS_EPS_CHANNEL)."""
-
-    SPEED = 1
-    DEPTH = 2
-    PITCH = 4
-    ALL = 7
-
-
-class ControlMode(IntEnum):
-    """Firmware control mode (SUBEPS_CONTROL_MODE), reported in actuator frames and HEARTBEAT."""
-
-    SAFE = 0
-    MANUAL = 1
-    AUTOPILOT = 2
-    RECOVERY = 3
-
-
-class Failsafe(IntFlag):
-    """Failsafe / casualty conditions the firmware is acting on (SUBEPS_FAILSAFE)."""
-
-    SENSOR_STALE = 1
-    SENSOR_INVALID = 2
-    LINK_LOSS = 4
-    ACTUATOR_DISAGREE = 8
-    OUT_OF_RANGE = 16
-    JAM_DETECTED = 32
-    FLOODING_DETECTED = 64
-    EPS_OVERRIDDEN = 128
-
-
-class EpsOverride(IntEnum):
-    """Operator request about envelope protection (SUBEPS_EPS_OVERRIDE)."""
-
-    UNCHANGED = 0
-    ENGAGE = 1
-    RELEASE = 2
-
-
-class Severity(IntEnum):
-    """STATUSTEXT severity, identical to MAVLink's MAV_SEVERITY."""
-
-    EMERGENCY = 0
-    ALERT = 1
-    CRITICAL = 2
-    ERROR = 3
-    WARNING = 4
-    NOTICE = 5
-    INFO = 6
-    DEBUG = 7
-
-
-@dataclass(frozen=True, slots=True)
-class SensorFrame:
-    """Plant → firmware measurements for lockstep step ``seq``."""
-
-    seq: int
-    time_usec: int
-    depth_m: float
-    roll_rad: float
-    pitch_rad: float
-    yaw_rad: float
-    p_radps: float
-    q_radps: float
-    r_radps: float
-    speed_mps: float
-    stern_plane_rad: float
-    sail_plane_rad: float
-    rudder_rad: float
-    shaft_rpm: float
-    mbt_fwd_water_frac: float
-    mbt_aft_water_frac: float
-    hp_air_bar: float
-    flood_alarm: int = 0
-    valid_flags: int = int(SensorValid.ALL)
-    v_mps: float = NAN
-    w_mps: float = NAN
-
-
-# Which SensorFrame fields each validity bit covers.
 SENSOR_GROUPS: dict[SensorValid, tuple[str, ...]] = {
-    SensorValid.DEPTH: ("depth_m",),
-    SensorValid.ATTITUDE: ("roll_rad", "pitch_rad", "yaw_rad"),
-    SensorValid.RATES: ("p_radps", "q_radps", "r_radps"),
-    SensorValid.SPEED: ("speed_mps",),
-    SensorValid.VEL_VW: ("v_mps", "w_mps"),
-    SensorValid.STERN_PLANE: ("stern_plane_rad",),
-    SensorValid.SAIL_PLANE: ("sail_plane_rad",),
-    SensorValid.RUDDER: ("rudder_rad",),
-    SensorValid.SHAFT: ("shaft_rpm",),
-    SensorValid.MBT: ("mbt_fwd_water_frac", "mbt_aft_water_frac"),
-    SensorValid.HP_AIR: ("hp_air_bar",),
-}
+    g: tuple(sig.name for sig in SENSOR.signals if sig.group == g)
+    for g in SensorValid if g not in (SensorValid.ALL, SensorValid.FLOOD_SENSOR)}
+"""Which SensorFrame fields each validity bit covers (from signals.SENSOR)."""
 
 
 _GROUPS: tuple[tuple[int, tuple[str, ...]], ...] = tuple(
@@ -177,55 +85,26 @@ def normalise_validity(frame: SensorFrame) -> SensorFrame:
     return replace(frame, valid_flags=valid, **nans)
 
 
-@dataclass(frozen=True, slots=True)
-class ActuatorFrame:
-    """Firmware → plant commands answering sensor frame ``seq`` (same ``time_usec``).
-
-    Valve commands are opening fractions 0..1 (0/1 for on-off valves).
-    """
-
-    seq: int
-    time_usec: int
-    stern_plane_cmd_rad: float
-    sail_plane_cmd_rad: float
-    rudder_cmd_rad: float
-    rpm_cmd: float
-    blow_fwd: float = 0.0
-    blow_aft: float = 0.0
-    vent_fwd: float = 0.0
-    vent_aft: float = 0.0
-    control_mode: int = int(ControlMode.AUTOPILOT)
-    failsafe_flags: int = 0
-    lockstep: bool = True
+ActuatorFrame = _frame_class(
+    "ActuatorFrame", "Firmware → plant commands answering sensor frame ``seq`` (same "
+    "``time_usec``; fields: signals.COMMAND). Valve commands are opening fractions 0..1.",
+    (("seq", int), ("time_usec", int)), COMMAND.wire_names,
+    (("control_mode", int, field(default=int(ControlMode.AUTOPILOT))),
+     ("failsafe_flags", int, field(default=0)), ("lockstep", bool, field(default=True))),
+    default=0.0)
 
 
-@dataclass(frozen=True, slots=True)
-class EpsStatus:
-    """Firmware → GCS: what the envelope protection is doing at tick ``seq``.
+def _status_field(name: str) -> tuple:
+    i8 = EPS_STATUS[name].dtype == "i8"
+    return name, int if i8 else float, field(default=0 if i8 else NAN)
 
-    Margins are distance to the nearest boundary (negative: beyond it); ``trim_*`` are the
-    predicted dynamic-trim values; ``*_requested_*`` / ``*_limited_*`` the commands before and
-    after limiting; ``converged`` holds one EpsChannel bit per channel whose fixed-point
-    iteration converged, ``iterations`` the largest iteration count used.
-    """
 
-    seq: int
-    time_usec: int
-    active_limits: int
-    speed_margin_mps: float
-    depth_margin_m: float
-    pitch_margin_rad: float
-    trim_speed_mps: float
-    trim_depth_m: float
-    trim_pitch_rad: float
-    speed_requested_mps: float
-    depth_requested_m: float
-    pitch_requested_rad: float
-    speed_limited_mps: float
-    depth_limited_m: float
-    pitch_limited_rad: float
-    converged: int = int(EpsChannel.ALL)
-    iterations: int = 0
+EpsStatus = _frame_class(
+    "EpsStatus", "Firmware → GCS: what the envelope protection is doing at tick ``seq`` "
+    "(fields: the wire fields of signals.EPS_STATUS; ``active_limits`` EpsLimit bits, "
+    "``converged`` EpsChannel bits, ``iterations`` the largest count of the tick).",
+    (("seq", int), ("time_usec", int)), (),
+    [_status_field(n) for n in EPS_STATUS.wire_names])
 
 
 @dataclass(frozen=True, slots=True)
@@ -252,6 +131,10 @@ class OperatorOrder:
     heading_deg: float = NAN
     pitch_deg: float = NAN
     eps_override: int = int(EpsOverride.UNCHANGED)
+    apply_at_s: float = NAN
+    """Simulated time the order applies from (the firmware queues it); NaN: at once."""
+    acknowledge: bool = False
+    """Acknowledge the ended casualty recovery: control returns to the autopilot."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -68,7 +68,7 @@
       <description>Failsafe and casualty conditions the firmware is acting on.</description>
       <entry value="1" name="SUBEPS_FAILSAFE_SENSOR_STALE"><description>Sensor frames late or missing.</description></entry>
       <entry value="2" name="SUBEPS_FAILSAFE_SENSOR_INVALID"><description>Required sensor group invalid.</description></entry>
-      <entry value="4" name="SUBEPS_FAILSAFE_LINK_LOSS"><description>Operator link lost.</description></entry>
+      <entry value="4" name="SUBEPS_FAILSAFE_INTERNAL_ERROR"><description>The firmware caught an internal error (a non-finite command) and commands the safe state.</description></entry>
       <entry value="8" name="SUBEPS_FAILSAFE_ACTUATOR_DISAGREE"><description>Actuator position disagrees with command.</description></entry>
       <entry value="16" name="SUBEPS_FAILSAFE_OUT_OF_RANGE"><description>Measurement out of its plausible range.</description></entry>
       <entry value="32" name="SUBEPS_FAILSAFE_JAM_DETECTED"><description>Plane jam detected.</description></entry>
@@ -89,8 +89,8 @@
         <param index="3" label="Heading" units="deg" minValue="0" maxValue="360">Ordered heading, 0 = north.</param>
         <param index="4" label="Pitch" units="deg">Ordered pitch, bow up positive.</param>
         <param index="5" label="EPS override" enum="SUBEPS_EPS_OVERRIDE">Envelope protection request.</param>
-        <param index="6" reserved="true" default="NaN"/>
-        <param index="7" reserved="true" default="NaN"/>
+        <param index="6" label="Apply at" units="s">Simulated time the order applies from (the firmware queues it); NaN: at once.</param>
+        <param index="7" label="Acknowledge">1: acknowledge the ended casualty recovery, control returns to the autopilot; NaN: no acknowledgement.</param>
       </entry>
     </enum>
   </enums>

@@ -121,6 +121,7 @@ SCHEMA = {
         "depth_noise_m": F("m", min=0.0), "attitude_noise_rad": F("rad", min=0.0),
         "rate_noise_radps": F("rad/s", min=0.0), "speed_noise_mps": F("m/s", min=0.0),
         "actuator_noise_rad": F("rad", min=0.0), "rpm_noise": F("rpm", min=0.0),
+        "dvl_noise_mps": F("m/s", "INS/DVL body velocity noise σ", min=0.0),
     },
     "numerics": {
         "orifice_smoothing_pa": F("Pa", "Δp over which the orifice law is smoothed", min=1.0),

@@ -1,0 +1,124 @@
+"""Casualty detectors: small units with ``update()``, a ``detected`` flag and their own parameters.
+
+* :func:`jam_update` — one per control surface: the surface's position feedback against a model
+  of its servo (first-order lag with rate and position limits, as the plant's servos). Feedback
+  that departs from the model by more than ``threshold_rad`` for ``persist_s`` is a jam; held
+  beyond ``min_angle_rad`` it is a casualty (``direction`` +1 dive / −1 rise, the sign of the
+  angle), nearer the middle a stuck surface (``stuck``: left out of the autopilot, no
+  recovery). A surface at zero against its command is what the plant does with stale commands
+  (actuator frames lost), not a jam: it stays inside ``min_angle_rad``.
+* :func:`flood_update` — the heaviness observer (:mod:`subeps.firmware_py.heave`) reads more
+  than ``heaviness_t`` and growing by more than ``rate_tps`` for ``persist_s``, deeper than
+  ``min_depth_m``, once the observer has settled. A disagreeing control surface suspends it
+  (``suspended``): a jam's dive or climb is not flooding, and the jam detector answers first.
+* :func:`sinking_update` — the backstop: sinking faster than ``sink_rate_mps`` more than
+  ``depth_error_m`` below the reference although the depth loop asks for full bow-up, for
+  ``persist_s`` (not under a pitch order, not in the grace period after a restart).
+"""
+
+from __future__ import annotations
+
+from subeps.firmware_py.record import F, Record, kernel
+
+JAM_PARAMS = Record("jam_detector_params", (
+    F("servo_tau_s", "s", "servo lag of the surface", lo=1e-3),
+    F("servo_rate_radps", "rad/s", "servo rate limit", lo=1e-4),
+    F("servo_max_rad", "rad", "servo position limit", lo=0.0),
+    F("threshold_rad", "rad", "feedback − model beyond which the surface disagrees", lo=0.0),
+    F("persist_s", "s", "disagreement lasting this long is a jam", lo=0.0),
+    F("min_angle_rad", "rad", "a jam held beyond this angle is a casualty", lo=0.0),
+))
+
+JAM_STATE = Record("jam_detector_state", (
+    F("model_rad", "rad", "servo model position"),
+    F("timer_s", "s", "time the feedback has disagreed"),
+    F("disagree", "", "feedback and model disagree this tick", "?"),
+    F("detected", "", "jammed beyond min_angle_rad: a casualty", "?"),
+    F("stuck", "", "jammed nearer the middle: left out, no recovery", "?"),
+    F("direction", "", "+1 jammed to dive, −1 to rise", "i8"),
+    F("angle_rad", "rad", "feedback when the jam was detected"),
+))
+
+FLOOD_PARAMS = Record("flood_detector_params", (
+    F("heaviness_t", "t", "heavier than this ...", lo=0.0),
+    F("rate_tps", "t/s", "... and growing faster than this ...", lo=0.0),
+    F("persist_s", "s", "... for this long is flooding", lo=0.0),
+    F("settle_s", "s", "not judged this long after the observer (re)starts", lo=0.0),
+    F("min_depth_m", "m", "not judged shallower (surface effects)", lo=0.0),
+    F("suspend_s", "s", "not judged this long after a control surface disagreed", lo=0.0),
+))
+
+FLOOD_STATE = Record("flood_detector_state", (
+    F("timer_s", "s", "time the heaviness rule has held"),
+    F("since_disagree_s", "s", "time since a control surface last disagreed", init=1e9),
+    F("suspended", "", "suspended by a disagreeing surface", "?"),
+    F("detected", "", "flooding", "?"),
+))
+
+SINK_PARAMS = Record("sinking_backstop_params", (
+    F("sink_rate_mps", "m/s", "sinking faster than this ...", lo=0.0),
+    F("depth_error_m", "m", "... this far below the depth reference ...", lo=0.0),
+    F("full_rise_share", "1", "... with the planes or the pitch command at this share of "
+      "full rise ...", lo=0.0, hi=1.0),
+    F("persist_s", "s", "... for this long is flooding", lo=0.0),
+    F("grace_s", "s", "not judged this long after the control loop (re)starts", lo=0.0),
+))
+
+SINK_STATE = Record("sinking_backstop_state", (
+    F("timer_s", "s", "time the rule has held"),
+    F("detected", "", "flooding (backstop)", "?"),
+))
+
+
+@kernel
+def jam_reset(s, feedback_rad: float) -> None:
+    s.model_rad = feedback_rad if abs(feedback_rad) < 10.0 else 0.0
+    s.timer_s = 0.0
+    s.disagree = False
+
+
+@kernel
+def jam_update(s, p, dt: float, cmd_rad: float, feedback_rad: float, feedback_ok: bool) -> bool:
+    """Advance the servo model on the command and compare the feedback; returns ``detected``."""
+    target = min(max(cmd_rad, -p.servo_max_rad), p.servo_max_rad)
+    rate = (target - s.model_rad) / p.servo_tau_s
+    rate = min(max(rate, -p.servo_rate_radps), p.servo_rate_radps)
+    if rate == rate:
+        s.model_rad += rate * dt
+    s.disagree = feedback_ok and abs(feedback_rad - s.model_rad) > p.threshold_rad
+    s.timer_s = s.timer_s + dt if s.disagree else 0.0
+    if s.timer_s >= p.persist_s and not (s.detected or s.stuck):
+        s.angle_rad = feedback_rad
+        if abs(feedback_rad) > p.min_angle_rad:
+            s.detected = True
+            s.direction = 1 if feedback_rad > 0.0 else -1
+        else:
+            s.stuck = True
+    return s.detected
+
+
+@kernel
+def flood_update(s, p, dt: float, heaviness_t: float, rate_tps: float, observer_age_s: float,
+                 depth_m: float, surface_disagrees: bool) -> bool:
+    """The heaviness rule; returns ``detected``."""
+    s.since_disagree_s = 0.0 if surface_disagrees else s.since_disagree_s + dt
+    s.suspended = s.since_disagree_s < p.suspend_s
+    heavy = (heaviness_t > p.heaviness_t and rate_tps > p.rate_tps
+             and depth_m > p.min_depth_m and observer_age_s > p.settle_s
+             and not s.suspended)
+    s.timer_s = s.timer_s + dt if heavy else 0.0
+    if s.timer_s >= p.persist_s:
+        s.detected = True
+    return s.detected
+
+
+@kernel
+def sinking_update(s, p, dt: float, depth_rate_mps: float, depth_m: float, depth_ref_m: float,
+                   full_rise: bool, depth_loop_flies: bool, since_start_s: float) -> bool:
+    """The backstop rule; returns ``detected``."""
+    sinking = (depth_rate_mps > p.sink_rate_mps and full_rise and depth_loop_flies
+               and depth_m > depth_ref_m + p.depth_error_m and since_start_s > p.grace_s)
+    s.timer_s = s.timer_s + dt if sinking else 0.0
+    if s.timer_s >= p.persist_s:
+        s.detected = True
+    return s.detected

@@ -1,0 +1,133 @@
+"""Navigation estimate: depth, depth rate and heave velocity from the boat's own sensors.
+
+The firmware is not told the depth rate: it estimates it. Kinematics (NED, z down):
+
+    ż = −u·sinθ + c,    c = v·cosθ·sinφ + w·cosθ·cosφ,
+
+with u the log speed and θ, φ the INS attitude; c, the vertical share of the sway and heave
+velocities, changes slowly (the heave acceleration of a 70 m boat is a few cm/s²). A Kalman
+filter on x = (z, c, b) estimates it from
+
+* the depth gauge, z_m = z + n_z (σ_z), every tick the depth field is usable;
+* the INS/DVL velocity where the boat has one and it is usable, folded into its vertical share
+  c_dvl = v_dvl·cosθ·sinφ + w_dvl·cosθ·cosφ = c + b + n_v (σ_v), b a slowly drifting bias;
+
+with c and b random walks (``heave_accel_mps2``, ``dvl_bias_drift``). Without the DVL the
+filter runs on depth alone (b is then unobservable and is left where it is). Outputs: the depth
+ẑ, the depth rate ż = −u·sinθ + ĉ and the heave velocity w = (ĉ − v̂·cosθ·sinφ)/(cosθ·cosφ)
+(v̂ the DVL sway velocity, 0 without it) for the heaviness observer. The INS pitch rate is
+smoothed by a first-order filter (``rate_filter_s``) before the pitch loop uses it: the gyro's
+white noise would otherwise reach the planes as chatter.
+
+Compiled; a non-finite input skips that update and counts it.
+"""
+
+from __future__ import annotations
+
+import math
+
+from subeps.firmware_py.record import F, Record, kernel
+
+PARAMS = Record("nav_params", (
+    F("depth_noise_m", "m", "depth gauge noise σ_z", lo=1e-6),
+    F("dvl_noise_mps", "m/s", "INS/DVL velocity noise σ_v", lo=1e-6),
+    F("heave_accel_mps2", "m/s²", "random walk of c: heave acceleration σ", lo=1e-9),
+    F("dvl_bias_drift", "m/s/√s", "random walk of the DVL bias", lo=0.0),
+    F("dvl_bias_init_mps", "m/s", "σ of the DVL bias at start", lo=0.0),
+    F("rate_filter_s", "s", "time constant of the pitch-rate filter", lo=0.0),
+))
+
+STATE = Record("nav_state", (
+    F("z_m", "m", "depth estimate ẑ"),
+    F("c_mps", "m/s", "vertical share of the sway and heave velocities ĉ"),
+    F("bias_mps", "m/s", "INS/DVL vertical velocity bias b̂"),
+    F("P", "", "covariance of (z, c, b)", shape=(3, 3)),
+    F("depth_rate_mps", "m/s", "depth rate estimate ż"),
+    F("w_mps", "m/s", "heave velocity estimate ŵ", init=math.nan),
+    F("q_radps", "rad/s", "filtered pitch rate"),
+    F("started", "", "the filter has been initialised", "?"),
+    F("dvl_updates", "", "DVL updates taken", "i8"),
+    F("skipped", "", "updates skipped for a non-finite input", "i8"),
+))
+
+
+@kernel
+def reset(s, p, z: float, q: float) -> None:
+    """Start at the measured depth, at rest in heave, the DVL bias unknown."""
+    s.z_m = z
+    s.c_mps = 0.0
+    s.bias_mps = 0.0
+    for i in range(3):
+        for j in range(3):
+            s.P[i, j] = 0.0
+    s.P[0, 0] = p.depth_noise_m ** 2
+    s.P[1, 1] = 0.25            # (0.5 m/s)²: the heave velocity at start is not known
+    s.P[2, 2] = p.dvl_bias_init_mps ** 2
+    s.depth_rate_mps = 0.0
+    s.q_radps = q if q == q else 0.0
+    s.started = True
+
+
+@kernel
+def _update(s, h0: float, h1: float, h2: float, y: float, r: float) -> None:
+    """Scalar measurement y = H·x + n (var r), H = (h0, h1, h2)."""
+    P = s.P
+    ph0 = P[0, 0] * h0 + P[0, 1] * h1 + P[0, 2] * h2
+    ph1 = P[1, 0] * h0 + P[1, 1] * h1 + P[1, 2] * h2
+    ph2 = P[2, 0] * h0 + P[2, 1] * h1 + P[2, 2] * h2
+    sv = h0 * ph0 + h1 * ph1 + h2 * ph2 + r
+    if not sv > 0.0:
+        return
+    k0, k1, k2 = ph0 / sv, ph1 / sv, ph2 / sv
+    innov = y - (h0 * s.z_m + h1 * s.c_mps + h2 * s.bias_mps)
+    s.z_m += k0 * innov
+    s.c_mps += k1 * innov
+    s.bias_mps += k2 * innov
+    # P ← P − K·(H·P), kept symmetric
+    for i in range(3):
+        ki = k0 if i == 0 else (k1 if i == 1 else k2)
+        for j in range(i, 3):
+            phj = ph0 if j == 0 else (ph1 if j == 1 else ph2)
+            P[i, j] -= ki * phj
+            P[j, i] = P[i, j]
+
+
+@kernel
+def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float, u: float,
+           q_meas: float, v_dvl: float, w_dvl: float, dvl_ok: bool) -> None:
+    """One tick: predict with the log speed and attitude, then take the depth gauge and (if
+    usable) the INS/DVL velocity."""
+    if not (abs(th + phi + u + dt) < math.inf and dt > 0.0):
+        s.skipped += 1
+        return
+    if not s.started:
+        reset(s, p, z_meas, q_meas)
+    st, ct = math.sin(th), math.cos(th)
+    sp, cp = math.sin(phi), math.cos(phi)
+    # predict: z += dt·(−u sinθ + c); c, b random walks
+    s.z_m += dt * (-u * st + s.c_mps)
+    P = s.P
+    p00 = P[0, 0] + dt * (P[1, 0] + P[0, 1]) + dt * dt * P[1, 1]
+    p01 = P[0, 1] + dt * P[1, 1]
+    p02 = P[0, 2] + dt * P[1, 2]
+    P[0, 0] = p00
+    P[0, 1] = P[1, 0] = p01
+    P[0, 2] = P[2, 0] = p02
+    P[1, 1] += p.heave_accel_mps2 ** 2 * dt
+    P[2, 2] += p.dvl_bias_drift ** 2 * dt
+    if depth_ok and abs(z_meas) < math.inf:
+        _update(s, 1.0, 0.0, 0.0, z_meas, p.depth_noise_m ** 2)
+    elif depth_ok:
+        s.skipped += 1
+    v_used = 0.0
+    if dvl_ok and abs(v_dvl + w_dvl) < math.inf:
+        c_dvl = v_dvl * ct * sp + w_dvl * ct * cp
+        _update(s, 0.0, 1.0, 1.0, c_dvl, p.dvl_noise_mps ** 2)
+        s.dvl_updates += 1
+        v_used = v_dvl
+    s.depth_rate_mps = -u * st + s.c_mps
+    cc = ct * cp
+    s.w_mps = (s.c_mps - v_used * ct * sp) / cc if cc > 0.1 else math.nan
+    if abs(q_meas) < math.inf:
+        a = dt / (p.rate_filter_s + dt)
+        s.q_radps += a * (q_meas - s.q_radps)
