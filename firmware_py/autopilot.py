@@ -181,6 +181,14 @@ def depth_stage(s, p, depth_order_m: float, depth_m: float, depth_rate_mps: floa
 
 
 @kernel
+def follow(s, depth_m: float, depth_rate_mps: float) -> None:
+    """While something else flies the pitch (a pitch order), the depth reference stays on the
+    boat's depth and rate: the depth loop then takes over without a step."""
+    prefilter.reset(s.depth_filter, depth_m, depth_rate_mps)
+    s.depth_ref_m = depth_m
+
+
+@kernel
 def pitch_command_used(s, p, used_rad: float) -> None:
     """The pitch command actually flown (after the EPS or a pitch order): the depth PID's
     integrator is tracked to it, as to its own saturation (back-calculation)."""
@@ -221,11 +229,16 @@ def heading_stage(s, p, heading_order_rad: float, heading_rad: float, r_radps: f
 @kernel
 def speed_stage(s, p, speed_order_mps: float, speed_mps: float) -> float:
     """rpm = feed-forward(reference) + PI(reference − speed); the reference moves toward the
-    order at no more than ``speed_accel_mps2``."""
+    order at no more than ``speed_accel_mps2``, and while it moves the integrator may only
+    shrink (the boat lags a moving reference by its own time constant: integrating that lag
+    is what overshoots the order once the reference stops)."""
     step = p.speed_accel_mps2 * p.dt_s
+    moving = False
     if speed_order_mps == speed_order_mps:
-        s.speed_ref_mps += clip(speed_order_mps - s.speed_ref_mps, -step, step)
+        d = speed_order_mps - s.speed_ref_mps
+        moving = abs(d) > step
+        s.speed_ref_mps += clip(d, -step, step)
     ref = s.speed_ref_mps
     ff = lerp_table(p.rpm_ff_speed_mps, p.rpm_ff_rpm, p.n_rpm_ff, ref)
-    s.rpm_cmd = pid.update(s.speed_pid, p.speed_pid, ref, speed_mps, p.dt_s, ff)
+    s.rpm_cmd = pid.update(s.speed_pid, p.speed_pid, ref, speed_mps, p.dt_s, ff, moving)
     return s.rpm_cmd

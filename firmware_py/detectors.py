@@ -4,16 +4,18 @@
   of its servo (first-order lag with rate and position limits, as the plant's servos). Feedback
   that departs from the model by more than ``threshold_rad`` for ``persist_s`` is a jam; held
   beyond ``min_angle_rad`` it is a casualty (``direction`` +1 dive / −1 rise, the sign of the
-  angle), nearer the middle a stuck surface (``stuck``: left out of the autopilot, no
-  recovery). A surface at zero against its command is what the plant does with stale commands
+  angle); a jammed surface is ``stuck`` (left out of the autopilot) from the moment it is found,
+  and a casualty as soon as it is held beyond that angle (nearer the middle: no recovery). A surface at zero against its command is what the plant does with stale commands
   (actuator frames lost), not a jam: it stays inside ``min_angle_rad``.
 * :func:`flood_update` — the heaviness observer (:mod:`subeps.firmware_py.heave`) reads more
   than ``heaviness_t`` and growing by more than ``rate_tps`` for ``persist_s``, deeper than
   ``min_depth_m``, once the observer has settled. A disagreeing control surface suspends it
   (``suspended``): a jam's dive or climb is not flooding, and the jam detector answers first.
 * :func:`sinking_update` — the backstop: sinking faster than ``sink_rate_mps`` more than
-  ``depth_error_m`` below the reference although the depth loop asks for full bow-up, for
-  ``persist_s`` (not under a pitch order, not in the grace period after a restart).
+  ``depth_error_m`` below the reference with the bow at or above ``min_pitch_rad`` although the
+  depth loop asks for full bow-up, for ``persist_s`` (not under a pitch order, not in the grace
+  period after a restart). The bow condition tells a heavy boat from one still carried down by
+  a bow-down pull-out: that one sinks because it points down, a heavy one sinks level.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ JAM_STATE = Record("jam_detector_state", (
     F("timer_s", "s", "time the feedback has disagreed"),
     F("disagree", "", "feedback and model disagree this tick", "?"),
     F("detected", "", "jammed beyond min_angle_rad: a casualty", "?"),
-    F("stuck", "", "jammed nearer the middle: left out, no recovery", "?"),
+    F("stuck", "", "jammed (anywhere): left out of the autopilot", "?"),
     F("direction", "", "+1 jammed to dive, −1 to rise", "i8"),
     F("angle_rad", "rad", "feedback when the jam was detected"),
 ))
@@ -60,6 +62,7 @@ SINK_PARAMS = Record("sinking_backstop_params", (
     F("depth_error_m", "m", "... this far below the depth reference ...", lo=0.0),
     F("full_rise_share", "1", "... with the planes or the pitch command at this share of "
       "full rise ...", lo=0.0, hi=1.0),
+    F("min_pitch_rad", "rad", "... with the bow at or above this angle ...", lo=-1.6, hi=1.6),
     F("persist_s", "s", "... for this long is flooding", lo=0.0),
     F("grace_s", "s", "not judged this long after the control loop (re)starts", lo=0.0),
 ))
@@ -87,13 +90,14 @@ def jam_update(s, p, dt: float, cmd_rad: float, feedback_rad: float, feedback_ok
         s.model_rad += rate * dt
     s.disagree = feedback_ok and abs(feedback_rad - s.model_rad) > p.threshold_rad
     s.timer_s = s.timer_s + dt if s.disagree else 0.0
-    if s.timer_s >= p.persist_s and not (s.detected or s.stuck):
+    if s.timer_s >= p.persist_s and not s.detected:
+        # jammed: left out from now on; a casualty once held beyond min_angle_rad (a surface
+        # running away to its jam angle passes through the middle first)
+        s.stuck = True
         s.angle_rad = feedback_rad
         if abs(feedback_rad) > p.min_angle_rad:
             s.detected = True
             s.direction = 1 if feedback_rad > 0.0 else -1
-        else:
-            s.stuck = True
     return s.detected
 
 
@@ -114,9 +118,11 @@ def flood_update(s, p, dt: float, heaviness_t: float, rate_tps: float, observer_
 
 @kernel
 def sinking_update(s, p, dt: float, depth_rate_mps: float, depth_m: float, depth_ref_m: float,
-                   full_rise: bool, depth_loop_flies: bool, since_start_s: float) -> bool:
+                   pitch_rad: float, full_rise: bool, depth_loop_flies: bool,
+                   since_start_s: float) -> bool:
     """The backstop rule; returns ``detected``."""
     sinking = (depth_rate_mps > p.sink_rate_mps and full_rise and depth_loop_flies
+               and pitch_rad >= p.min_pitch_rad
                and depth_m > depth_ref_m + p.depth_error_m and since_start_s > p.grace_s)
     s.timer_s = s.timer_s + dt if sinking else 0.0
     if s.timer_s >= p.persist_s:

@@ -280,7 +280,8 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
             recovery.update(s.recovery, p.recovery, dt, s.cmd, th, s.nav.q_radps, z,
                             s.nav.depth_rate_mps, u)
         elif s.mode == MODE_HOLD:
-            recovery.hold(p.recovery, s.cmd)
+            recovery.hold(s.recovery, p.recovery, s.cmd, h[SNS.mbt_fwd_water_frac],
+                          h[SNS.mbt_aft_water_frac])
         s.failsafe = fs
         s.started = False
         return
@@ -316,6 +317,8 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         eps.measure(e, p.eps, now_s, z, zd, th, q, u, dt)
         speed_order = eps.limit_speed(e, p.eps, speed_order, z, u, dt)
         depth_order = eps.limit_depth(e, p.eps, depth_order, z, u, dt)
+    if finite(pitch_order):                 # the depth reference follows the boat meanwhile,
+        autopilot.follow(ap, z, zd)          # so the depth loop takes over from where it is
     pitch_cmd = autopilot.depth_stage(ap, p.autopilot, depth_order, z, zd, u)
     if finite(pitch_order):
         pitch_cmd = pitch_order
@@ -353,7 +356,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     full_rise = (ap.stern_cmd_rad <= -p.sinking.full_rise_share * p.autopilot.stern_max_rad
                  or ap.pitch_cmd_rad >= p.sinking.full_rise_share
                  * p.autopilot.pitch_cmd_max_rad)
-    detectors.sinking_update(s.sinking, p.sinking, dt, zd, z, ap.depth_ref_m, full_rise,
+    detectors.sinking_update(s.sinking, p.sinking, dt, zd, z, ap.depth_ref_m, th, full_rise,
                              not finite(o[ORD.pitch_rad]), s.since_start_s)
 
     # ---- commands: the autopilot's, or the recovery's, or the held safe state
@@ -370,7 +373,8 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
             s.mode = MODE_HOLD
             s.recovery.ended_s = now_s
     if s.mode == MODE_HOLD:
-        recovery.hold(p.recovery, cmd)
+        recovery.hold(s.recovery, p.recovery, cmd, h[SNS.mbt_fwd_water_frac],
+                      h[SNS.mbt_aft_water_frac])
     if s.casualty != CASUALTY_NONE and s.mode != MODE_NORMAL:
         fs |= FS_FLOODING_DETECTED if s.casualty == CASUALTY_FLOODING else FS_JAM_DETECTED
     if p.eps_enabled and e.override_state == OVERRIDE_ENGAGED:

@@ -3,9 +3,10 @@
 The heave velocity w comes from the navigation estimate (:mod:`subeps.firmware_py.nav`). The
 heave model identified by ``tools/heave_model.py``,
 
-    ẇ = φᵀc + d,   φ = (u·q, u·w, w|w|, u²·δs, u²·δb, q|q|),   d = ΔW·g/(m − Z_ẇ),
+    ẇ = φᵀc + d,   φ = (u·q, u·w, w|w|, u²·δs*, u²·δb*, q|q|, w|q|, q|w|),   d = ΔW·g/(m − Z_ẇ),
 
-leaves d, the specific force of a weight ΔW the hydrodynamics do not explain. A flooding
+(δ* the plane angle clipped at its stall angle) leaves d, the specific force of a weight ΔW
+the hydrodynamics do not explain. A flooding
 compartment makes ΔW grow at the inflow rate, so d is modelled as a ramp (ḋ = r, ṙ = 0) and
 estimated by a third-order Luenberger observer on w,
 
@@ -27,11 +28,13 @@ from pathlib import Path
 from subeps.firmware_py.record import F, ParameterError, Record, kernel
 
 DATA_DIR = Path(__file__).with_name("data")
-N_REGRESSORS = 6
+N_REGRESSORS = 8
 
 PARAMS = Record("heave_params", (
-    F("c", "", "heave model coefficients (u·q, u·w, w|w|, u²δs, u²δb, q|q|)",
+    F("c", "", "heave model coefficients (u·q, u·w, w|w|, u²δs*, u²δb*, q|q|, w|q|, q|w|)",
       shape=(N_REGRESSORS,)),
+    F("stern_stall_rad", "rad", "stern-plane stall angle: its lift stops growing", lo=0.0),
+    F("sail_stall_rad", "rad", "sail-plane stall angle", lo=0.0),
     F("tonnes_per_mps2", "t/(m/s²)", "heave inertia (m − Z_ẇ)/g in tonnes", lo=0.0),
     F("bandwidth_radps", "rad/s", "observer triple pole ω", lo=1e-6),
 ))
@@ -53,10 +56,14 @@ def load_params(p, vehicle: str = "suboff70", bandwidth_radps: float = 0.5,
     """Fill the observer's parameter record from ``heave_model_<vehicle>.json``."""
     f = Path(path) if path else DATA_DIR / f"heave_model_{vehicle}.json"
     m = json.loads(f.read_text())
-    if len(m.get("c", ())) != N_REGRESSORS or not m.get("heave_inertia_kg", 0.0) > 0.0:
-        raise ParameterError(f"{f}: need {N_REGRESSORS} coefficients c and a positive "
-                             "heave_inertia_kg")
+    if (m.get("schema") != 2 or len(m.get("c", ())) != N_REGRESSORS
+            or not m.get("heave_inertia_kg", 0.0) > 0.0):
+        raise ParameterError(f"{f}: need schema 2, {N_REGRESSORS} coefficients c and a "
+                             "positive heave_inertia_kg (re-run python -m "
+                             "subeps.tools.heave_model)")
     p["c"][:] = [float(a) for a in m["c"]]
+    p["stern_stall_rad"] = float(m["stern_stall_rad"])
+    p["sail_stall_rad"] = float(m["sail_stall_rad"])
     p["tonnes_per_mps2"] = float(m["heave_inertia_kg"]) / float(m["g_mps2"]) / 1e3
     p["bandwidth_radps"] = bandwidth_radps
     return m
@@ -92,8 +99,11 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
     s.age_s += dt
     c = p.c
     wh = s.w_hat
+    ds = min(max(stern_rad, -p.stern_stall_rad), p.stern_stall_rad)
+    db = min(max(sail_rad, -p.sail_stall_rad), p.sail_stall_rad)
     f = (c[0] * u * q + c[1] * u * wh + c[2] * wh * abs(wh)
-         + (c[3] * stern_rad + c[4] * sail_rad) * u * u + c[5] * q * abs(q))
+         + (c[3] * ds + c[4] * db) * u * u + c[5] * q * abs(q)
+         + c[6] * wh * abs(q) + c[7] * q * abs(wh))
     e = w - wh
     om = p.bandwidth_radps
     s.w_hat = wh + dt * (f + s.d_hat + 3.0 * om * e)

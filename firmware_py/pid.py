@@ -9,7 +9,9 @@
   (u_sat − u)/T_t, T_t = ``tracking_s`` (0: √(T_i·T_d), or T_i without D), so the planes can sit
   on their stops in a large depth change without winding the loop up;
 * gains are state, installed by :func:`set_gains` (a speed schedule may change them every tick);
-  the integrator stores the integral *term*, so a change of ki does not bump the output.
+  the integrator stores the integral *term*, so a change of ki does not bump the output;
+* ``limit`` (as ArduPilot's ``update_all``): while the caller says the loop is limited
+  downstream, the integrator may only shrink.
 
 A non-finite input or dt ≤ 0 holds the output and counts a fault.
 """
@@ -68,7 +70,8 @@ def reset(s, p, integral: float) -> None:
 
 
 @kernel
-def update(s, p, target: float, measurement: float, dt: float, ff: float) -> float:
+def update(s, p, target: float, measurement: float, dt: float, ff: float,
+           limit: bool = False) -> float:
     """Advance one tick of ``dt`` s; return the saturated output."""
     if not dt > 0.0 or not abs(target + measurement + ff + dt) < math.inf:
         s.faults += 1
@@ -90,6 +93,8 @@ def update(s, p, target: float, measurement: float, dt: float, ff: float) -> flo
         u = p.out_min
         s.saturated = -1
     g = s.aw_rate * dt          # back-calculation gain, capped at 1 per tick (stable)
-    s.integral += s.ki * e * dt + (g if g < 1.0 else 1.0) * (u - v)
+    di = s.ki * e * dt + (g if g < 1.0 else 1.0) * (u - v)
+    if not limit or abs(s.integral + di) < abs(s.integral):
+        s.integral += di
     s.output = u
     return u

@@ -19,12 +19,49 @@ and the key.
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numba as nb
 import numpy as np
+from numba.core import caching
+
+_PACKAGE = Path(__file__).resolve().parent
+
+
+@functools.cache
+def _package_stamp() -> str:
+    """SHA-256 of every module of the firmware package (computed once per process)."""
+    h = hashlib.sha256()
+    for f in sorted(_PACKAGE.glob("*.py")):
+        h.update(f.name.encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()
+
+
+class _PackageCacheLocator(caching.InTreeCacheLocator):
+    """The firmware's on-disk kernel cache, stamped with the whole package's sources.
+
+    numba stamps a cached function with its own file only, but a firmware kernel inlines
+    kernels of other modules (the tick calls the PID's update): a change there must invalidate
+    it too, or a stale compiled tick runs.
+    """
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        if Path(py_file).resolve().parent != _PACKAGE:
+            return None
+        return super().from_function(py_func, py_file)
+
+    def get_source_stamp(self):
+        return _package_stamp()
+
+
+if _PackageCacheLocator not in caching.CacheImpl._locator_classes:
+    caching.CacheImpl._locator_classes.insert(1, _PackageCacheLocator)
 
 kernel = nb.njit(cache=True, nogil=True, error_model="numpy")
 """Decorator of every compiled firmware function."""

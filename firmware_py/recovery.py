@@ -18,7 +18,11 @@ operator acknowledges; control then returns to the autopilot with the jammed sur
 * **Sail-plane jam, rudder jam** — the autopilot flies on with the surface left out at the
   reduced ``speed_mps`` holding the present depth and heading; it ends once the speed is down.
 
-Held safe state: shaft at ``hold_rpm``, planes and rudder at zero, blow valves shut.
+Held safe state: shaft at ``hold_rpm``, planes and rudder at zero, vents shut; a group the
+procedure blew is kept blown (its blow valve opens again when its gauge reads more water than
+``reblow_above_frac``, until it reads less than ``dry_below_frac``): an MBT is open at the
+bottom, so a boat that sinks back from the surface takes water into the tanks as the air
+compresses and keeps sinking unless the air is renewed.
 """
 
 from __future__ import annotations
@@ -70,6 +74,9 @@ PARAMS = Record("recovery_params", (
     F("crew_period_s", "s", "orders are set once per crew period and held", lo=1e-3),
     F("hold_rpm", "rpm", "shaft order of the held safe state"),
     F("end_persist_s", "s", "an end condition must hold this long", lo=0.0),
+    F("reblow_above_frac", "1", "held safe: blow a blown group again above this water fill",
+      lo=0.0, hi=1.0),
+    F("dry_below_frac", "1", "... until it reads below this", lo=0.0, hi=1.0),
     F("jam_dive", dtype=CRASH_PARAMS),
     F("jam_rise", dtype=CRASH_PARAMS),
     F("flooding", dtype=RISE_PARAMS),
@@ -85,6 +92,10 @@ STATE = Record("recovery_state", (
     F("end_timer_s", "s", "time the end condition has held"),
     F("done", "", "the procedure has ended", "?"),
     F("ended_s", "s", "when it ended", init=math.nan),
+    F("blown_fwd", "", "the procedure blew the forward group", "?"),
+    F("blown_aft", "", "the procedure blew the aft group", "?"),
+    F("reblow_fwd", "", "held safe: the forward group is being blown dry again", "?"),
+    F("reblow_aft", "", "held safe: the aft group is being blown dry again", "?"),
 ))
 
 
@@ -97,6 +108,7 @@ def start(s, casualty: int, now_s: float) -> None:
     s.end_timer_s = 0.0
     s.done = False
     s.ended_s = math.nan
+    s.blown_fwd = s.blown_aft = s.reblow_fwd = s.reblow_aft = False
     for i in range(8):
         s.orders[i] = 0.0
 
@@ -171,13 +183,30 @@ def update(s, p, dt: float, cmd, th: float, q: float, z: float, depth_rate: floa
         return s.done
     for i in range(8):
         cmd[i] = s.orders[i]
+    if s.orders[CMD.blow_fwd] > 0.0:
+        s.blown_fwd = True
+    if s.orders[CMD.blow_aft] > 0.0:
+        s.blown_aft = True
     return s.done
 
 
 @kernel
-def hold(p, cmd) -> None:
-    """The held safe state after a procedure: shaft at ``hold_rpm``, surfaces at zero, blow
-    valves shut (the vents too: the air that lifted the boat stays in the tanks)."""
+def _reblow(blown: bool, active: bool, water_frac: float, p) -> bool:
+    if not blown or not water_frac == water_frac:
+        return False
+    if active:
+        return water_frac > p.dry_below_frac
+    return water_frac > p.reblow_above_frac
+
+
+@kernel
+def hold(s, p, cmd, mbt_fwd_frac: float, mbt_aft_frac: float) -> None:
+    """The held safe state after a procedure: shaft at ``hold_rpm``, surfaces at zero, vents
+    shut, the groups the procedure blew kept dry (module docstring)."""
     for i in range(8):
         cmd[i] = 0.0
     cmd[CMD.rpm_cmd] = p.hold_rpm
+    s.reblow_fwd = _reblow(s.blown_fwd, s.reblow_fwd, mbt_fwd_frac, p)
+    s.reblow_aft = _reblow(s.blown_aft, s.reblow_aft, mbt_aft_frac, p)
+    cmd[CMD.blow_fwd] = 1.0 if s.reblow_fwd else 0.0
+    cmd[CMD.blow_aft] = 1.0 if s.reblow_aft else 0.0

@@ -13,7 +13,8 @@ and the field's held value is updated only when it passes. Then, every tick:
 
 * ``STALE``        per field: no good value for longer than the timeout;
 * ``FRAME_STALE``  no frame with every *required* field good for longer than the timeout;
-* ``TIME_REGRESSION`` the frame's timestamp went backwards (or is not finite): frame ignored.
+* ``TIME_REGRESSION`` the frame's timestamp went backwards (or is not finite): frame ignored;
+* ``MALFORMED``    the vector has the wrong number of entries: ignored.
 
 A repeated timestamp is an old frame, not a fault. Required fields (depth, attitude, rates,
 log speed) make the status that starts the stale-sensor failsafe; an optional field (plane
@@ -41,9 +42,11 @@ JUMP = 4
 STALE = 8
 FRAME_STALE = 16
 TIME_REGRESSION = 32
+MALFORMED = 64
 REASONS = ("nonfinite", "out_of_range", "jump", "stale")
 """Columns of ``field_counts``."""
-FRAME_COUNTS = ("frames", "valid_frames", "rejected_frames", "stale_events", "time_regressions")
+FRAME_COUNTS = ("frames", "valid_frames", "rejected_frames", "stale_events", "time_regressions",
+                "malformed")
 """Entries of ``frame_counts``."""
 
 PARAMS = Record("validator_params", (
@@ -122,7 +125,10 @@ def validate(s, p, frame, t_frame: float, now: float) -> int:
     fc = s.frame_counts
     fresh = False
     status = 0
-    if not (t_frame == t_frame and abs(t_frame) < math.inf) or t_frame < s.last_frame_s:
+    if frame.shape[0] != n:
+        status |= MALFORMED
+        fc[5] += 1
+    elif not (t_frame == t_frame and abs(t_frame) < math.inf) or t_frame < s.last_frame_s:
         status |= TIME_REGRESSION
         fc[4] += 1
     elif t_frame > s.last_frame_s or not s.seen_frame:

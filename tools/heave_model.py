@@ -1,18 +1,18 @@
 """Identify the heave model of the firmware's flooding detector from the plant.
 
-The heave equation of the boat at small incidence (Gertler–Hagen, body axes, z down),
+The heave equation of the boat (Gertler–Hagen, body axes, z down) divided by the heave inertia
+m − Z_ẇ gives ẇ = φᵀc + ΔW·g/(m − Z_ẇ) with the regressors
 
-    (m − Z_ẇ)·ẇ = (m + Z_q)·u·q + Z_w·u·w + Z_ww·w|w| + Z_δs·u²·δs + Z_δb·u²·δb + Z_qq·q|q| + ΔW·g,
+    φ = (u·q, u·w, w|w|, u²·δs*, u²·δb*, q|q|, w|q|, q|w|),
 
-is divided by the heave inertia m − Z_ẇ, so that ẇ = φᵀc + ΔW·g/(m − Z_ẇ) with the regressors
-φ = (u·q, u·w, w|w|, u²·δs, u²·δb, q|q|). A neutral boat has ΔW = 0; the coefficients c are
-fitted by least squares to the plant's exact ẇ (``Vehicle.derivative``) while the firmware's
-autopilot flies it through depth, speed and heading changes at several speeds, so the fit covers
-what the crossflow strip integral and the planes' stall add to the linear derivatives. What the
-firmware's observer (``firmware_py/heave.py``) cannot explain with φᵀc it reads as heaviness ΔW.
-
-The heave inertia m − Z_ẇ (for tonnes) comes from the vehicle file: m = ρ∇ (neutral with the
-MBTs flooded) and Z_ẇ = Z_ẇ'·½ρL³.
+δ* the plane angle clipped at its stall angle (lift stops growing there) and the last two the
+cross terms of Feldman's crossflow strip integral ∫(w − xq)|w − xq| dx. A neutral boat has
+ΔW = 0; the coefficients c are fitted by least squares to the plant's exact ẇ
+(``Vehicle.derivative`` at the recorded state and applied inputs) while the firmware flies the
+plant through the one closed-loop runner (:mod:`subeps.hil.loop`, EPS off, sensor noise on):
+depth, speed and heading changes and pitch orders up to ±30° with the pull-outs after them, at
+3–20 kn, deeper than :data:`MIN_DEPTH_M`. What the firmware's observer (``firmware_py/heave.py``) cannot explain with φᵀc it
+reads as heaviness ΔW: the residual, in tonnes, is the noise floor of flooding detection.
 
 Written to ``firmware_py/data/heave_model_<vehicle>.json`` with the command that made it.
 ``python -m subeps.tools.heave_model``.
@@ -23,91 +23,92 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from subeps.firmware_py.autopilot import Autopilot, load_gains
-from subeps.sim.trim import KNOT, trim_level
+from subeps.hil.loop import run
+from subeps.hil.scenario import Order, Scenario
 from subeps.sim.vehicle import load_vehicle
 
 OUT_DIR = Path(__file__).resolve().parents[1] / "firmware_py" / "data"
-REGRESSORS = ("u*q", "u*w", "w*|w|", "u^2*stern_plane", "u^2*sail_plane", "q*|q|")
+REGRESSORS = ("u*q", "u*w", "w*|w|", "u^2*stern_plane*", "u^2*sail_plane*", "q*|q|",
+              "w*|q|", "q*|w|")
 SPEEDS_KN = (3.0, 5.0, 8.0, 12.0, 16.0, 20.0)
-DT = 0.05
+RATE_HZ = 20.0
+MIN_DEPTH_M = 20.0   # near the surface the hull emerges: the flood detector does not judge there
 
 
-def regressors(u: float, w: float, q: float, stern_rad: float, sail_rad: float) -> tuple:
-    """φ in the order of REGRESSORS (SI units, plane angles positive = dive)."""
-    return (u * q, u * w, w * abs(w), u * u * stern_rad, u * u * sail_rad, q * abs(q))
+def regressors(u, w, q, stern_rad, sail_rad, stern_stall, sail_stall) -> np.ndarray:
+    """φ (rows of REGRESSORS) for arrays of the states (SI, plane angles positive = dive)."""
+    ds = np.clip(stern_rad, -stern_stall, stern_stall)
+    db = np.clip(sail_rad, -sail_stall, sail_stall)
+    return np.stack([u * q, u * w, w * np.abs(w), u * u * ds, u * u * db, q * np.abs(q),
+                     w * np.abs(q), q * np.abs(w)], axis=1)
 
 
-def _fly(v, kn: float, orders, duration_s: float) -> np.ndarray:
-    """The autopilot flies the plant from a level trim at 100 m; rows (φ..., ẇ)."""
-    si = v.state_index
-    tr = trim_level(v, kn, 100.0)
-    x, u = tr.x.copy(), tr.u.copy()
-    ap = Autopilot(load_gains(v.name), DT)
-    ap.reset(100.0, x[si["u_mps"]])
-    depth, speed, heading = 100.0, kn * KNOT, 0.0
-    pending = sorted(orders)
-    rows = []
-    for k in range(int(round(duration_s / DT))):
-        t = k * DT
-        while pending and pending[0][0] <= t:
-            _, d, s, h = pending.pop(0)
-            depth = depth if d is None else d
-            speed = speed if s is None else s * KNOT
-            heading = heading if h is None else h
-        uu, w, q = x[si["u_mps"]], x[si["w_mps"]], x[si["q_radps"]]
-        th, ph = x[si["theta_rad"]], x[si["phi_rad"]]
-        zd = (-uu * math.sin(th) + x[si["v_mps"]] * math.cos(th) * math.sin(ph)
-              + w * math.cos(th) * math.cos(ph))
-        ap.attitude_stage(ap.depth_stage(depth, x[si["z_m"]], zd, uu), th, q, zd, uu)
-        ap.heading_stage(heading, x[si["psi_rad"]], x[si["r_radps"]], uu)
-        ap.speed_stage(speed, uu)
-        u[:4] = ap.stern_cmd, ap.sail_cmd, ap.rudder_cmd, ap.rpm_cmd
-        wdot = v.derivative(x, u)[si["w_mps"]]
-        rows.append((*regressors(uu, w, q, x[si["stern_plane_rad"]], x[si["sail_plane_rad"]]),
-                     wdot))
-        v.step_inplace(x, u, DT, 1)
-    return np.array(rows)
+def flights(vehicle: str) -> list[Scenario]:
+    """The identification runs: per speed a depth/speed/heading run and a pitch-order run."""
+    out = []
+    for i, kn in enumerate(SPEEDS_KN):
+        base = dict(path="<heave_model>", vehicle=vehicle, eps=False, link="inproc",
+                    rate_hz=RATE_HZ, speed_kn=kn, seed=100 + i)
+        out.append(Scenario(name=f"manoeuvres_{kn:g}kn", duration_s=420.0, depth_m=100.0,
+                            orders=(Order(5.0, depth_m=160.0),
+                                    Order(150.0, depth_m=80.0, speed_kn=0.7 * kn),
+                                    Order(300.0, speed_kn=kn, heading_deg=90.0)), **base))
+        out.append(Scenario(name=f"pitch_orders_{kn:g}kn", duration_s=360.0, depth_m=150.0,
+                            orders=(Order(5.0, pitch_deg=-15.0), Order(35.0, depth_m=150.0),
+                                    Order(110.0, pitch_deg=30.0), Order(140.0, depth_m=130.0),
+                                    Order(220.0, pitch_deg=-30.0), Order(245.0, depth_m=150.0)),
+                            **base))
+    return out
 
 
 def identify(vehicle: str = "suboff70") -> dict:
     v = load_vehicle(vehicle)
-    runs = []
-    for kn in SPEEDS_KN:
-        # (time, depth order, speed order kn, heading order rad): dive 60 m, slow down and
-        # rise 80 m, turn 90° and speed up again
-        orders = [(5.0, 160.0, None, None), (150.0, 80.0, 0.7 * kn, None),
-                  (300.0, None, kn, math.radians(90.0))]
-        runs.append(_fly(v, kn, orders, 420.0))
-    data = np.vstack(runs)
-    A, y = data[:, :-1], data[:, -1]
+    si = v.state_index
+    stern_stall = v.values["stern_plane"]["stall_rad"]
+    sail_stall = v.values["sail_plane"]["stall_rad"]
+    A, y, steep = [], [], []
+    for sc in flights(vehicle):
+        rec = run(sc)
+        normal = np.flatnonzero(rec.log["mode"] != 0)
+        tr = rec.truth[: normal[0] if normal.size else len(rec.truth)]   # up to any casualty
+        tr = tr[tr["z_m"] > MIN_DEPTH_M]                # submerged (the detector's range)
+        flat = tr.view(np.float64).reshape(len(tr), -1)
+        ns, ni = v.n_state, v.n_input
+        wdot = np.array([v.derivative(r[1:1 + ns], r[1 + ns:1 + ns + ni])[si["w_mps"]]
+                         for r in flat])
+        A.append(regressors(tr["u_mps"], tr["w_mps"], tr["q_radps"], tr["stern_plane_rad"],
+                            tr["sail_plane_rad"], stern_stall, sail_stall))
+        y.append(wdot)
+        steep.append(np.abs(tr["theta_rad"]) > np.radians(12.0))
+    A, y, steep = np.vstack(A), np.concatenate(y), np.concatenate(steep)
     c, *_ = np.linalg.lstsq(A, y, rcond=None)
     resid = y - A @ c
     env, geo, hydro = v.values["environment"], v.values["geometry"], v.values["hydro"]
     rho, g, L = env["rho_kgpm3"], env["g_mps2"], geo["L_ref_m"]
-    m_kg = rho * geo["displacement_m3"]
-    heave_inertia = m_kg - hydro["Z_wdot"] * 0.5 * rho * L ** 3
+    heave_inertia = rho * geo["displacement_m3"] - hydro["Z_wdot"] * 0.5 * rho * L ** 3
     t_per = heave_inertia / g / 1000.0
-    return {"schema": 1, "vehicle": v.name, "vehicle_sha256": v.sha256,
+    return {"schema": 2, "vehicle": v.name, "vehicle_sha256": v.sha256,
             "autopilot_sha256": hashlib.sha256(
                 (OUT_DIR / f"autopilot_{v.name}.toml").read_bytes()).hexdigest(),
             "command": "python -m subeps.tools.heave_model --vehicle " + v.name,
             "model": "wdot = sum(c_i * phi_i) + heaviness_kg * g / heave_inertia_kg",
             "regressors": list(REGRESSORS),
             "c": [float(a) for a in c],
+            "stern_stall_rad": float(stern_stall), "sail_stall_rad": float(sail_stall),
+            "stall_source": "vehicle file: stern_plane.stall_rad, sail_plane.stall_rad",
             "heave_inertia_kg": float(heave_inertia),
             "heave_inertia_source": "vehicle file: rho*displacement - Z_wdot'*0.5*rho*L_ref^3",
             "g_mps2": float(g),
             "speeds_kn": list(SPEEDS_KN),
-            "rms_residual_mps2": float(np.sqrt(np.mean(resid ** 2))),
             "rms_residual_t": float(np.sqrt(np.mean(resid ** 2)) * t_per),
-            "max_residual_t": float(np.max(np.abs(resid)) * t_per)}
+            "max_residual_t": float(np.max(np.abs(resid)) * t_per),
+            "max_residual_level_t": float(np.max(np.abs(resid[~steep])) * t_per),
+            "max_residual_steep_t": float(np.max(np.abs(resid[steep])) * t_per)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -120,10 +121,11 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out) if args.out else OUT_DIR / f"heave_model_{args.vehicle}.json"
     out.write_text(json.dumps(table, indent=1) + "\n")
     for name, c in zip(table["regressors"], table["c"], strict=True):
-        print(f"  c[{name:16s}] = {c:+.6e}")
+        print(f"  c[{name:18s}] = {c:+.6e}")
     print(f"  heave inertia {table['heave_inertia_kg']:.4g} kg; residual rms "
-          f"{table['rms_residual_t']:.2f} t, max {table['max_residual_t']:.2f} t (equivalent "
-          f"heaviness)")
+          f"{table['rms_residual_t']:.2f} t, max {table['max_residual_t']:.2f} t (|pitch| ≤ 12°: "
+          f"{table['max_residual_level_t']:.2f} t, steeper: {table['max_residual_steep_t']:.2f} "
+          "t; equivalent heaviness)")
     print(f"  wrote {out}")
     return 0
 

@@ -1,38 +1,44 @@
-"""Every per-tick method of the EPS and autopilot blocks: no allocation that survives a call.
+"""The firmware tick allocates nothing that survives it, and nothing inside the kernel.
 
-tracemalloc over 10,000 calls after warm-up (see alloc.py). Methods in plain Python must also
-make no NumPy temporaries (a small transient peak); compiled kernels additionally must not
-allocate inside the kernel: numba's own runtime counters show exactly one allocation per array
-argument per call (the boxing of the argument, freed on return), nothing more.
+tracemalloc over 10,000 ticks after warm-up (alloc.py) sees no growth; numba's runtime counters
+show exactly one allocation per array argument per call (the boxing of the state, parameter and
+sensor arrays, freed on return), nothing more: the compiled tick itself makes no array.
 """
 
-import pytest
+import math
+
+import numpy as np
 from alloc import assert_no_allocation
-from eps_blocks import per_tick_calls
 from numba.core.runtime import _nrt_python, rtsys
 
-CALLS = per_tick_calls()
+from subeps.firmware_py.firmware import Firmware
+from subeps.firmware_py.signals import SENSOR
 
-# arrays handed to compiled kernels per call (each costs one numba runtime allocation)
-KERNEL_ARRAYS = {
-    "OnlineNetwork.forward": 2, "OnlineNetwork.predict": 2, "OnlineNetwork.update": 1,
-    "QuantisedNetwork.predict": 5, "SensorValidator.validate": 4,
-    "LimitParameterEstimator.update": 2,
-    "LimitParameterEstimator.upper_limit_command (warm)": 2,
-}
-PURE_PYTHON = ("PID.update", "CommandPrefilter.update", "SpeedSchedule.at",
-               "LimitParameterEstimator.dynamic_trim", "ChannelLimiter.update",
-               "CommandLimiter.update (3 channels)")
+KERNEL_ARRAYS = 3          # state, parameters, sensor vector
 
 
-@pytest.mark.parametrize("name", list(CALLS))
-def test_no_allocation_growth(name):
-    assert_no_allocation(CALLS[name], max_peak=160 if name in PURE_PYTHON else 512)
+def _ticker():
+    fw = Firmware("suboff70", 20)
+    fw.set_orders(depth_m=150.0, speed_kn=12.0)
+    s = SENSOR.new(0.0)[0]
+    s["depth_m"], s["speed_mps"], s["shaft_rpm"], s["hp_air_bar"] = 100.0, 5.0, 33.0, 250.0
+    s["mbt_fwd_water_frac"] = s["mbt_aft_water_frac"] = 1.0
+    vec = np.array(s.tolist())
+    clock = [0.0]
+
+    def tick():
+        t = clock[0] = clock[0] + 0.05
+        vec[0] = 100.0 + 0.5 * math.sin(0.01 * t)
+        fw.tick(t, vec, t)
+    return tick
 
 
-@pytest.mark.parametrize("name", list(KERNEL_ARRAYS))
-def test_kernels_allocate_only_their_argument_boxes(name):
-    call = CALLS[name]
+def test_tick_has_no_allocation_growth():
+    assert_no_allocation(_ticker(), max_peak=512)
+
+
+def test_tick_kernel_allocates_only_its_argument_boxes():
+    call = _ticker()
     call()
     enabled = _nrt_python.memsys_stats_enabled()
     _nrt_python.memsys_enable_stats()
@@ -44,5 +50,5 @@ def test_kernels_allocate_only_their_argument_boxes(name):
     finally:
         if not enabled:
             _nrt_python.memsys_disable_stats()
-    assert after.alloc - before.alloc == 1000 * KERNEL_ARRAYS[name]
+    assert after.alloc - before.alloc == 1000 * KERNEL_ARRAYS
     assert after.alloc - before.alloc == after.free - before.free

@@ -1,4 +1,5 @@
-"""The autopilot flies the suboff70 plant (in one process): depth changes, heading, speed."""
+"""The autopilot flies the suboff70 plant through the one runner, on its own estimates from
+noisy sensors: depth changes, heading, speed without overshoot, no limit cycle."""
 
 from __future__ import annotations
 
@@ -6,64 +7,65 @@ import math
 
 import numpy as np
 import pytest
+from harness import after, fly
 
-from subeps.firmware_py.autopilot import Autopilot, load_gains
-from subeps.sim.trim import KNOT, trim_level
-from subeps.sim.vehicle import load_vehicle
-
-DT = 0.05
-
-
-@pytest.fixture(scope="module")
-def v():
-    return load_vehicle("suboff70")
-
-
-def fly(v, kn, depth_order, heading_order=0.0, speed_order_kn=None, duration=400.0):
-    t = trim_level(v, kn, 100.0)
-    x, u = t.x.copy(), t.u.copy()
-    ap = Autopilot(load_gains("suboff70"), DT)
-    ap.reset(100.0, x[0])
-    speed_order = (speed_order_kn if speed_order_kn is not None else kn) * KNOT
-    zs, th = [], []
-    for _ in range(int(duration / DT)):
-        zd = (-x[0] * math.sin(x[10]) + x[1] * math.cos(x[10]) * math.sin(x[9])
-              + x[2] * math.cos(x[10]) * math.cos(x[9]))
-        ap.attitude_stage(ap.depth_stage(depth_order, x[8], zd, x[0]), x[10], x[4], zd, x[0])
-        ap.heading_stage(heading_order, x[11], x[5], x[0])
-        ap.speed_stage(speed_order, x[0])
-        u[:4] = ap.stern_cmd, ap.sail_cmd, ap.rudder_cmd, ap.rpm_cmd
-        v.step_inplace(x, u, DT, 1)
-        zs.append(x[8])
-        th.append(x[10])
-    return x, np.array(zs), np.array(th)
+from subeps.firmware_py.signals import KNOT_MPS
 
 
 @pytest.mark.parametrize("kn,order", [(5, 125.0), (15, 200.0), (20, 40.0)])
-def test_depth_change_settles_on_the_order(v, kn, order):
+def test_depth_change_settles_on_the_order(kn, order):
     """At 5 kn the planes are weak (lift ∝ U²): the change is slower and is given 600 s."""
-    x, zs, th = fly(v, kn, order, duration=600.0 if kn < 8 else 400.0)
-    assert abs(zs[-1] - order) < 2.0
-    assert np.max(np.abs(zs[-400:] - order)) < 2.0          # held over the last 20 s
-    overshoot = (zs.max() - order) if order > 100 else (order - zs.min())
+    rec = fly(speed_kn=kn, duration_s=600.0 if kn < 8 else 400.0,
+              orders=[{"t_s": 5.0, "depth_m": order}])
+    z = rec.truth["z_m"]
+    assert abs(z[-1] - order) < 2.0
+    assert np.max(np.abs(z[-400:] - order)) < 2.0                   # held over the last 20 s
+    overshoot = (z.max() - order) if order > 100 else (order - z.min())
     assert overshoot < 15.0
-    assert abs(x[0] - kn * KNOT) < 0.05 * kn * KNOT
+    assert abs(rec.truth["u_mps"][-1] - kn * KNOT_MPS) < 0.05 * kn * KNOT_MPS
 
 
-def test_heading_and_speed_orders(v):
-    x, zs, _ = fly(v, 10, 100.0, heading_order=math.radians(30.0), speed_order_kn=14.0,
-                   duration=300.0)
-    assert abs(math.degrees(x[11]) - 30.0) < 1.0
-    assert abs(x[0] / KNOT - 14.0) < 0.3
-    assert np.max(np.abs(zs - 100.0)) < 5.0                 # turning does not lose depth
+def test_heading_and_speed_orders():
+    rec = fly(speed_kn=10, duration_s=300.0,
+              orders=[{"t_s": 5.0, "heading_deg": 30.0, "speed_kn": 14.0}])
+    assert abs(math.degrees(rec.truth["psi_rad"][-1]) - 30.0) < 1.0
+    assert abs(rec.truth["u_mps"][-1] / KNOT_MPS - 14.0) < 0.3
+    assert np.max(np.abs(rec.truth["z_m"] - 100.0)) < 5.0          # turning loses no depth
+
+
+@pytest.mark.parametrize("kn0,kn1", [(5, 18), (12, 18), (8, 15), (18, 10)])
+def test_speed_changes_do_not_overshoot_the_order(kn0, kn1):
+    """The EPS limits the speed *order*: the loop must not carry the boat past it (the
+    stepped order of a PI loop overshot by up to 1.8 kn, past the SOE's speed cliff)."""
+    rec = fly(speed_kn=kn0, duration_s=400.0, orders=[{"t_s": 5.0, "speed_kn": kn1}])
+    u = rec.truth["u_mps"] / KNOT_MPS
+    if kn1 > kn0:
+        assert u.max() < kn1 + 0.2
+    else:
+        assert u.min() > kn1 - 0.3
+    assert abs(u[-1] - kn1) < 0.1
 
 
 @pytest.mark.parametrize("kn", [10.0, 12.0, 14.0])
-def test_depth_hold_after_a_change_has_no_limit_cycle(v, kn):
-    """A 10 m change at 10-14 kn settles and stays settled: with one depth-loop gain for all
-    speeds (0.02 rad/m, 0.2 rad/(m/s)) it grew into a limit cycle (10 kn: pitch 8.5° and
-    depth 5.6 m peak to peak at 300-400 s, 14.5° and 9.5 m at 800-900 s)."""
-    _, zs, th = fly(v, kn, 110.0, duration=600.0)
-    tail = slice(int(450.0 / DT), None)
-    assert np.ptp(zs[tail]) < 0.5 and abs(zs[tail].mean() - 110.0) < 1.0
-    assert np.degrees(np.ptp(th[tail])) < 1.0
+def test_depth_hold_after_a_change_has_no_limit_cycle(kn):
+    """A 10 m change at 10-14 kn settles and stays settled (one depth-loop gain for all speeds
+    grew into a limit cycle of 8.5° pitch and 5.6 m depth peak to peak at 10 kn)."""
+    rec = fly(speed_kn=kn, duration_s=600.0, orders=[{"t_s": 5.0, "depth_m": 110.0}])
+    tail = after(rec, 450.0)
+    z, th = rec.truth["z_m"][tail], rec.truth["theta_rad"][tail]
+    assert np.ptp(z) < 0.5 and abs(z.mean() - 110.0) < 1.0
+    assert np.degrees(np.ptp(th)) < 1.0
+
+
+def test_the_depth_rate_is_estimated_not_read():
+    """The firmware is fed no true velocity: its depth rate comes from the depth gauge, log,
+    attitude and INS/DVL. In a dive it follows the true ż to a few cm/s."""
+    rec = fly(speed_kn=12, duration_s=200.0, orders=[{"t_s": 5.0, "depth_m": 160.0}])
+    t = rec.truth
+    zd_true = (-t["u_mps"] * np.sin(t["theta_rad"])
+               + t["v_mps"] * np.cos(t["theta_rad"]) * np.sin(t["phi_rad"])
+               + t["w_mps"] * np.cos(t["theta_rad"]) * np.cos(t["phi_rad"]))
+    est = rec.log["depth_rate_est_mps"]
+    settled = after(rec, 10.0)
+    assert zd_true[settled].max() > 0.5                              # a real dive
+    assert np.sqrt(np.mean((est - zd_true)[settled] ** 2)) < 0.03

@@ -5,114 +5,127 @@ import math
 import numpy as np
 import pytest
 
-from subeps.firmware_py.validate import (
-    FRAME_STALE,
-    JUMP,
-    MALFORMED,
-    NONFINITE,
-    OUT_OF_RANGE,
-    STALE,
-    TIME_REGRESSION,
-    SensorValidator,
-    load_sensor_limits,
-)
+from subeps.firmware_py import validate as V
+from subeps.firmware_py.record import ParameterError
+from subeps.firmware_py.signals import SENSOR, SNS
 
-FIELDS = ("depth", "pitch", "heading", "speed")
-GOOD = np.array([100.0, 0.05, 1.0, 5.0])
+GOOD = SENSOR.new(0.0)[0]
+GOOD["depth_m"], GOOD["yaw_rad"], GOOD["speed_mps"], GOOD["shaft_rpm"] = 100.0, 1.0, 5.0, 33.0
+GOOD["mbt_fwd_water_frac"] = GOOD["mbt_aft_water_frac"] = 1.0
+GOOD["hp_air_bar"] = 250.0
+GOOD_VEC = np.array(GOOD.tolist())
+
+
+def frame(**kw) -> np.ndarray:
+    f = GOOD_VEC.copy()
+    for k, x in kw.items():
+        f[getattr(SNS, k)] = x
+    return f
+
+
+def make(path=None):
+    p, s = V.PARAMS.new(), V.STATE.new()
+    V.load_params(p[0], path)
+    return s[0], p[0]
 
 
 @pytest.fixture
 def v():
-    val = SensorValidator(FIELDS)
-    assert val.validate(GOOD.copy(), 0.0, 0.0) == 0
-    return val
-
-
-def frame(**kw) -> np.ndarray:
-    f = GOOD.copy()
-    for k, x in kw.items():
-        f[FIELDS.index(k)] = x
-    return f
+    s, p = make()
+    assert V.validate(s, p, GOOD_VEC.copy(), 0.0, 0.0) == 0
+    return s, p
 
 
 @pytest.mark.parametrize("bad,bit,reason", [
-    (math.nan, NONFINITE, "nonfinite"), (math.inf, NONFINITE, "nonfinite"),
-    (-math.inf, NONFINITE, "nonfinite"), (1000.0, OUT_OF_RANGE, "out_of_range"),
-    (-20.0, OUT_OF_RANGE, "out_of_range"), (130.0, JUMP, "jump")])
+    (math.nan, V.NONFINITE, "nonfinite"), (math.inf, V.NONFINITE, "nonfinite"),
+    (-math.inf, V.NONFINITE, "nonfinite"), (1000.0, V.OUT_OF_RANGE, "out_of_range"),
+    (-20.0, V.OUT_OF_RANGE, "out_of_range"), (130.0, V.JUMP, "jump")])
 def test_rejects_and_counts_each_reason_holding_the_last_good_value(v, bad, bit, reason):
-    status = v.validate(frame(depth=bad), 0.1, 0.1)
-    assert status & bit and v.field_status[0] == bit
-    assert v.held[0] == 100.0  # last good value held
-    assert v.held[1:].tolist() == GOOD[1:].tolist()  # the other fields still update
-    counts = v.counts()
-    assert counts["depth"][reason] == 1
-    assert sum(counts["depth"].values()) == 1
+    s, p = v
+    status = V.validate(s, p, frame(depth_m=bad), 0.1, 0.1)
+    assert status & bit and s["field_status"][SNS.depth_m] == bit
+    assert s["held"][SNS.depth_m] == 100.0                       # last good value held
+    assert s["held"][SNS.yaw_rad] == 1.0                          # the others still update
+    counts = V.counts(s)
+    assert counts["depth_m"][reason] == 1 and sum(counts["depth_m"].values()) == 1
     assert counts["frame"]["rejected_frames"] == 1 and counts["frame"]["valid_frames"] == 1
 
 
 def test_jump_check_allows_what_time_allows(v):
+    s, p = v
     # 15 m/s max rate + 0.5 m noise: +1 m in 0.02 s is a jump, +1 m after 1 s is not
-    assert v.validate(frame(depth=101.0), 0.02, 0.02) & JUMP
-    assert v.validate(frame(depth=101.0), 1.0, 1.0) == 0
-    assert v.held[0] == 101.0
+    assert V.validate(s, p, frame(depth_m=101.0), 0.02, 0.02) & V.JUMP
+    assert V.validate(s, p, frame(depth_m=101.0), 1.0, 1.0) == 0
+    assert s["held"][SNS.depth_m] == 101.0
 
 
 def test_heading_jump_is_taken_modulo_two_pi(v):
-    f = frame(heading=math.pi - 0.01)
-    assert v.validate(f, 5.0, 5.0) == 0
-    f = frame(heading=-math.pi + 0.01)  # 0.02 rad across the wrap, not 6.26 rad
-    assert v.validate(f, 5.02, 5.02) == 0
+    s, p = v
+    assert V.validate(s, p, frame(yaw_rad=math.pi - 0.01), 5.0, 5.0) == 0
+    assert V.validate(s, p, frame(yaw_rad=-math.pi + 0.01), 5.02, 5.02) == 0   # 0.02 rad
 
 
 def test_staleness_per_field_and_per_frame(v):
-    # no new frame for longer than the timeout: everything stale, counted once
-    assert v.validate(GOOD, 0.0, 0.4) == 0  # same timestamp: an old frame, not a fault
-    status = v.validate(GOOD, 0.0, 0.6)
-    assert status & FRAME_STALE and np.all(v.field_status & STALE)
-    v.validate(GOOD, 0.0, 0.7)
-    assert v.counts()["frame"]["stale_events"] == 1
-    assert all(v.counts()[f]["stale"] == 1 for f in FIELDS)
-    # a fresh frame clears it
-    assert v.validate(GOOD, 0.8, 0.8) == 0
-    # one field failing for longer than the timeout: that field and the frame go stale
-    for k in range(1, 40):
+    s, p = v
+    assert V.validate(s, p, GOOD_VEC, 0.0, 0.4) == 0      # same timestamp: old frame, no fault
+    status = V.validate(s, p, GOOD_VEC, 0.0, 0.6)
+    assert status & V.FRAME_STALE and np.all(s["field_status"] & V.STALE)
+    V.validate(s, p, GOOD_VEC, 0.0, 0.7)
+    assert V.counts(s)["frame"]["stale_events"] == 1
+    assert all(V.counts(s)[f]["stale"] == 1 for f in SENSOR.names)
+    assert V.validate(s, p, GOOD_VEC, 0.8, 0.8) == 0          # a fresh frame clears it
+    for k in range(1, 40):                                     # one required field fails
         t = 0.8 + 0.02 * k
-        status = v.validate(frame(speed=math.nan), t, t)
-    assert status & FRAME_STALE and v.field_status[3] & STALE
-    assert not v.field_status[0] & STALE
-    assert v.held[3] == 5.0
+        status = V.validate(s, p, frame(speed_mps=math.nan), t, t)
+    assert status & V.FRAME_STALE and s["field_status"][SNS.speed_mps] & V.STALE
+    assert not s["field_status"][SNS.depth_m] & V.STALE
+    assert s["held"][SNS.speed_mps] == 5.0
+
+
+def test_an_optional_field_going_stale_marks_only_itself(v):
+    """The INS/DVL velocity is optional: its loss is the navigation filter's business (it
+    falls back to the depth gauge), not the stale-sensor failsafe."""
+    s, p = v
+    for k in range(1, 40):
+        t = 0.02 * k
+        status = V.validate(s, p, frame(w_mps=math.nan, v_mps=math.nan), t, t)
+    assert status == 0
+    assert s["optional_status"] & V.STALE
+    assert not V.usable(s, SNS.w_mps) and V.usable(s, SNS.depth_m)
 
 
 def test_never_valid_is_stale_and_time_regression_is_refused():
-    val = SensorValidator(FIELDS)
-    assert val.validate(frame(depth=math.nan), 0.0, 0.0) & FRAME_STALE  # no valid frame yet
-    assert math.isnan(val.held[0]) and val.held[1] == GOOD[1]
-    assert val.validate(GOOD, 1.0, 1.0) == 0
-    status = val.validate(frame(depth=50.0), 0.5, 1.02)
-    assert status & TIME_REGRESSION and val.held[0] == 100.0
-    assert val.validate(GOOD, math.nan, 1.04) & TIME_REGRESSION
-    assert val.counts()["frame"]["time_regressions"] == 2
+    s, p = make()
+    assert V.validate(s, p, frame(depth_m=math.nan), 0.0, 0.0) & V.FRAME_STALE
+    assert math.isnan(s["held"][SNS.depth_m]) and s["held"][SNS.yaw_rad] == 1.0
+    assert V.validate(s, p, GOOD_VEC, 1.0, 1.0) == 0
+    status = V.validate(s, p, frame(depth_m=50.0), 0.5, 1.02)
+    assert status & V.TIME_REGRESSION and s["held"][SNS.depth_m] == 100.0
+    assert V.validate(s, p, GOOD_VEC, math.nan, 1.04) & V.TIME_REGRESSION
+    assert V.counts(s)["frame"]["time_regressions"] == 2
 
 
-def test_wrong_frame_length_and_bad_clock_never_raise(v):
-    assert v.validate(np.zeros(3), 1.0, 1.0) & MALFORMED
-    assert v.counts()["frame"]["malformed"] == 1
-    assert v.validate(GOOD, 1.0, math.nan) & FRAME_STALE
+def test_wrong_vector_length_and_bad_clock_never_raise(v):
+    s, p = v
+    assert V.validate(s, p, np.zeros(3), 1.0, 1.0) & V.MALFORMED
+    assert V.counts(s)["frame"]["malformed"] == 1
+    assert V.validate(s, p, GOOD_VEC, 1.0, math.nan) & V.FRAME_STALE
 
 
 def test_ranges_are_data_with_sources(tmp_path):
-    table = load_sensor_limits()
-    assert table.timeout > 0
-    for f in table.fields.values():
-        assert f.min < f.max and f.source
+    text = V.SENSOR_LIMITS_PATH.read_text()
+    assert text.count("source =") >= len(SENSOR.names)
     custom = tmp_path / "limits.toml"
-    custom.write_text('[frame]\ntimeout = 0.1\n[fields.depth]\nmin = 0.0\nmax = 10.0\n'
-                      'max_rate = 1.0\nnoise = 0.0\nsource = "test"\n')
-    val = SensorValidator(["depth"], load_sensor_limits(custom))
-    assert val.validate(np.array([11.0]), 0.0, 0.0) & OUT_OF_RANGE
+    custom.write_text(text.replace("max = 450.0", "max = 120.0"))
+    s, p = make(custom)
+    V.validate(s, p, GOOD_VEC, 0.0, 0.0)
+    assert V.validate(s, p, frame(depth_m=121.0), 1.0, 1.0) & V.OUT_OF_RANGE
     bad = tmp_path / "bad.toml"
-    bad.write_text('[frame]\ntimeout = 0.1\n[fields.depth]\nmin = 0.0\nmax = 10.0\n')
-    with pytest.raises(ValueError, match="missing"):
-        load_sensor_limits(bad)
-    with pytest.raises(ValueError, match="not in"):
-        SensorValidator(["sonar"])
+    bad.write_text(text.replace("[fields.w_mps]", "[fields.sonar_m]"))
+    with pytest.raises(ParameterError, match="unknown.*sonar_m.*missing.*w_mps"):
+        make(bad)
+    wrong = tmp_path / "unit.toml"
+    wrong.write_text(text.replace('unit = "m/s"\nmin = -5.0\nmax = 15.0', 'unit = "kn"\n'
+                                  'min = -5.0\nmax = 15.0', 1))
+    with pytest.raises(ParameterError, match="speed_mps.unit"):
+        make(wrong)
