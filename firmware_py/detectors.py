@@ -5,8 +5,9 @@
   that departs from the model by more than ``threshold_rad`` for ``persist_s`` is a jam; held
   beyond ``min_angle_rad`` it is a casualty (``direction`` +1 dive / −1 rise, the sign of the
   angle); a jammed surface is ``stuck`` (left out of the autopilot) from the moment it is found,
-  and a casualty as soon as it is held beyond that angle (nearer the middle: no recovery). A surface at zero against its command is what the plant does with stale commands
-  (actuator frames lost), not a jam: it stays inside ``min_angle_rad``.
+  and a casualty as soon as it is held beyond that angle (nearer the middle: no recovery). A
+  surface at zero against its command is what the plant does with stale commands (actuator
+  frames lost), not a jam: it stays inside ``min_angle_rad``.
 * :func:`flood_update` — the heaviness observer (:mod:`subeps.firmware_py.heave`) reads more
   than ``heaviness_t`` and growing by more than ``rate_tps`` for ``persist_s``, deeper than
   ``min_depth_m``, once the observer has settled. A disagreeing control surface suspends it

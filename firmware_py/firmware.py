@@ -59,7 +59,6 @@ from subeps.firmware_py.signals import (
     MODE_RECOVERY,
     N_COMMAND,
     N_ORDER,
-    N_SENSOR,
     ORD,
     ORDER,
     OVERRIDE_ENGAGED,

@@ -11,8 +11,9 @@ cross terms of Feldman's crossflow strip integral ∫(w − xq)|w − xq| dx. A 
 (``Vehicle.derivative`` at the recorded state and applied inputs) while the firmware flies the
 plant through the one closed-loop runner (:mod:`subeps.hil.loop`, EPS off, sensor noise on):
 depth, speed and heading changes and pitch orders up to ±30° with the pull-outs after them, at
-3–20 kn, deeper than :data:`MIN_DEPTH_M`. What the firmware's observer (``firmware_py/heave.py``) cannot explain with φᵀc it
-reads as heaviness ΔW: the residual, in tonnes, is the noise floor of flooding detection.
+3–20 kn, deeper than :data:`MIN_DEPTH_M`. What the firmware's observer
+(``firmware_py/heave.py``) cannot explain with φᵀc it reads as heaviness ΔW: the residual, in
+tonnes, is the noise floor of flooding detection.
 
 Written to ``firmware_py/data/heave_model_<vehicle>.json`` with the command that made it.
 ``python -m subeps.tools.heave_model``.
