@@ -263,7 +263,8 @@ class CanCodec:
             self._frames[cls] = frames
             for f in frames:
                 self._group_of[f.frame_id] = cls
-            self._types[cls] = {f.name: str(f.type) for f in fields(cls)}
+            self._types[cls] = {f.name: f.type.__name__ if isinstance(f.type, type)
+                                else str(f.type) for f in fields(cls)}
             carried = {s.name for f in frames for s in f.signals} - {CRC_SIGNAL, COUNTER_SIGNAL}
             if carried != set(self._types[cls]):
                 raise ValueError(f"{dbc_path}: signals of {cls.__name__} do not match its fields")
