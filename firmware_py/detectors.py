@@ -40,6 +40,7 @@ JAM_STATE = Record("jam_detector_state", (
     F("stuck", "", "jammed (anywhere): left out of the autopilot", "?"),
     F("direction", "", "+1 jammed to dive, −1 to rise", "i8"),
     F("angle_rad", "rad", "feedback when the jam was detected"),
+    F("answered", "", "its recovery has been started (not started again)", "?"),
 ))
 
 FLOOD_PARAMS = Record("flood_detector_params", (
@@ -56,6 +57,7 @@ FLOOD_STATE = Record("flood_detector_state", (
     F("since_disagree_s", "s", "time since a control surface last disagreed", init=1e9),
     F("suspended", "", "suspended by a disagreeing surface", "?"),
     F("detected", "", "flooding", "?"),
+    F("answered", "", "its recovery has been started (not started again)", "?"),
 ))
 
 SINK_PARAMS = Record("sinking_backstop_params", (
@@ -71,7 +73,18 @@ SINK_PARAMS = Record("sinking_backstop_params", (
 SINK_STATE = Record("sinking_backstop_state", (
     F("timer_s", "s", "time the rule has held"),
     F("detected", "", "flooding (backstop)", "?"),
+    F("answered", "", "its recovery has been started (not started again)", "?"),
 ))
+
+
+@kernel
+def flood_rearm(f, k) -> None:
+    """After the operator has acknowledged a flooding recovery: the flood detector and the
+    backstop judge afresh (a new detection needs new growth of the heaviness)."""
+    f.detected = f.answered = False
+    f.timer_s = 0.0
+    k.detected = k.answered = False
+    k.timer_s = 0.0
 
 
 @kernel

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from subeps.firmware_py import autopilot, detectors, eps, heave, nav, recovery, validate
+from subeps.firmware_py import autopilot, detectors, eps, heave, nav, recovery, timing, validate
 from subeps.firmware_py.arith import finite
 from subeps.firmware_py.record import F, ParameterError, Record, fill, kernel
 from subeps.firmware_py.signals import (
@@ -117,6 +117,7 @@ STATE = Record("firmware_state", (
     F("failsafe_entries", "", "entries into the stale-sensor safe state", "i8"),
     F("internal_errors", "", "ticks whose commands were not finite", "i8"),
     F("acks", "", "casualty acknowledgements taken", "i8"),
+    F("probe", dtype=timing.PROBE),
 ))
 
 
@@ -235,17 +236,22 @@ def _safe_state(s, p) -> None:
 def _detect(s, p, now_s: float) -> None:
     """Start the recovery of a newly detected casualty (a jam first: it explains the rest)."""
     c = CASUALTY_NONE
-    if s.stern_jam.detected:
+    if s.stern_jam.detected and not s.stern_jam.answered:
         c = CASUALTY_STERN_JAM_DIVE if s.stern_jam.direction > 0 else CASUALTY_STERN_JAM_RISE
         s.stern_ok = False
-    elif s.sail_jam.detected:
+        s.stern_jam.answered = True
+    elif s.sail_jam.detected and not s.sail_jam.answered:
         c = CASUALTY_SAIL_JAM_DIVE if s.sail_jam.direction > 0 else CASUALTY_SAIL_JAM_RISE
         s.sail_ok = False
-    elif s.rudder_jam.detected:
+        s.sail_jam.answered = True
+    elif s.rudder_jam.detected and not s.rudder_jam.answered:
         c = CASUALTY_RUDDER_JAM
         s.rudder_ok = False
-    elif s.flood.detected or s.sinking.detected:
+        s.rudder_jam.answered = True
+    elif ((s.flood.detected and not s.flood.answered)
+          or (s.sinking.detected and not s.sinking.answered)):
         c = CASUALTY_FLOODING
+        s.flood.answered = s.sinking.answered = True
     if c != CASUALTY_NONE:
         s.mode = MODE_RECOVERY
         s.casualty = c
@@ -261,6 +267,8 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     p = P[0]
     dt = p.dt_s
     s.ticks += 1
+    tp = s.probe
+    timing.begin(tp)
     status = validate.validate(s.validator, p.validator, sensor, frame_time_s, now_s)
     h = s.validator.held
     z, th, phi, psi = h[SNS.depth_m], h[SNS.pitch_rad], h[SNS.roll_rad], h[SNS.yaw_rad]
@@ -270,6 +278,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         fs |= FS_SENSOR_STALE
     elif status:
         fs |= FS_SENSOR_INVALID
+    timing.mark(tp, timing.ST_VALIDATE)
     if fs & FS_SENSOR_STALE:
         if not s.failsafe & FS_SENSOR_STALE:
             s.failsafe_entries += 1
@@ -283,6 +292,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
                           h[SNS.mbt_aft_water_frac])
         s.failsafe = fs
         s.started = False
+        timing.mark(tp, timing.ST_CASUALTY)
         return
     if s.mode == MODE_FAILSAFE:             # sensors are back: resume from the live state
         s.mode = MODE_NORMAL
@@ -295,6 +305,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
                validate.usable(vs, SNS.v_mps) and validate.usable(vs, SNS.w_mps))
     zd = s.nav.depth_rate_mps
     q = s.nav.q_radps
+    timing.mark(tp, timing.ST_NAVIGATION)
 
     # ---- orders and the EPS
     o = s.orders
@@ -312,23 +323,28 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         pitch_order = math.nan
     ap = s.autopilot
     e = s.eps
+    timing.mark(tp, timing.ST_ORDERS)
     if p.eps_enabled:
         eps.measure(e, p.eps, now_s, z, zd, th, q, u, dt)
         speed_order = eps.limit_speed(e, p.eps, speed_order, z, u, dt)
         depth_order = eps.limit_depth(e, p.eps, depth_order, z, u, dt)
+    timing.mark(tp, timing.ST_EPS_SPEED_DEPTH)
     if finite(pitch_order):                 # the depth reference follows the boat meanwhile,
         autopilot.follow(ap, z, zd)          # so the depth loop takes over from where it is
     pitch_cmd = autopilot.depth_stage(ap, p.autopilot, depth_order, z, zd, u)
+    timing.mark(tp, timing.ST_DEPTH_STAGE)
     if finite(pitch_order):
         pitch_cmd = pitch_order
         if p.eps_enabled:
             pitch_cmd = eps.guard_pitch_order(e, p.eps, pitch_cmd, z)
     if p.eps_enabled:
         pitch_cmd = eps.limit_pitch(e, p.eps, pitch_cmd, th, u, dt)
+    timing.mark(tp, timing.ST_EPS_PITCH)
     autopilot.pitch_command_used(ap, p.autopilot, pitch_cmd)
     autopilot.attitude_stage(ap, p.autopilot, pitch_cmd, th, q, zd, u, s.stern_ok, s.sail_ok)
     autopilot.heading_stage(ap, p.autopilot, heading_order, psi, r, u, s.rudder_ok)
     autopilot.speed_stage(ap, p.autopilot, speed_order, u)
+    timing.mark(tp, timing.ST_ATTITUDE)
 
     # ---- casualty detectors: feedback against the commands sent last tick
     last = s.cmd
@@ -357,6 +373,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
                  * p.autopilot.pitch_cmd_max_rad)
     detectors.sinking_update(s.sinking, p.sinking, dt, zd, z, ap.depth_ref_m, th, full_rise,
                              not finite(o[ORD.pitch_rad]), s.since_start_s)
+    timing.mark(tp, timing.ST_DETECTORS)
 
     # ---- commands: the autopilot's, or the recovery's, or the held safe state
     cmd = s.cmd
@@ -378,6 +395,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         fs |= FS_FLOODING_DETECTED if s.casualty == CASUALTY_FLOODING else FS_JAM_DETECTED
     if p.eps_enabled and e.override_state == OVERRIDE_ENGAGED:
         fs |= FS_EPS_OVERRIDDEN
+    timing.mark(tp, timing.ST_CASUALTY)
     ok = True
     for i in range(N_COMMAND):
         ok = ok and finite(cmd[i])
@@ -386,6 +404,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         fs |= FS_INTERNAL_ERROR
         _safe_state(s, p)
     s.failsafe = fs
+    timing.mark(tp, timing.ST_OUTPUT)
 
 
 # ------------------------------------------------------------------------------ front end
@@ -521,6 +540,8 @@ class Firmware:
         o[ORD.pitch_rad] = math.nan
         s["mode"] = MODE_NORMAL
         s["acks"] += 1
+        if int(s["casualty"]) == CASUALTY_FLOODING:
+            detectors.flood_rearm(s["flood"], s["sinking"])
         s["started"] = False                  # bumpless restart of the loops from the state
         return True, (f"acknowledged {Casualty(int(s['casualty'])).name} recovery at "
                       f"t={now_s:.2f}s: autopilot holding {held[SNS.depth_m]:.1f} m")

@@ -42,7 +42,7 @@ _TOP = {"vehicle": str, "duration_s": float, "eps": bool, "link": str, "seed": i
         "orders": list, "faults": list, "gcs_signing_key": str}
 _INITIAL = {"depth_m": float, "speed_kn": float, "heading_deg": float}
 _ORDER = {"t_s": float, "depth_m": float, "speed_kn": float, "heading_deg": float,
-          "pitch_deg": float, "eps_override": str}
+          "pitch_deg": float, "eps_override": str, "acknowledge": bool}
 EPS_OVERRIDE_REQUESTS = {"": 0, "engage": 1, "release": 2}
 """A scenario order's ``eps_override`` as the ICD's SUBEPS_EPS_OVERRIDE value."""
 _FAULT = {"t_s": float, "kind": str, "angle_deg": float, "hole_area_m2": float,
@@ -67,6 +67,8 @@ class Order:
     pitch_deg: float = math.nan
     eps_override: str = ""
     """"engage" or "release": an EPS override request (firmware_py/override.py) with the order."""
+    acknowledge: bool = False
+    """The operator acknowledges an ended casualty recovery: control returns to the autopilot."""
 
 
 @dataclass(frozen=True)
@@ -227,7 +229,7 @@ def to_toml(sc: Scenario) -> str:
     lines += ["", "[initial]"] + [f"{k} = {_toml_value(getattr(sc, k))}" for k in _INITIAL]
     for o in sc.orders:
         lines += ["", "[[orders]]"] + [f"{k} = {_toml_value(getattr(o, k))}" for k in _ORDER
-                                       if (getattr(o, k) if k == "eps_override"
+                                       if (getattr(o, k) if k in ("eps_override", "acknowledge")
                                            else math.isfinite(getattr(o, k)))]
     for f in sc.faults:
         keep = {"t_s", "kind", *_FAULT_NEEDS[f.kind]}

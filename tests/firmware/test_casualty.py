@@ -1,0 +1,103 @@
+"""Casualties: each one detected and told apart from the others, answered with its own
+recovery, which ends; no alarm after hard manoeuvres. Flown through the one runner with noisy
+sensors; the firmware sees no true velocity."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from harness import after, fly
+
+from subeps.firmware_py.firmware import Firmware
+from subeps.firmware_py.signals import KNOT_MPS, Casualty, Mode
+
+
+def detection(rec, t_fault: float) -> tuple[str, float]:
+    """(casualty name, delay after the fault) of the firmware's first casualty."""
+    ev = [e for e in rec.events if "casualty" in e]
+    if not ev:
+        return "NONE", math.inf
+    return ev[0]["casualty"], ev[0]["t_s"] - t_fault
+
+
+@pytest.mark.parametrize("kind,angle,expect", [
+    ("stern_plane_jam", 25.0, "STERN_JAM_DIVE"), ("stern_plane_jam", -25.0, "STERN_JAM_RISE"),
+    ("sail_plane_jam", 25.0, "SAIL_JAM_DIVE"), ("sail_plane_jam", -25.0, "SAIL_JAM_RISE"),
+    ("rudder_jam", 25.0, "RUDDER_JAM")])
+def test_each_jam_is_detected_as_itself_within_the_recovery_delay_the_soe_assumes(
+        kind, angle, expect):
+    """The SOE assumes the recovery 2 s (detection) + 3 s (reaction) after the jam; the firmware
+    acts at detection. A jam to rise is a jam, not flooding (its climb is no heaviness)."""
+    rec = fly(speed_kn=12, depth_m=120, duration_s=60.0, seed=3,
+              faults=[{"t_s": 20.0, "kind": kind, "angle_deg": angle}])
+    name, delay = detection(rec, 20.0)
+    assert name == expect and delay <= 5.0
+    assert not any(e.get("casualty") == "FLOODING" for e in rec.events)
+
+
+def test_a_jam_to_dive_recovery_ends_with_the_shaft_stopped_and_waits_for_the_operator():
+    rec = fly(speed_kn=12, depth_m=100, duration_s=240.0, seed=4,
+              faults=[{"t_s": 20.0, "kind": "stern_plane_jam", "angle_deg": 25.0}])
+    log, truth = rec.log, rec.truth
+    modes = [e["mode"] for e in rec.events if "mode" in e]
+    assert modes == ["RECOVERY", "HOLD"]
+    hold = log["mode"] == Mode.HOLD
+    assert hold[-1] and np.all(log["rpm_cmd"][hold] == 0.0)        # the shaft is stopped
+    assert abs(truth["u_mps"][-1]) < 1.0 * KNOT_MPS                 # no endless sternway
+    assert truth["z_m"].max() < 130.0                               # the SOE's promise here
+    crash = log["mode"] == Mode.RECOVERY
+    assert log["rpm_cmd"][crash].min() < -150.0                     # a real crash stop
+
+
+def test_acknowledgement_hands_back_with_the_jammed_plane_left_out():
+    fw = Firmware("suboff70", 20, eps=False)
+    ok, text = fw.acknowledge(1.0)
+    assert not ok and "nothing to acknowledge" in text               # only a held boat
+    rec = fly(speed_kn=10, depth_m=100, duration_s=300.0, seed=5,
+              faults=[{"t_s": 10.0, "kind": "stern_plane_jam", "angle_deg": 20.0}],
+              orders=[{"t_s": 200.0, "acknowledge": True}])
+    acks = [e for e in rec.events if "acknowledge" in e]
+    assert acks and acks[0]["accepted"]
+    log = rec.log
+    back = after(rec, 200.0 + 0.1)
+    assert np.all(log["mode"][back] == Mode.NORMAL)
+    assert np.all(log["stern_plane_cmd_rad"][back] == 0.0)          # the stern planes stay out
+    assert rec.counters["surfaces_in_use"]["stern_plane"] is False
+    assert rec.counters["acknowledgements"] == 1
+
+
+@pytest.mark.parametrize("compartment", ["fwd", "mid", "aft"])
+def test_flooding_of_any_compartment_is_detected_within_the_soe_delay(compartment):
+    """The SOE's 0.05 m² hole at 200 m: flooding, not a jam, within 5 s + 10 s."""
+    rec = fly(speed_kn=6, depth_m=200, duration_s=60.0, seed=6,
+              faults=[{"t_s": 20.0, "kind": "flooding", "compartment": compartment,
+                       "hole_area_m2": 0.05}])
+    name, delay = detection(rec, 20.0)
+    assert name == "FLOODING" and delay <= 15.0
+
+
+@pytest.mark.parametrize("kn", [8.0, 12.0, 16.0])
+@pytest.mark.parametrize("pitch", [-30.0, 30.0])
+def test_steep_manoeuvres_and_their_pull_outs_raise_no_alarm(kn, pitch):
+    """A ±30° pitch order held, then a depth order: the pull-out once read as tens of tonnes
+    of heaviness and started an emergency blow from 200+ m."""
+    start = 120.0 if pitch < 0 else 260.0
+    rec = fly(speed_kn=kn, depth_m=start, duration_s=200.0, seed=7,
+              orders=[{"t_s": 5.0, "pitch_deg": pitch},
+                      {"t_s": 35.0, "depth_m": start + (40.0 if pitch < 0 else -40.0)}])
+    assert not [e for e in rec.events if "casualty" in e]
+    assert np.abs(rec.log["heaviness_t"][after(rec, 20.0)]).max() < 8.0
+
+
+def test_a_casualty_recovery_overrides_the_stale_sensor_safe_state():
+    """Sensors lost during a recovery: the procedure keeps the actuators (last good values)."""
+    rec = fly(speed_kn=12, depth_m=100, duration_s=60.0, seed=8,
+              faults=[{"t_s": 10.0, "kind": "stern_plane_jam", "angle_deg": 25.0},
+                      {"t_s": 20.0, "kind": "link_loss", "duration_s": 3.0}])
+    lost = (rec.truth["t_s"] > 21.0) & (rec.truth["t_s"] < 23.0)
+    assert np.all(rec.log["mode"][lost] == Mode.RECOVERY)
+    assert np.all(rec.log["rpm_cmd"][lost] < 0.0)                   # still backing
+    assert rec.log["casualty"][-1] == Casualty.STERN_JAM_DIVE
+    assert np.all(rec.log[lost]["sail_plane_cmd_rad"] < 0.0)        # sail planes still rise
