@@ -38,6 +38,7 @@ PARAMS = Record("autopilot_params", (
     F("sail_kzdot", "rad/(m/s)", "sail plane per m/s of depth-rate error"),
     F("sail_pitch_share", "1", "sail planes' share of a pitch command when the stern "
       "planes are out", lo=0.0),
+    F("plane_filter_s", "s", "first-order smoothing of the plane commands", lo=0.0),
     F("stern_max_rad", "rad", "stern-plane command limit", lo=0.0),
     F("sail_max_rad", "rad", "sail-plane command limit", lo=0.0),
     F("heading_kp", "rad/rad", "rudder per rad of heading error (negative)"),
@@ -52,6 +53,8 @@ PARAMS = Record("autopilot_params", (
     F("depth_rate_limit_mps", "m/s", "depth reference rate limit", lo=0.0),
     F("depth_rate_per_speed2", "1/(m/s)", "reference rate per (m/s)² of speed", lo=0.0),
     F("depth_rate_min_mps", "m/s", "smallest reference rate limit", lo=0.0),
+    F("depth_ref_moving_mps", "m/s", "the depth integrator only shrinks while the reference "
+      "moves faster than this", lo=0.0),
     F("depth_filter", dtype=prefilter.PARAMS),
     F("depth_pid", dtype=pid.PARAMS),
     F("pitch_pid", dtype=pid.PARAMS),
@@ -80,10 +83,10 @@ STATE = Record("autopilot_state", (
 ))
 
 _SCALARS = ("depth_ki", "pitch_cmd_max_rad", "pitch_kp", "pitch_ki", "pitch_kq", "sail_kzdot",
-            "sail_pitch_share", "stern_max_rad", "sail_max_rad", "heading_kp", "heading_kr",
+            "sail_pitch_share", "plane_filter_s", "stern_max_rad", "sail_max_rad", "heading_kp", "heading_kr",
             "rudder_max_rad", "speed_kp", "speed_ki", "speed_accel_mps2", "rpm_max",
             "plane_ref_speed_mps", "plane_gain_max", "depth_rate_limit_mps",
-            "depth_rate_per_speed2", "depth_rate_min_mps")
+            "depth_rate_per_speed2", "depth_rate_min_mps", "depth_ref_moving_mps")
 
 
 def load_params(p, vehicle: str = "suboff70", dt: float = 0.05,
@@ -175,8 +178,11 @@ def depth_stage(s, p, depth_order_m: float, depth_m: float, depth_rate_mps: floa
     ref = prefilter.update(s.depth_filter, p.depth_filter, depth_order_m, dt)
     s.depth_ref_m = ref
     kd = lerp_table(p.depth_gain_speed_mps, p.depth_kd, p.n_depth_gains, speed_mps)
+    # while the reference moves, the integrator may only shrink: the boat lags a moving
+    # reference, and integrating that lag is what overshoots the order
+    moving = abs(s.depth_filter.rate) > p.depth_ref_moving_mps
     s.pitch_cmd_rad = pid.update(s.depth_pid, p.depth_pid, ref, depth_m, dt,
-                                 kd * (s.depth_filter.rate - depth_rate_mps))
+                                 kd * (s.depth_filter.rate - depth_rate_mps), moving)
     return s.pitch_cmd_rad
 
 
@@ -209,12 +215,13 @@ def attitude_stage(s, p, pitch_cmd_rad: float, pitch_rad: float, q_radps: float,
     pitch = pid.update(s.pitch_pid, p.pitch_pid, pitch_cmd_rad, pitch_rad, p.dt_s,
                        k * p.pitch_kq * q_radps)
     sail = p.sail_kzdot * k * (s.depth_filter.rate - depth_rate_mps)
-    if stern_ok:
-        s.stern_cmd_rad = pitch
-    else:
-        s.stern_cmd_rad = 0.0
+    if not stern_ok:
         sail = p.sail_pitch_share * pitch
-    s.sail_cmd_rad = clip(sail, -p.sail_max_rad, p.sail_max_rad) if sail_ok else 0.0
+        pitch = 0.0
+    sail = clip(sail, -p.sail_max_rad, p.sail_max_rad) if sail_ok else 0.0
+    a = p.dt_s / (p.plane_filter_s + p.dt_s)        # the planes' wear: no sample noise
+    s.stern_cmd_rad += a * (pitch - s.stern_cmd_rad) if stern_ok else -s.stern_cmd_rad
+    s.sail_cmd_rad += a * (sail - s.sail_cmd_rad) if sail_ok else -s.sail_cmd_rad
 
 
 @kernel

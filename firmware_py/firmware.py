@@ -305,6 +305,8 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
                validate.usable(vs, SNS.v_mps) and validate.usable(vs, SNS.w_mps))
     zd = s.nav.depth_rate_mps
     q = s.nav.q_radps
+    th_f = s.nav.theta_rad                   # the loops fly the filtered pitch and depth
+    z_f = s.nav.z_m
     timing.mark(tp, timing.ST_NAVIGATION)
 
     # ---- orders and the EPS
@@ -330,8 +332,8 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         depth_order = eps.limit_depth(e, p.eps, depth_order, z, u, dt)
     timing.mark(tp, timing.ST_EPS_SPEED_DEPTH)
     if finite(pitch_order):                 # the depth reference follows the boat meanwhile,
-        autopilot.follow(ap, z, zd)          # so the depth loop takes over from where it is
-    pitch_cmd = autopilot.depth_stage(ap, p.autopilot, depth_order, z, zd, u)
+        autopilot.follow(ap, z_f, zd)        # so the depth loop takes over from where it is
+    pitch_cmd = autopilot.depth_stage(ap, p.autopilot, depth_order, z_f, zd, u)
     timing.mark(tp, timing.ST_DEPTH_STAGE)
     if finite(pitch_order):
         pitch_cmd = pitch_order
@@ -341,7 +343,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         pitch_cmd = eps.limit_pitch(e, p.eps, pitch_cmd, th, u, dt)
     timing.mark(tp, timing.ST_EPS_PITCH)
     autopilot.pitch_command_used(ap, p.autopilot, pitch_cmd)
-    autopilot.attitude_stage(ap, p.autopilot, pitch_cmd, th, q, zd, u, s.stern_ok, s.sail_ok)
+    autopilot.attitude_stage(ap, p.autopilot, pitch_cmd, th_f, q, zd, u, s.stern_ok, s.sail_ok)
     autopilot.heading_stage(ap, p.autopilot, heading_order, psi, r, u, s.rudder_ok)
     autopilot.speed_stage(ap, p.autopilot, speed_order, u)
     timing.mark(tp, timing.ST_ATTITUDE)

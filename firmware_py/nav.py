@@ -15,9 +15,12 @@ filter on x = (z, c, b) estimates it from
 with c and b random walks (``heave_accel_mps2``, ``dvl_bias_drift``). Without the DVL the
 filter runs on depth alone (b is then unobservable and is left where it is). Outputs: the depth
 ẑ, the depth rate ż = −u·sinθ + ĉ and the heave velocity w = (ĉ − v̂·cosθ·sinφ)/(cosθ·cosφ)
-(v̂ the DVL sway velocity, 0 without it) for the heaviness observer. The INS pitch rate is
-smoothed by a first-order filter (``rate_filter_s``) before the pitch loop uses it: the gyro's
-white noise would otherwise reach the planes as chatter.
+(v̂ the DVL sway velocity, 0 without it) for the heaviness observer.
+
+Pitch for the loops: the INS pitch θ_m and pitch rate q_m are blended by a complementary filter,
+θ̂ ← θ̂ + dt·q_m + (dt/τ_θ)(θ_m − θ̂) (``pitch_filter_s`` = τ_θ): the gyro carries the fast
+motion, the pitch the slow, so the white noise of neither reaches the planes as chatter. The
+pitch rate itself is smoothed by a critically damped second-order filter (``rate_filter_s``).
 
 Compiled; a non-finite input skips that update and counts it.
 """
@@ -35,6 +38,8 @@ PARAMS = Record("nav_params", (
     F("dvl_bias_drift", "m/s/√s", "random walk of the DVL bias", lo=0.0),
     F("dvl_bias_init_mps", "m/s", "σ of the DVL bias at start", lo=0.0),
     F("rate_filter_s", "s", "time constant of the pitch-rate filter", lo=0.0),
+    F("pitch_filter_s", "s", "complementary filter: time constant of the pitch correction",
+      lo=1e-3),
 ))
 
 STATE = Record("nav_state", (
@@ -45,6 +50,8 @@ STATE = Record("nav_state", (
     F("depth_rate_mps", "m/s", "depth rate estimate ż"),
     F("w_mps", "m/s", "heave velocity estimate ŵ", init=math.nan),
     F("q_radps", "rad/s", "filtered pitch rate"),
+    F("q1_radps", "rad/s", "first stage of the pitch-rate filter"),
+    F("theta_rad", "rad", "complementary-filter pitch θ̂"),
     F("started", "", "the filter has been initialised", "?"),
     F("dvl_updates", "", "DVL updates taken", "i8"),
     F("skipped", "", "updates skipped for a non-finite input", "i8"),
@@ -64,7 +71,8 @@ def reset(s, p, z: float, q: float) -> None:
     s.P[1, 1] = 0.25            # (0.5 m/s)²: the heave velocity at start is not known
     s.P[2, 2] = p.dvl_bias_init_mps ** 2
     s.depth_rate_mps = 0.0
-    s.q_radps = q if q == q else 0.0
+    s.q_radps = s.q1_radps = q if q == q else 0.0
+    s.theta_rad = math.nan
     s.started = True
 
 
@@ -102,6 +110,17 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
         return
     if not s.started:
         reset(s, p, z_meas, q_meas)
+    if abs(q_meas) < math.inf:
+        a = dt / (p.rate_filter_s + dt)
+        s.q1_radps += a * (q_meas - s.q1_radps)
+        s.q_radps += a * (s.q1_radps - s.q_radps)
+        if s.theta_rad == s.theta_rad:
+            s.theta_rad += dt * q_meas + dt / p.pitch_filter_s * (th - s.theta_rad)
+        else:
+            s.theta_rad = th
+    else:
+        s.theta_rad = th
+    th = s.theta_rad                          # the kinematics use the filtered pitch too
     st, ct = math.sin(th), math.cos(th)
     sp, cp = math.sin(phi), math.cos(phi)
     # predict: z += dt·(−u sinθ + c); c, b random walks
@@ -128,6 +147,3 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
     s.depth_rate_mps = -u * st + s.c_mps
     cc = ct * cp
     s.w_mps = (s.c_mps - v_used * ct * sp) / cc if cc > 0.1 else math.nan
-    if abs(q_meas) < math.inf:
-        a = dt / (p.rate_filter_s + dt)
-        s.q_radps += a * (q_meas - s.q_radps)

@@ -69,3 +69,32 @@ def test_the_depth_rate_is_estimated_not_read():
     settled = after(rec, 10.0)
     assert zd_true[settled].max() > 0.5                              # a real dive
     assert np.sqrt(np.mean((est - zd_true)[settled] ** 2)) < 0.03
+
+
+@pytest.mark.parametrize("kn", [4.0, 8.0, 12.0, 18.0])
+def test_depth_keeping_spares_the_planes(kn):
+    """With the default sensor noise the stern-plane command chattered by ±2° at 20 Hz: rms
+    commanded plane rate ≤ 1°/s with the depth held within 0.5 m rms."""
+    rec = fly(speed_kn=kn, depth_m=100.0, duration_s=300.0, seed=11)
+    keep = after(rec, 30.0)
+    for plane in ("stern_plane_cmd_rad", "sail_plane_cmd_rad"):
+        rate = np.degrees(np.diff(rec.log[plane][keep])) / rec.dt
+        assert np.sqrt(np.mean(rate ** 2)) <= 1.0, plane
+    assert np.sqrt(np.mean((rec.truth["z_m"][keep] - 100.0) ** 2)) <= 0.5
+
+
+@pytest.mark.parametrize("kn", [6.0, 10.0, 12.0, 14.0, 16.0])
+@pytest.mark.parametrize("dz", [50.0, -50.0])
+def test_a_depth_change_has_at_most_one_small_pitch_overshoot(kn, dz):
+    """A depth change rang in pitch (three or four ±2° swings) and overshot the order by 5-7 m:
+    now at most one pitch overshoot of ≤ 1° past level."""
+    rec = fly(speed_kn=kn, depth_m=150.0, duration_s=500.0, seed=12,
+              orders=[{"t_s": 5.0, "depth_m": 150.0 + dz}])
+    th = np.degrees(rec.truth["theta_rad"])
+    main = int(np.argmax(np.abs(th)))
+    rest = th[main:] * -np.sign(th[main])                # > 0: past level, the other way
+    assert rest.max() <= 1.0
+    sides = np.sign(rest[np.abs(rest) > 0.5])
+    assert np.count_nonzero(np.diff(sides)) <= 2         # out past level once and back
+    z = rec.truth["z_m"]
+    assert (z.max() - (150.0 + dz) if dz > 0 else (150.0 + dz) - z.min()) < 2.0
