@@ -9,7 +9,7 @@ measured rate for depth and pitch, U̇ for speed). The modelling error is
     Δ = measured − linear model      (coefficients from ``eps_model_<vehicle>.json``,
                                       interpolated on speed exactly as the firmware does)
 
-and a single-hidden-layer network (the :class:`~firmware_py.nn.OnlineNetwork` form,
+and a single-hidden-layer network (the :class:`~firmware_py.network.Network` form,
 ν = Wᵀσ̄(Vᵀx̄)) is fitted per channel so that the *trim-referenced prior*
 Δ̂₀(x) = ν(x) − ν(y, 0, y, U) matches Δ (at a trim each loop settles on its order and Δ = 0;
 Δ̂₀ is zero there by construction, so it never shifts a settled dynamic-trim solution). The fit
@@ -17,8 +17,9 @@ is full-batch L-BFGS on the mean squared error with weight decay, from the netwo
 initialisation, keeping the iterate with the least error on validation runs (the last quarter
 of the training runs): the result is a deterministic function of the seed and the
 configuration. Each network is then quantised with
-:func:`~firmware_py.nn.quantise` over the training input box (the stated worst-case bound is
-checked on samples there) and written with :func:`~firmware_py.nn.save_weights`, together with
+:func:`~firmware_py.quantiser.quantise` over the training input box (the stated worst-case
+bound is checked on samples there) and written with :func:`~firmware_py.weights.save_weights`,
+together with
 the command line and the seed:
 
     firmware_py/data/nn_<vehicle>_<channel>.json         int8 quantised network (the firmware's)
@@ -45,16 +46,13 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import minimize
 
+from subeps.firmware_py.arith import lerp_table
 from subeps.firmware_py.autopilot import Autopilot, load_gains
-from subeps.firmware_py.nn import (
-    OnlineNetwork,
-    Quantisation,
-    float_outputs,
-    quantise,
-    quantised_outputs,
-    save_weights,
-)
-from subeps.firmware_py.schedule import SpeedSchedule
+from subeps.firmware_py.network import Network
+from subeps.firmware_py.quantised import QuantisedNetwork
+from subeps.firmware_py.quantiser import Quantisation, quantise
+from subeps.firmware_py.record import kernel
+from subeps.firmware_py.weights import save_weights
 from subeps.sim.trim import KNOT, trim_level
 from subeps.sim.vehicle import load_vehicle
 
@@ -180,18 +178,24 @@ def fly(v, run: dict) -> np.ndarray:
     return rows
 
 
+@kernel
+def _linear(xs, a0, a1, b0, c0, rd2, X, out):
+    n = xs.shape[0]
+    for k in range(X.shape[0]):
+        U = X[k, 3]
+        a = lerp_table(xs, a1, n, U) if rd2 else 0.0
+        out[k] = (a * X[k, 1] + lerp_table(xs, a0, n, U) * X[k, 0]
+                  + lerp_table(xs, b0, n, U) * X[k, 2] + lerp_table(xs, c0, n, U))
+
+
 def linear_prediction(model: dict, channel: str, X: np.ndarray) -> np.ndarray:
-    """The linear model's ÿ (or U̇) at inputs X = (y, ẏ, u, U), scheduled as in the firmware."""
+    """The linear model's ÿ (or U̇) at inputs X = (y, ẏ, u, U), interpolated on speed as in the
+    firmware (:func:`~firmware_py.arith.lerp_table`)."""
     rows = model[channel]
-    cols = {k: [r[k] for r in rows] for k in ("a0", "a1", "b0", "c0")}
-    s = SpeedSchedule([kn * KNOT for kn in model["speed_kn"]], cols)
+    cols = [np.array([r[k] for r in rows], dtype=np.float64) for k in ("a0", "a1", "b0", "c0")]
+    xs = np.array([kn * KNOT for kn in model["speed_kn"]], dtype=np.float64)
     out = np.empty(len(X))
-    i0, i1, ib, ic = (s.index(k) for k in ("a0", "a1", "b0", "c0"))
-    for k, (y, yd, uu, U) in enumerate(X):
-        s.at(U)
-        c = s.values
-        a1 = c[i1] if channel != "speed" else 0.0
-        out[k] = a1 * yd + c[i0] * y + c[ib] * uu + c[ic]
+    _linear(xs, *cols, channel != "speed", np.ascontiguousarray(X, dtype=np.float64), out)
     return out
 
 
@@ -268,14 +272,13 @@ def trim_of(X: np.ndarray) -> np.ndarray:
     return T
 
 
-def prior_outputs(net, X: np.ndarray, quantised: bool = False) -> np.ndarray:
+def prior_outputs(net: Network | QuantisedNetwork, X: np.ndarray) -> np.ndarray:
     """The trim-referenced prior Δ̂₀(x) = ν(x) − ν(trim(x)) of a float or quantised network."""
-    f = quantised_outputs if quantised else float_outputs
-    return (f(net, X) - f(net, trim_of(X)))[:, 0]
+    return net.outputs(X) - net.outputs(trim_of(X))
 
 
 def fit_network(channel: str, X: np.ndarray, delta: np.ndarray, run: np.ndarray, seed: int,
-                cfg: TrainConfig) -> OnlineNetwork:
+                cfg: TrainConfig) -> Network:
     """Full-batch L-BFGS fit of Δ̂₀(x) = ν(x) − ν(trim(x)) ≈ Δ from seeded initial weights.
 
     The prior is *trim-referenced*: at a trim (ẏ = 0, y = u) each loop settles on its order
@@ -292,8 +295,8 @@ def fit_network(channel: str, X: np.ndarray, delta: np.ndarray, run: np.ndarray,
         fit = val = np.ones(len(X), dtype=bool)
     k = CHANNELS.index(channel)
     n_in, n_h = X.shape[1], cfg.hidden[k]
-    init = OnlineNetwork(n_in, n_h, 1, input_offset=offset, input_scale=scale, seed=seed,
-                         init_scale=1.0)
+    init = Network(n_in, n_h, 1, input_offset=offset, input_scale=scale, seed=seed,
+                   init_scale=1.0)
     t_scale = float(np.sqrt(np.mean(delta ** 2))) or 1.0
 
     def design(rows):
@@ -341,9 +344,9 @@ def fit_network(channel: str, X: np.ndarray, delta: np.ndarray, run: np.ndarray,
     W = np.concatenate([[0.0], best[1][-n_h:] * t_scale])[:, None]
     w_max = max(10.0, 2.0 * float(np.linalg.norm(W)))
     v_max = max(10.0, 2.0 * float(np.linalg.norm(V)))
-    net = OnlineNetwork(n_in, n_h, 1, input_offset=offset, input_scale=scale, V=V, W=W,
-                        w_max=w_max, v_max=v_max, gamma_w=0.0, gamma_v=0.0, kappa=0.0,
-                        taylor_term=False, seed=seed)
+    net = Network(n_in, n_h, 1, input_offset=offset, input_scale=scale, V=V, W=W,
+                  w_max=w_max, v_max=v_max, gamma_w=0.0, gamma_v=0.0, kappa=0.0,
+                  taylor_term=False, seed=seed)
     net.box_lo, net.box_hi = lo, hi   # the quantisation box (not part of the float file)
     net.validation_rms = math.sqrt(best[0]) * t_scale
     return net
@@ -352,7 +355,7 @@ def fit_network(channel: str, X: np.ndarray, delta: np.ndarray, run: np.ndarray,
 @dataclass
 class ChannelResult:
     channel: str
-    net: OnlineNetwork
+    net: Network
     quant: Quantisation
     box_lo: np.ndarray
     box_hi: np.ndarray
@@ -373,14 +376,14 @@ def evaluate(res: ChannelResult, data: dict) -> None:
     """Held-out RMS errors of the acceleration prediction and the quantised-vs-float gap."""
     X, delta = data["X"], data["delta"]
     nf = prior_outputs(res.net, X)
-    nq = prior_outputs(res.quant.network, X, quantised=True)
+    nq = prior_outputs(res.quant.network, X)
     res.rms_linear = float(np.sqrt(np.mean(delta ** 2)))
     res.rms_float = float(np.sqrt(np.mean((delta - nf) ** 2)))
     res.rms_quantised = float(np.sqrt(np.mean((delta - nq) ** 2)))
     inside = in_box(X, res.box_lo, res.box_hi)
     res.in_box = float(np.mean(inside))
     res.max_q_diff = float(np.max(np.abs(nq - nf)[inside])) if inside.any() else 0.0
-    diff = np.abs(quantised_outputs(res.quant.network, X) - float_outputs(res.net, X))[:, 0]
+    diff = np.abs(res.quant.network.outputs(X) - res.net.outputs(X))
     res.max_q_diff_net = float(np.max(diff[inside])) if inside.any() else 0.0
 
 
