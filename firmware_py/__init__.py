@@ -1,15 +1,22 @@
 """subeps firmware: the fixed-rate EPS and autopilot, over preallocated state.
 
-Building blocks, one idea per module; each class preallocates in ``__init__`` and its per-tick
-methods only write into that state (no allocation that outlives a call, no I/O, no clock
-reads: time is an input) and never raise:
+Building blocks, one idea per module. A block declares its parameters and state as typed
+records (``record``) and updates them with compiled kernels that allocate nothing, read no
+clock (time is an input) and never raise:
 
+* ``signals``         the signal vocabulary: groups and enums shared with the ICD
+* ``record``, ``arith`` the record framework and the scalar helpers of the kernels
 * ``validate``        sensor frame validation (ranges from ``sensor_limits.toml``)
-* ``schedule``        coefficient and gain tables on speed
+* ``schedule``        gain tables on speed (the autopilot's)
 * ``prefilter``       second-order command prefilter
 * ``pid``             PID with anti-windup and a gain-scheduling hook
-* ``nn``              the modelling-error network: float online form, quantised form, files
-* ``estimator``       limit-parameter estimator (linear model + compensator + network)
-* ``fixed_point``     dynamic-trim limit solver
-* ``command_limiter`` command limiting with rate limits, hysteresis and protection tiers
+* ``network``         the online float network of the model error and its update law
+* ``quantised``       the quantised (int8) network of the model error's prior
+* ``quantiser``, ``weights`` float → quantised with a stated bound; weights files (tools)
+* ``model_error``     the EPS's model error Δ̂: quantised prior + online network
+* ``dynamic_trim``    the dynamic-trim limit solver (fixed-point iteration)
+* ``estimator``       limit-parameter estimator (linear model + compensator + Δ̂)
+* ``limiter``         command limiting with rate limits, hysteresis and protection tiers
+* ``override``        the operator's override of the soft limits
+* ``eps``             the envelope protection: the channels, their limits and the status
 """

@@ -1,8 +1,9 @@
-"""Representative instances of the EPS and autopilot blocks, and their per-tick calls.
+"""Representative instances of the EPS blocks and their per-tick kernels, for the tests.
 
-Shared by the allocation test and the timing script (``python tests/firmware/timing.py``) so
-both measure the same thing: a channel with a 4-input, 8-hidden network, the shipped sensor
-limit table with ten fields, and inputs that take each method's main path.
+Shared by the estimator tests, the allocation test and the timing script
+(``python tests/firmware/timing.py``) so that they measure the same thing: a channel with a
+4-input, 8-hidden network, a quantised network, a solver, a limiter, and the whole EPS.
+Kernels are called on record *views* (``a[0]``), as the firmware's compiled tick calls them.
 """
 
 from __future__ import annotations
@@ -12,100 +13,196 @@ from collections.abc import Callable
 
 import numpy as np
 
-from subeps.firmware_py.command_limiter import ChannelLimiter, CommandLimiter
-from subeps.firmware_py.estimator import LimitParameterEstimator
-from subeps.firmware_py.fixed_point import DynamicTrimSolver
-from subeps.firmware_py.nn import OnlineNetwork, quantise
-from subeps.firmware_py.pid import PID
-from subeps.firmware_py.prefilter import CommandPrefilter
-from subeps.firmware_py.schedule import SpeedSchedule
-from subeps.firmware_py.validate import SensorValidator
+from subeps.firmware_py import (
+    dynamic_trim,
+    estimator,
+    limiter,
+    model_error,
+    network,
+    quantised,
+)
+from subeps.firmware_py.eps import PARAMS, STATE, load_params
+from subeps.firmware_py.eps import limit_depth as eps_limit_depth
+from subeps.firmware_py.eps import limit_pitch as eps_limit_pitch
+from subeps.firmware_py.eps import limit_speed as eps_limit_speed
+from subeps.firmware_py.eps import measure as eps_measure
+from subeps.firmware_py.network import Network
+from subeps.firmware_py.quantiser import quantise
+from subeps.firmware_py.record import fill, kernel
 
-FIELDS = ("depth", "depth_rate", "pitch", "pitch_rate", "roll", "roll_rate", "heading",
-          "yaw_rate", "speed", "shaft_rpm")
+SPEEDS = (1.0, 3.0, 6.0, 10.0)
+OMEGA = (0.15, 0.3, 0.45, 0.6)
+ZETA = 0.7
 
 
-def pitch_schedule() -> SpeedSchedule:
+def set_pitch_table(pe) -> None:
     """Closed-loop pitch channel as a second-order system ω(U), ζ = 0.7 (illustrative)."""
-    speeds = (1.0, 3.0, 6.0, 10.0)
-    omega = (0.15, 0.3, 0.45, 0.6)
-    return SpeedSchedule(speeds, {"a0": [-w * w for w in omega],
-                                  "a1": [-2 * 0.7 * w for w in omega],
-                                  "b0": [w * w for w in omega], "c0": [0.0] * 4})
+    n = len(SPEEDS)
+    pe["n_rows"] = n
+    pe["speed_mps"][:n] = SPEEDS
+    pe["a0"][:n] = [-w * w for w in OMEGA]
+    pe["a1"][:n] = [-2 * ZETA * w for w in OMEGA]
+    pe["b0"][:n] = [w * w for w in OMEGA]
+    pe["c0"][:n] = 0.0
 
 
-def channel_network(seed: int = 0) -> OnlineNetwork:
-    """Network for Δ̂(y, ẏ, u, U) of the pitch channel."""
-    return OnlineNetwork(4, 8, input_offset=[0.0, 0.0, 0.0, 5.0],
-                         input_scale=[0.5, 0.1, 0.5, 5.0], gamma_w=5.0, gamma_v=2.0,
-                         kappa=0.01, seed=seed)
+NETWORK = dict(input_offset=[0.0, 0.0, 0.0, 5.0], input_scale=[0.5, 0.1, 0.5, 5.0],
+               gamma_w=5.0, gamma_v=2.0, kappa=0.01)
+"""Network for Δ̂(y, ẏ, u, U) of the pitch channel."""
 
 
-def per_tick_calls() -> dict[str, Callable[[], object]]:
-    """name → zero-argument call of one per-tick method with representative inputs."""
-    calls: dict[str, Callable[[], object]] = {}
+def make_estimator(net: dict | None = None, *, relative_degree: int = 2, gain_y: float = 1.0,
+                   gain_rate: float = 2.0, u_min: float = -0.6, u_max: float = 0.6,
+                   tolerance: float = 1e-6, max_iterations: int = 12, table=set_pitch_table):
+    """(params, state) of an estimator: the pitch table, gains, and (if ``net`` gives the
+    online network's arguments) a model error with that network and no prior."""
+    p, s = estimator.PARAMS.new(), estimator.STATE.new()
+    pe = p[0]
+    fill(estimator.PARAMS, pe, dict(gain_y=gain_y, gain_rate=gain_rate, rate_weight=0.0),
+         "test", skip=("relative_degree", "delta_limit", "learn", "n_rows"))
+    pe["relative_degree"] = relative_degree
+    table(pe)
+    fill(dynamic_trim.PARAMS, pe["solver"], dict(u_min=u_min, u_max=u_max, tolerance=tolerance,
+                                                 max_iterations=max_iterations,
+                                                 min_relaxation=0.05, patience=3), "test")
+    pm = pe["model"]
+    pm["prior_limit"] = pm["online_limit"] = math.inf
+    if net is not None:
+        network.configure(pm["online"], 4, net.get("n_hidden", 8),
+                          **{k: v for k, v in net.items() if k != "n_hidden"})
+        pm["has_online"] = True
+    _est_reset(s, p, 0.0, 0.0)
+    return p, s
 
-    pid = PID(0.8, 0.1, 2.0, -0.4, 0.4, derivative_filter=0.2)
-    calls["PID.update"] = lambda: pid.update(0.1, 0.05, 0.02)
 
-    pre = CommandPrefilter(0.3, 0.8, rate_limit=0.05)
-    calls["CommandPrefilter.update"] = lambda: pre.update(0.2, 0.02)
+class Estimator:
+    """Test-side front end of an estimator's records (the firmware calls the kernels)."""
 
-    sched = pitch_schedule()
-    calls["SpeedSchedule.at"] = lambda: sched.at(4.2)
+    def __init__(self, params, state):
+        self.params, self.state = params, state
+        self.p, self.s = params[0], state[0]
 
-    net = channel_network()
+    @property
+    def learn(self) -> bool:
+        return bool(self.p["learn"])
+
+    @learn.setter
+    def learn(self, on: bool) -> None:
+        self.p["learn"] = on
+
+    def __getattr__(self, name):
+        if name in ("upper", "lower"):
+            return self.s[name]
+        return self.s[name].item()
+
+    def online(self):
+        """Views of the online network's V and W (sizes in use)."""
+        on, po = self.s["model"]["online"], self.p["model"]["online"]
+        n_in, n_h = int(po["n_inputs"]), int(po["n_hidden"])
+        return on["V"][:n_in + 1, :n_h], on["W"][:n_h + 1]
+
+    def reset(self, y, rate=0.0):
+        _est_reset(self.state, self.params, y, rate)
+
+    def update(self, y, y_rate, u, speed, dt):
+        return _est_update(self.state, self.params, y, y_rate, u, speed, dt)
+
+    def dynamic_trim(self):
+        return _est_trim(self.state)
+
+    def upper_limit_command(self, y_max, u_safe):
+        return _est_upper(self.state, self.params, y_max, u_safe)
+
+    def lower_limit_command(self, y_min, u_safe):
+        return _est_lower(self.state, self.params, y_min, u_safe)
+
+
+@kernel
+def _est_reset(s, p, y, rate):
+    estimator.reset(s[0], p[0], y, rate)
+
+
+@kernel
+def _est_update(s, p, y, y_rate, u, speed, dt):
+    return estimator.update(s[0], p[0], y, y_rate, u, speed, dt)
+
+
+@kernel
+def _est_trim(s):
+    return estimator.predicted_trim(s[0])
+
+
+@kernel
+def _est_upper(s, p, y, u_safe):
+    return estimator.upper_limit_command(s[0], p[0], y, u_safe)
+
+
+@kernel
+def _est_lower(s, p, y, u_safe):
+    return estimator.lower_limit_command(s[0], p[0], y, u_safe)
+
+
+@kernel
+def eps_tick(s, p, now, z, zd, th, q, u, dt, speed_order, depth_order, pitch_cmd) -> float:
+    """The EPS part of one firmware tick: measure and the three limits."""
+    eps_measure(s, p, now, z, zd, th, q, u, dt)
+    eps_limit_speed(s, p, speed_order, z, u, dt)
+    eps_limit_depth(s, p, depth_order, z, u, dt)
+    return eps_limit_pitch(s, p, pitch_cmd, th, u, dt)
+
+
+@kernel
+def eps_tick_a(s, p, now, z, zd, th, q, u, dt, speed_order, depth_order, pitch_cmd) -> float:
+    return eps_tick(s[0], p[0], now, z, zd, th, q, u, dt, speed_order, depth_order, pitch_cmd)
+
+
+def per_tick_calls() -> dict[str, tuple[Callable[[], object], int]]:
+    """name → (zero-argument call of one per-tick kernel with representative inputs, number
+    of arrays it hands to numba from Python, each boxed once per call)."""
+    calls: dict[str, tuple[Callable[[], object], int]] = {}
+    net = Network(4, 8, seed=0, **NETWORK)
     x = np.array([0.1, 0.01, 0.12, 5.0])
-    calls["OnlineNetwork.forward"] = lambda: net.forward(x)
-    calls["OnlineNetwork.predict"] = lambda: net.predict(x)
-    calls["OnlineNetwork.update"] = lambda: net.update(0.01, 0.02)
+    sv, pv = net.s, net.p
+    calls["network.forward"] = (lambda: network.forward(sv, pv, x), 1)
+    calls["network.predict"] = (lambda: network.predict(sv, pv, x), 1)
+    calls["network.update"] = (lambda: network.update(sv, pv, 0.01, 0.02), 0)
+    calls["network.step"] = (lambda: network.step(sv, pv, x, 0.01, 0.02), 1)
 
-    q = quantise(channel_network(), [-0.5, -0.1, -0.5, 0.0], [0.5, 0.1, 0.5, 10.0]).network
-    calls["QuantisedNetwork.predict"] = lambda: q.predict(x)
+    q = quantise(Network(4, 8, seed=1, **NETWORK), [-0.5, -0.1, -0.5, 0.0],
+                 [0.5, 0.1, 0.5, 10.0]).network
+    calls["quantised.evaluate"] = (lambda: quantised.evaluate(q.s, q.p, x), 1)
 
-    solver = DynamicTrimSolver(u_min=-0.5, u_max=0.5, tolerance=1e-6)
-    qx = np.array([0.35, 0.0, 0.0, 5.0])
-
-    def delta_q(y: float, speed: float, u: float) -> float:
-        qx[2] = u
-        return q.predict(qx)
-
-    calls["DynamicTrimSolver.solve (quantised Δ̂)"] = (
-        lambda: solver.solve(0.35, -0.2, 0.2, 0.0, delta_q, 5.0, 0.0, 0.0))
-
-    est = LimitParameterEstimator(pitch_schedule(), relative_degree=2, gain_y=1.0,
-                                  gain_rate=2.0, u_min=-0.5, u_max=0.5,
-                                  network=channel_network(1))
-    calls["LimitParameterEstimator.update"] = lambda: est.update(0.1, 0.01, 0.12, 5.0, 0.02)
-    calls["LimitParameterEstimator.dynamic_trim"] = est.dynamic_trim
-    calls["LimitParameterEstimator.upper_limit_command (warm)"] = (
-        lambda: est.upper_limit_command(0.35, 0.0))
+    p, s = make_estimator(NETWORK)
+    pe, se = p[0], s[0]
+    calls["estimator.update"] = (lambda: estimator.update(se, pe, 0.1, 0.01, 0.12, 5.0, 0.02),
+                                 0)
+    calls["estimator.predicted_trim"] = (lambda: estimator.predicted_trim(se), 0)
+    calls["estimator.upper_limit_command (warm)"] = (
+        lambda: estimator.upper_limit_command(se, pe, 0.35, 0.0), 0)
 
     def cold_limit() -> float:
-        est.lower.converged = False  # forget the warm start: solve from the present order
-        return est.lower_limit_command(-0.35, 0.0)
+        se["lower"]["converged"] = False  # forget the warm start: solve from the present order
+        return estimator.lower_limit_command(se, pe, -0.35, 0.0)
 
-    calls["LimitParameterEstimator.lower_limit_command (cold)"] = cold_limit
+    calls["estimator.lower_limit_command (cold)"] = (cold_limit, 0)
+    calls["model_error.step"] = (
+        lambda: model_error.step(se["model"], pe["model"], x, 0.01, 0.02), 1)
 
-    lim = CommandLimiter(
-        ChannelLimiter("depth", u_min=0.0, u_max=400.0, rate_limit=1.0, hysteresis=1.0,
-                       advisory_margin=5.0),
-        ChannelLimiter("pitch", u_min=-0.5, u_max=0.5, rate_limit=0.05, hysteresis=0.01,
-                       advisory_margin=0.05),
-        ChannelLimiter("speed", u_min=-5.0, u_max=12.0, rate_limit=0.5, hysteresis=0.1,
-                       advisory_margin=0.5, hard=False))
-    calls["ChannelLimiter.update"] = lambda: lim.pitch.update(0.36, -0.35, 0.35, 0.02)
-    calls["CommandLimiter.update (3 channels)"] = lambda: lim.update(
-        120.0, 20.0, 250.0, 0.36, -0.35, 0.35, 8.0, -4.0, 10.0, 0.02)
+    lp, ls = limiter.PARAMS.new()[0], limiter.STATE.new()[0]
+    fill(limiter.PARAMS, lp, dict(u_min=-0.5, u_max=0.5, rate_limit=0.05, hysteresis=0.01,
+                                  advisory_margin=0.05), "test", skip=("hard",))
+    calls["limiter.update"] = (lambda: limiter.update(ls, lp, 0.36, -0.35, 0.35, 0.02, False),
+                               0)
 
-    val = SensorValidator(FIELDS)
-    frame = np.array([100.0, 0.1, 0.05, 0.0, 0.0, 0.0, 1.0, 0.0, 5.0, 120.0])
+    ep, es = PARAMS.new(), STATE.new()
+    load_params(ep, "suboff70", 0.05)
     clock = [0.0]
 
-    def validate() -> int:
-        clock[0] += 0.02
-        return val.validate(frame, clock[0], clock[0])
+    def tick() -> float:
+        clock[0] += 0.05
+        return eps_tick_a(es, ep, clock[0], 150.0 + math.sin(clock[0]), 0.1, 0.01, 0.0, 6.0,
+                          0.05, 10.0, 290.0, -0.2)
 
-    calls["SensorValidator.validate"] = validate
-    assert math.isfinite(est.update(0.1, 0.01, 0.12, 5.0, 0.02))
+    calls["eps: measure + 3 limits (arrays)"] = (tick, 2)
+    assert math.isfinite(estimator.update(se, pe, 0.1, 0.01, 0.12, 5.0, 0.02))
     return calls

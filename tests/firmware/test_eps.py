@@ -1,140 +1,374 @@
-"""The EPS keeps the boat inside the SOE without over-restricting it (in-process, vs the plant).
-
-The SOE here is a fixed synthetic table shaped like the suboff70 one (deep boundary rising at
-high speed for the jam and at low speed for flooding), so these tests check the protection
-mechanism independently of the shipped table.
-"""
+"""The EPS on its records: what every status field means, the speed limits at depth, the
+pitch-order guard, the round robin, the override's hard limits, parameter loading, faults,
+determinism and allocations. (Against the plant: test_eps_closed_loop.py; against the EPS it
+replaced, on recorded inputs: test_eps_replay.py.)"""
 
 from __future__ import annotations
 
 import json
 import math
-import tracemalloc
+import shutil
 from pathlib import Path
 
-import harness
 import numpy as np
 import pytest
+from numba.core.runtime import _nrt_python, rtsys
 
-from subeps.firmware_py.eps import ACTIVE_DEPTH_HI, STATUS_FIELDS, Eps
-from subeps.firmware_py.firmware import Firmware
-from subeps.sim.trim import KNOT, trim_level
-from subeps.sim.vehicle import load_vehicle
+from subeps.firmware_py import eps as E
+from subeps.firmware_py.eps import STATUS, Eps, load_params
+from subeps.firmware_py.record import ParameterError
+from subeps.firmware_py.signals import EPS_STATUS, KNOT_MPS, EpsChannel, EpsLimit, EpsOverride
+from subeps.firmware_py.weights import WeightsFileError
 
 SOE = Path(__file__).with_name("data") / "soe_synthetic.json"
 TABLE = json.loads(SOE.read_text())
+DT = 0.05
+KN15 = 15 * KNOT_MPS
 
 
-def z_max(speed_mps):
-    return np.interp(speed_mps / KNOT, TABLE["speed_kn"], TABLE["z_max_m"])
+def z_max(u_mps: float) -> float:
+    return float(np.interp(u_mps / KNOT_MPS, TABLE["speed_kn"], TABLE["z_max_m"]))
+
+
+def tick(e: Eps, k: int, z: float, u: float, *, speed: float, depth: float, pitch: float,
+         th: float = 0.0, zd: float = 0.0, q: float = 0.0) -> tuple[float, float, float]:
+    e.measure(k * DT, z, zd, th, q, u, DT)
+    a = e.limit_speed(speed, z, u, DT)
+    b = e.limit_depth(depth, z, u, DT)
+    c = e.limit_pitch(pitch, th, u, DT)
+    return a, b, c
 
 
 @pytest.fixture(scope="module")
-def v():
-    return load_vehicle("suboff70")
+def linear():
+    """No Δ̂ (prior off, online part not learning and zero): the limit commands are the
+    limits themselves and the trim predictions are the commands."""
+    return lambda: Eps("suboff70", DT, soe_path=SOE, prior=False, learn=False)
 
 
-def fly(v, kn, order, eps_on, duration=400.0, z0=100.0):
-    t = trim_level(v, kn, z0)
-    eps = Eps("suboff70", 0.05, soe_path=SOE) if eps_on else None
-    fw = Firmware("suboff70", 20, eps=eps)
-    x, h = harness.run(v, fw, t.x, t.u, duration, [(5.0, lambda fw, u: fw.set_orders(**order))])
-    return fw, x, h
+def test_the_status_is_the_icd_group_by_name():
+    assert STATUS.names == EPS_STATUS.names
+    assert E.STATE.dtype["status"] == EPS_STATUS.dtype
+    assert (EpsLimit.SPEED_HI, EpsLimit.DEPTH_HI, EpsLimit.PITCH_HI) == (1, 4, 16)
+    assert (EpsChannel.SPEED, EpsChannel.DEPTH, EpsChannel.PITCH) == (1, 2, 4)
 
 
-def soe_exceedance(h):
-    """Largest depth below the deep boundary at the speed of the moment (m; > 0 = outside)."""
-    z, u = h[:, 9], h[:, 1]
-    return float(np.max(z - z_max(u)))
+def test_every_status_field_means_what_the_icd_says(linear):
+    e = linear()
+    p = e.p
+    z, u = 100.0, KN15
+    th = -0.05
+    st = e.status
+    # orders inside every limit: nothing active
+    a, b, c = tick(e, 0, z, u, speed=KN15, depth=120.0, pitch=0.05, th=th)
+    assert st["active_limits"] == 0
+    # the SOE boundary at the present speed, and the margins
+    assert st["z_max_m"] == pytest.approx(z_max(u), abs=1e-9)
+    assert st["z_min_m"] == pytest.approx(15.0)
+    assert st["depth_margin_m"] == pytest.approx(z_max(u) - p["depth_margin_m"] - z)
+    assert st["pitch_margin_rad"] == pytest.approx(p["pitch_max_rad"] - abs(th))
+    # requested and limited: the inputs and the returned commands
+    assert (st["speed_requested_mps"], st["depth_requested_m"], st["pitch_requested_rad"]) == (
+        KN15, 120.0, 0.05)
+    assert (st["speed_limited_mps"], st["depth_limited_m"], st["pitch_limited_rad"]) == (a, b, c)
+    # limit commands: with Δ̂ = 0 the depth and pitch ones are the limits themselves
+    assert st["depth_hi_m"] == pytest.approx(z_max(u) - p["depth_margin_m"], abs=0.02)
+    assert st["depth_lo_m"] == pytest.approx(15.0 + p["depth_shallow_margin_m"], abs=0.02)
+    lim = p["pitch_max_rad"] - p["pitch_margin_rad"]
+    assert st["pitch_hi_rad"] == pytest.approx(lim) and st["pitch_lo_rad"] == pytest.approx(-lim)
+    # speed limits: the table's speeds whose deep boundary (less the margin) is below 100 m
+    lo, hi = E.speed_limits(e.s, p, z)
+    assert (lo, hi) == (0.0, p["speed_order_max_mps"])
+    assert st["speed_hi_mps"] <= hi and st["speed_lo_mps"] == 0.0
+    # the speed margin: the order's distance to the nearer limit
+    assert st["speed_margin_mps"] == pytest.approx(st["speed_hi_mps"] - KN15)
+    # trim predictions: with Δ̂ = 0 (a₀ = −b₀, c₀ = 0) where the last commands would settle
+    assert st["trim_depth_m"] == pytest.approx(float(e.s["depth"]["command"]))
+    assert st["trim_pitch_rad"] == pytest.approx(float(e.s["pitch"]["command"]))
+    assert st["trim_speed_mps"] == pytest.approx(float(e.s["speed"]["command"]))
+    # every solve converged on the first tick; iterations: the largest count of the tick
+    assert st["converged"] == EpsChannel.ALL
+    counts = [int(e.s[c][s]["iterations"]) for c in ("depth", "pitch", "speed")
+              for s in ("upper", "lower") if c != "speed" or s == "upper"]
+    assert st["iterations"] == max(counts) and st["iterations"] >= 2
+    assert st["interventions"] == 0
+
+    # orders beyond the limits: each active bit in the ICD's order, interventions counted
+    tick(e, 1, z, u, speed=12.0, depth=400.0, pitch=0.5, th=th)
+    assert st["active_limits"] == EpsLimit.SPEED_HI | EpsLimit.DEPTH_HI | EpsLimit.PITCH_HI
+    assert st["interventions"] == 3
+    assert st["speed_margin_mps"] < 0.0 and st["speed_limited_mps"] < 12.0
+    tick(e, 2, z, u, speed=KN15, depth=1.0, pitch=-0.5, th=th)
+    assert st["active_limits"] == EpsLimit.DEPTH_LO | EpsLimit.PITCH_LO
+    assert st["interventions"] == 3                   # a side switch is not a new activation
+    tick(e, 3, z, u, speed=KN15, depth=120.0, pitch=0.0, th=th)
+    assert st["active_limits"] == 0 and st["interventions"] == 3
+    tick(e, 4, z, u, speed=KN15, depth=400.0, pitch=0.0, th=th)
+    assert st["active_limits"] == EpsLimit.DEPTH_HI and st["interventions"] == 4
 
 
-def test_depth_order_beyond_the_boundary_is_limited(v):
-    _, _, h_off = fly(v, 15, {"depth_m": 290.0}, eps_on=False)
-    fw, _, h_on = fly(v, 15, {"depth_m": 290.0}, eps_on=True)
-    assert soe_exceedance(h_off) > 20.0            # without the EPS the boat leaves the SOE
-    assert soe_exceedance(h_on) < 0.0              # with it the boat stays inside
-    assert fw.eps.interventions() >= 1
-    assert fw.internal_errors == 0
-    # the status says what was asked and what was let through: the order held at the limit
-    # command, whose predicted trim is the deep limit (the speed limit has slowed the boat, so
-    # that limit is deeper than at 15 kn)
-    st = dict(zip(STATUS_FIELDS, fw.eps.status.tolist(), strict=True))
-    assert st["depth_order_m"] == 290.0
-    assert st["depth_cmd_m"] < 290.0
-    assert st["depth_cmd_m"] == pytest.approx(st["depth_hi_m"], abs=0.5)
-    assert int(st["active_bits"]) & ACTIVE_DEPTH_HI
+def test_converged_bits_name_the_channel_whose_solve_failed(linear):
+    for ch, bit in (("speed", EpsChannel.SPEED), ("depth", EpsChannel.DEPTH),
+                    ("pitch", EpsChannel.PITCH)):
+        e = linear()
+        sol = e.p[ch]["solver"]
+        sol["max_iterations"] = 1                # one Δ̂ evaluation can never converge
+        tick(e, 0, 100.0, KN15, speed=KN15, depth=120.0, pitch=0.0)
+        assert e.status["converged"] == EpsChannel.ALL & ~bit, ch
+        assert int(e.s[ch]["upper"]["status"]) == E.dynamic_trim.MAX_ITERATIONS
 
 
-def test_depth_order_inside_the_envelope_is_reached(v):
-    """Not over-restricted: an order 20 m inside the boundary is reached and held (mean of the
-    last 200 s within 2 m, every sample within 5 m: the speed limit's interplay leaves a slow
-    ±3 m depth oscillation)."""
-    kn = 15
-    order = float(z_max(kn * KNOT)) - 20.0
-    fw, x, h = fly(v, kn, {"depth_m": order}, eps_on=True, duration=700.0)
-    tail = h[-4000:, 9]
-    assert abs(tail.mean() - order) < 2.0
-    assert np.max(np.abs(tail - order)) < 5.0
-    assert soe_exceedance(h) < 0.0
+def test_iterations_is_the_largest_count_of_this_ticks_solves(linear):
+    e = linear()
+    for k in range(7):
+        tick(e, k, 100.0, KN15, speed=KN15, depth=120.0, pitch=0.0)
+        slot = k + 1                              # the EPS's tick count after measure
+        due = [c for i, c in enumerate(("depth", "pitch", "speed")) if slot <= 1 or slot % 3 == i]
+        counts = [int(e.s[c]["upper"]["iterations"]) for c in due]
+        counts += [int(e.s[c]["lower"]["iterations"]) for c in due if c != "speed"]
+        assert e.status["iterations"] == max(counts), k
 
 
-def test_pitch_order_beyond_the_pitch_limit_is_limited(v):
-    lim = math.degrees(Eps("suboff70", 0.05, soe_path=SOE).cfg["pitch_max_rad"])
-    _, _, h_off = fly(v, 10, {"pitch_deg": -30.0}, eps_on=False, duration=60.0, z0=150.0)
-    fw, _, h_on = fly(v, 10, {"pitch_deg": -30.0}, eps_on=True, duration=60.0, z0=150.0)
-    assert np.degrees(np.abs(h_off[:, 11])).max() > lim + 3.0
-    assert np.degrees(np.abs(h_on[:, 11])).max() < lim + 1.0
+def test_speed_channel_converged_when_its_lower_limit_needs_no_solve(linear):
+    """At 100 m the table's lower speed limit is 0: no lower solve, and the channel's bit is
+    set by its upper solve alone (the lower solver has never run)."""
+    e = linear()
+    tick(e, 0, 100.0, KN15, speed=KN15, depth=120.0, pitch=0.0)
+    assert int(e.s["speed"]["lower"]["iterations"]) == 0
+    assert e.status["converged"] & EpsChannel.SPEED
 
 
-def test_a_pitch_order_cannot_take_the_boat_out_of_the_soe(v):
-    """A pitch order replaces the depth loop; -12° held at 15 kn from 150 m: without the EPS the
-    boat dives through the deep boundary, with it the order fades out before the limit. (The
-    dive is not flooding: the sinking backstop once read the depth loop's unused full bow-up
-    command under a pitch order as heaviness.)"""
-    _, _, h_off = fly(v, 15, {"pitch_deg": -12.0}, eps_on=False, duration=200.0, z0=150.0)
-    fw, _, h_on = fly(v, 15, {"pitch_deg": -12.0}, eps_on=True, duration=200.0, z0=150.0)
-    assert soe_exceedance(h_off) > 20.0
-    assert soe_exceedance(h_on) < 0.0
-    assert h_on[:, 9].max() > 150.0 + 50.0             # it did dive on the order
-    assert (h_off[:, 25] == 0).all() and (h_on[:, 25] == 0).all()   # and it is not flooding
+def test_speed_limits_at_depth():
+    e = Eps("suboff70", DT, soe_path=SOE)
+    s, p = e.s, e.p
+    m = p["depth_margin_m"]
+    kn = np.array(TABLE["speed_kn"], float) * KNOT_MPS
+    # at 274 m (with the 15 m margin: boundary ≥ 289 m) only 8 and 10 kn are safe
+    lo, hi = E.speed_limits(s, p, 289.0 - m)
+    assert lo == kn[3] and hi == pytest.approx(kn[4] - p["speed_margin_mps"])
+    # shallow: every row; the ends mean 0 and the speed range
+    assert E.speed_limits(s, p, 50.0) == (0.0, p["speed_order_max_mps"])
+    # nowhere safe: the speed of the deepest boundary (first of the 290 m rows), both ends
+    assert E.speed_limits(s, p, 400.0) == (kn[3], kn[3])
 
 
-def test_speed_order_beyond_the_speed_limit_at_depth(v):
-    """At 270 m (with the 15 m margin) the table allows about 6-10 kn, the EPS 1 kn less at the
-    top (speed_margin_mps): a 20 kn order is held near 9 kn."""
-    _, _, h_off = fly(v, 10, {"speed_kn": 20.0, "depth_m": 270.0}, eps_on=False, z0=270.0)
-    fw, x, h_on = fly(v, 10, {"speed_kn": 20.0, "depth_m": 270.0}, eps_on=True, z0=270.0)
-    assert soe_exceedance(h_off) > 10.0
-    assert soe_exceedance(h_on) < 0.5
-    assert x[0] / KNOT > 8.5                        # not slowed below what is safe
+def test_pitch_order_guard_fades_near_the_depth_limits():
+    e = Eps("suboff70", DT, soe_path=SOE)
+    tick(e, 0, 100.0, KN15, speed=KN15, depth=100.0, pitch=0.0)
+    p = e.p
+    z_hi = z_max(KN15) - p["depth_margin_m"]
+    z_lo = 15.0 + p["depth_shallow_margin_m"]
+    band, pmax = p["pitch_order_depth_band_m"], p["pitch_max_rad"]
+    g = e.guard_pitch_order
+    assert g(-0.2, 100.0) == -0.2 and g(0.2, 100.0) == 0.2         # far from both limits
+    assert g(-0.3, z_hi - band / 2) == pytest.approx(-pmax / 2)    # half-way into the band
+    assert g(-0.3, z_hi) == pytest.approx(0.0) and g(0.1, z_hi) == 0.1
+    assert g(0.0, z_hi + band / 4) == pytest.approx(pmax / 4)     # beyond: bow up
+    assert g(0.3, z_lo + band / 4) == pytest.approx(pmax / 4)     # shallow side: bow up fades
+    assert g(math.nan, 100.0) == 0.0                               # no order: the middle
+    # with the override engaged the guard holds the hard limits
+    e.override_request(EpsOverride.ENGAGE, 10.0, True)
+    e.override_request(EpsOverride.ENGAGE, 12.0, True)
+    e.override_tick(12.0)
+    assert g(-0.3, z_hi) == -0.3
+    assert g(-0.3, p["hard_depth_max_m"]) == pytest.approx(0.0)
 
 
-def test_tick_allocates_nothing_and_reruns_are_bit_identical(v):
-    t = trim_level(v, 12, 150.0)
-    runs = []
-    for _ in range(2):
-        fw = Firmware("suboff70", 20, eps=Eps("suboff70", 0.05, soe_path=SOE))
-        _, h = harness.run(v, fw, t.x, t.u, 60.0,
-                           [(5.0, lambda fw, u: fw.set_orders(depth_m=200.0))])
-        runs.append(h.tobytes())
-    assert runs[0] == runs[1]
-    # replay recorded sensor frames through a fresh firmware, tracing allocations
-    fw = Firmware("suboff70", 20, eps=Eps("suboff70", 0.05, soe_path=SOE))
-    fw.set_orders(depth_m=250.0)
-    s = np.zeros(10)
-    fb = np.zeros(3)
-    x = t.x.copy()
-    harness.sensor_vector(v, x, s)
-    harness.feedback_vector(v, x, fb)
-    for k in range(2000):                           # warm-up
-        fw.tick(k * 0.05, s, k * 0.05, fb)
-    tracemalloc.start()
-    before = tracemalloc.get_traced_memory()[0]
-    for k in range(2000, 12000):
-        s[0] = 150.0 + 0.01 * math.sin(k * 0.01)
-        fw.tick(k * 0.05, s, k * 0.05, fb)
-    growth = tracemalloc.get_traced_memory()[0] - before
-    tracemalloc.stop()
-    # one object kept per tick would be ≥ 320 kB over 10,000 ticks; allow interpreter noise
-    assert growth < 16 * 1024
-    assert fw.internal_errors == 0
+def test_round_robin_solves_one_channel_a_tick(linear):
+    e = linear()
+    tick(e, 0, 100.0, KN15, speed=KN15, depth=120.0, pitch=0.0)
+    for k in range(1, 10):
+        before = {c: e.s[c]["upper"].tobytes() for c in ("depth", "pitch", "speed")}
+        # a different depth each tick, so a solve would show in the solver's state
+        tick(e, k, 100.0 + k, KN15 + 0.1 * k, speed=KN15, depth=120.0, pitch=0.0)
+        changed = [c for c in before if e.s[c]["upper"].tobytes() != before[c]]
+        slot = k + 1
+        assert changed == [("depth", "pitch", "speed")[slot % 3]], k
+
+
+def test_the_override_holds_the_hard_limits_and_reports_the_soft_ones():
+    e = Eps("suboff70", DT, soe_path=SOE)
+    p = e.p
+    assert e.override_request(EpsOverride.ENGAGE, 0.0, True)[0] == 5     # IN_PROGRESS
+    for k in range(1200):      # the depth order ramps at 5 m/s
+        now = k * DT
+        if k == 40:
+            assert e.override_request(EpsOverride.ENGAGE, now, True)[0] == 0   # ACCEPTED
+        tick(e, k, 100.0, KN15, speed=12.0, depth=400.0, pitch=0.7)
+    st = e.status
+    assert st["active_limits"] & EpsLimit.OVERRIDE and e.override_engaged
+    assert st["depth_limited_m"] == pytest.approx(p["hard_depth_max_m"])
+    # (pitch commands stay inside their ±25° range, inside the ±30° hard limit)
+    assert st["pitch_limited_rad"] == pytest.approx(p["pitch_cmd_range_rad"])
+    assert st["speed_limited_mps"] == pytest.approx(p["hard_speed_max_mps"])
+    assert st["depth_hi_m"] < p["hard_depth_max_m"]                      # soft, reported
+    assert e.override_counters()["engagements"] == 1
+    e.override_request(EpsOverride.RELEASE, 1200 * DT, True)
+    tick(e, 1200, 100.0, KN15, speed=12.0, depth=400.0, pitch=0.7)
+    assert not st["active_limits"] & EpsLimit.OVERRIDE
+    # the measure kernel expires it too: engage again, then run past its 600 s
+    e.override_request(EpsOverride.ENGAGE, 30.0, True)
+    e.override_request(EpsOverride.ENGAGE, 32.0, True)
+    assert e.override_engaged
+    tick(e, 12700, 100.0, KN15, speed=12.0, depth=400.0, pitch=0.7)
+    assert not e.override_engaged and e.override_counters()["expiries"] == 1
+
+
+def test_priming_on_the_first_measurement():
+    e = Eps("suboff70", DT, soe_path=SOE)
+    e.measure(0.0, 123.0, 0.3, 0.02, 0.001, 6.0, DT)
+    s = e.s
+    assert s["primed"] and s["tick"] == 1
+    assert s["depth_limiter"]["command"] == 123.0 and s["speed_limiter"]["command"] == 6.0
+    assert s["pitch_limiter"]["command"] == 0.0
+    assert s["depth"]["command"] == 123.0 and s["speed"]["command"] == 6.0
+    # the estimates started on the measurement, then advanced one tick
+    assert abs(s["depth"]["y_hat"] - 123.0) < 0.1 and abs(s["pitch"]["y_hat"] - 0.02) < 0.01
+    # a later reset starts over from the new measurement, keeping the counters
+    tick(e, 1, 123.0, 6.0, speed=6.0, depth=500.0, pitch=0.0)
+    n = int(e.status["interventions"])
+    assert n >= 1
+    e.reset(80.0, 0.0, 0.0, 0.0, 4.0)
+    assert s["depth_limiter"]["command"] == 80.0 and s["tick"] == 0
+    assert s["depth_limiter"]["interventions"] + s["speed_limiter"]["interventions"] + \
+        s["pitch_limiter"]["interventions"] == n
+
+
+def test_bad_inputs_never_raise_and_keep_the_commands_finite():
+    e = Eps("suboff70", DT, soe_path=SOE)
+    rng = np.random.default_rng(5)
+    bad = (math.nan, math.inf, -math.inf)
+    for k in range(600):
+        v = [100.0 + 0.1 * k, 0.1, 0.01, 0.0, KN15, 9.0, 200.0, 0.1, DT]
+        for i in range(len(v)):
+            if rng.uniform() < 0.1:
+                v[i] = bad[rng.integers(3)] if i != 8 else rng.choice([0.0, -1.0, math.nan])
+        z, zd, th, q, u, so, do, pc, dt = v
+        e.measure(k * DT, z, zd, th, q, u, dt)
+        cmds = (e.limit_speed(so, z, u, dt), e.limit_depth(do, z, u, dt),
+                e.guard_pitch_order(pc, z), e.limit_pitch(pc, th, u, dt))
+        assert all(math.isfinite(c) for c in cmds), (k, v, cmds)
+    faults = sum(int(e.s[c]["faults"]) for c in ("depth", "pitch", "speed"))
+    faults += sum(int(e.s[f"{c}_limiter"]["faults"]) for c in ("depth", "pitch", "speed"))
+    assert faults > 100
+
+
+def test_same_inputs_give_the_same_state_bit_for_bit():
+    def run():
+        e = Eps("suboff70", DT)
+        for k in range(1500):
+            z = 150.0 + 60.0 * math.sin(0.002 * k)
+            tick(e, k, z, 6.0 + math.sin(0.001 * k), speed=9.0, depth=280.0,
+                 pitch=0.3 * math.sin(0.01 * k), th=0.05 * math.sin(0.003 * k))
+        return e.state.tobytes()
+
+    assert run() == run()
+
+
+def test_kernels_allocate_nothing():
+    """The tick's kernels on record views: no numba runtime allocation at all."""
+    e = Eps("suboff70", DT)
+    s, p = e.s, e.p
+    calls = (lambda k: E.measure(s, p, k * DT, 150.0, 0.1, 0.01, 0.0, 6.0, DT),
+             lambda k: E.limit_speed(s, p, 9.0, 150.0, 6.0, DT),
+             lambda k: E.limit_depth(s, p, 400.0, 150.0, 6.0, DT),
+             lambda k: E.guard_pitch_order(s, p, -0.2, 150.0),
+             lambda k: E.limit_pitch(s, p, -0.2, 0.01, 6.0, DT),
+             lambda k: E.override_tick(s, p, k * DT))
+    for k in range(3):
+        for c in calls:
+            c(k)
+    enabled = _nrt_python.memsys_stats_enabled()
+    _nrt_python.memsys_enable_stats()
+    try:
+        before = rtsys.get_allocation_stats()
+        for k in range(3, 303):
+            for c in calls:
+                c(k)
+        after = rtsys.get_allocation_stats()
+    finally:
+        if not enabled:
+            _nrt_python.memsys_disable_stats()
+    assert after.alloc == before.alloc and after.free == before.free
+
+
+# ---------------------------------------------------------------- loading
+
+
+def _config(tmp_path: Path, edit) -> Path:
+    import tomllib
+
+    import tomli_w
+
+    doc = tomllib.loads((E.DATA_DIR / "eps_suboff70.toml").read_text())
+    edit(doc)
+    path = tmp_path / "eps_test.toml"
+    path.write_text(tomli_w.dumps(doc))
+    return path
+
+
+@pytest.mark.parametrize("edit,match", [
+    (lambda d: d["limits"].pop("depth_margin_m"), r"limits\.: .*missing keys \['depth_margin_m'\]"),
+    (lambda d: d["depth"]["limiter"].update(extra=1.0), r"unknown keys \['extra'\]"),
+    (lambda d: d["pitch"].update(gain_y=-1.0), r"pitch\.gain_y = -1 .*outside"),
+    (lambda d: d["solver"].update(max_iterations=2.5), r"solver\.max_iterations"),
+    (lambda d: d.update(nn_prior="yes"), r"nn_prior"),
+    (lambda d: d["speed"].update(input_scale=[1.0, 2.0]), r"speed\.input_scale"),
+    (lambda d: d.pop("override"), r"missing keys \['override'\]"),
+    (lambda d: d["override"].update(confirm_min_s=50.0), r"confirm_min_s < confirm_window_s"),
+    (lambda d: d["limits"].update(pitch_margin_rad=0.5), r"pitch_margin_rad < pitch_max_rad"),
+    (lambda d: d["online_network"].update(hidden=99), r"online_network\.hidden"),
+])
+def test_a_malformed_configuration_is_refused_naming_file_and_key(tmp_path, edit, match):
+    path = _config(tmp_path, edit)
+    p = E.PARAMS.new()
+    with pytest.raises(ParameterError, match=match) as err:
+        load_params(p, config_path=path)
+    assert "eps_test.toml" in str(err.value) or "override" in match
+
+
+def test_missing_or_malformed_files_are_refused(tmp_path):
+    p = E.PARAMS.new()
+    with pytest.raises(ParameterError, match="nowhere.toml"):
+        load_params(p, config_path=tmp_path / "nowhere.toml")
+    with pytest.raises(ParameterError, match="no_such.json"):
+        load_params(p, soe_path=tmp_path / "no_such.json")
+    bad = tmp_path / "soe.json"
+    bad.write_text(json.dumps({**TABLE, "speed_kn": TABLE["speed_kn"][::-1]}))
+    with pytest.raises(ParameterError, match=r"soe\.json: speed_kn: must increase"):
+        load_params(p, soe_path=bad)
+    bad.write_text(json.dumps({**TABLE, "z_max_m": TABLE["z_max_m"][:-1]}))
+    with pytest.raises(ParameterError, match=r"soe\.json: z_max_m"):
+        load_params(p, soe_path=bad)
+    with pytest.raises(ParameterError, match="eps_model_nosuch.json"):
+        load_params(p, "nosuch", config_path=E.DATA_DIR / "eps_suboff70.toml")
+    with pytest.raises(ParameterError, match="dt"):
+        load_params(p, dt=0.0)
+
+
+def test_a_tampered_prior_is_refused(tmp_path, monkeypatch):
+    data = tmp_path / "data"
+    shutil.copytree(E.DATA_DIR, data)
+    f = data / "nn_suboff70_pitch.json"
+    doc = json.loads(f.read_text())
+    doc["arrays"]["Vq"]["data"][0] += 1
+    f.write_text(json.dumps(doc))
+    monkeypatch.setattr(E, "DATA_DIR", data)
+    with pytest.raises(WeightsFileError, match="nn_suboff70_pitch.json: checksum"):
+        load_params(E.PARAMS.new())
+    load_params(E.PARAMS.new(), prior=False)         # without the priors it loads
+    (data / "nn_suboff70_pitch.json").write_text(
+        (E.DATA_DIR / "nn_suboff70_pitch_float.json").read_text())
+    with pytest.raises(WeightsFileError, match="must be a quantised network"):
+        load_params(E.PARAMS.new())
+
+
+def test_the_shipped_files_load():
+    p = E.PARAMS.new()[0]
+    load_params(p)
+    assert p["n_soe"] == 19 and p["depth"]["n_rows"] == 5
+    assert p["depth"]["model"]["has_prior"] and p["depth"]["model"]["has_online"]
+    assert p["depth"]["delta_limit"] == pytest.approx(0.055)
+    assert p["speed"]["relative_degree"] == 1 and p["pitch"]["relative_degree"] == 2
+    assert list(p["depth"]["model"]["online"]["input_offset"]) == [150.0, 0.0, 150.0, 5.0]
+    assert p["soe_speed_mps"][0] == 2.0 * KNOT_MPS

@@ -1,6 +1,6 @@
 """Offline-trained EPS networks: they beat the linear model on held-out runs, the quantised form
 stays within its stated bound of the float reference, and the weights files are reproducible
-and tamper-evident.
+(files and tampering: test_weights.py).
 
 The held-out runs here use seed 2001, which neither training (seed 1) nor the trainer's own
 held-out report and hyper-parameter choice (seed 1001) has seen. Measured with the committed
@@ -22,17 +22,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from eps_blocks import Estimator
+from reference_network import float_outputs, quantised_outputs
 
-from subeps.firmware_py.eps import Eps, ModelErrorNetwork, load_config, load_prior
-from subeps.firmware_py.nn import (
-    OnlineNetwork,
-    QuantisedNetwork,
-    WeightsFileError,
-    float_outputs,
-    load_weights,
-    quantised_outputs,
-    weights_checksum,
-)
+from subeps.firmware_py import estimator, model_error
+from subeps.firmware_py.eps import PARAMS, STATE, load_params
+from subeps.firmware_py.network import Network
+from subeps.firmware_py.quantised import QuantisedNetwork
+from subeps.firmware_py.record import kernel
+from subeps.firmware_py.weights import load_weights
 from subeps.tools import train_nn
 
 DATA = Path(train_nn.OUT_DIR)
@@ -57,8 +55,14 @@ def held_out():
 
 
 def train_nn_limits() -> dict[str, float]:
-    cfg = load_config("suboff70")
-    return {c: cfg[f"{c}_prior_limit"] for c in train_nn.CHANNELS}
+    p = PARAMS.new()[0]
+    load_params(p, "suboff70", soe_path=SOE)
+    return {c: float(p[c]["model"]["prior_limit"]) for c in train_nn.CHANNELS}
+
+
+def reference_prior(q, X: np.ndarray) -> np.ndarray:
+    """Δ̂₀ = ν_q(x) − ν_q(trim x) from the independent NumPy implementation."""
+    return quantised_outputs(q, X) - quantised_outputs(q, train_nn.trim_of(X))
 
 
 def rms(a: np.ndarray) -> float:
@@ -74,7 +78,7 @@ def test_network_beats_the_linear_model_on_held_out_runs(nets, held_out, record_
         q, f = nets[c]
         d = held_out[c]
         linear = rms(d["delta"])                       # error of the linear model alone
-        with_q = rms(d["delta"] - train_nn.prior_outputs(q, d["X"], quantised=True))
+        with_q = rms(d["delta"] - train_nn.prior_outputs(q, d["X"]))
         with_f = rms(d["delta"] - train_nn.prior_outputs(f, d["X"]))
         ratios[c] = (with_f / linear, with_q / linear)
         record_property(f"{c}_ratio_float", round(with_f / linear, 4))
@@ -86,7 +90,7 @@ def test_network_beats_the_linear_model_on_held_out_runs(nets, held_out, record_
     assert ratios["speed"][1] < 0.95                   # measured 0.882
 
 
-def estimator_errors(est, d: dict, rd2: bool, runs: int) -> np.ndarray:
+def estimator_errors(est: Estimator, d: dict, rd2: bool, runs: int) -> np.ndarray:
     """One-tick prediction errors of the firmware's estimator replaying held-out runs:
     rate (v̂ − ẏ next tick) for relative degree 2, ŷ − y next tick for relative degree 1."""
     out = []
@@ -105,11 +109,18 @@ def test_prior_reduces_the_firmware_estimators_prediction_error(held_out, record
     """The same comparison inside the firmware: the EPS estimators (online learning off) with
     and without the quantised prior, replaying the first 3 held-out runs of each channel."""
     ratios = {}
-    on, off = (Eps("suboff70", 0.05, soe_path=SOE, learn=False, prior=p) for p in (True, False))
+    def channel(c: str, prior: bool) -> Estimator:
+        p = PARAMS.new()[0]
+        load_params(p, "suboff70", 0.05, soe_path=SOE, learn=False, prior=prior)
+        pa, sa = estimator.PARAMS.new(), estimator.STATE.new()
+        pa[0] = p[c]
+        sa[0] = STATE.new()[0][c]
+        return Estimator(pa, sa)
+
     for c in train_nn.CHANNELS:
         rd2 = c != "speed"
-        a = rms(estimator_errors(getattr(off, c), held_out[c], rd2, 3))
-        b = rms(estimator_errors(getattr(on, c), held_out[c], rd2, 3))
+        a = rms(estimator_errors(channel(c, False), held_out[c], rd2, 3))
+        b = rms(estimator_errors(channel(c, True), held_out[c], rd2, 3))
         ratios[c] = b / a
         record_property(f"{c}_estimator_ratio", round(b / a, 4))
     print("held-out estimator one-tick prediction error ratio:",
@@ -125,55 +136,47 @@ def test_prior_reduces_the_firmware_estimators_prediction_error(held_out, record
 def test_quantised_and_float_agree_within_the_stated_bound(nets, held_out):
     for c in train_nn.CHANNELS:
         q, f = nets[c]
-        assert isinstance(q, QuantisedNetwork) and isinstance(f, OnlineNetwork)
+        assert isinstance(q, QuantisedNetwork) and isinstance(f, Network)
         X = held_out[c]["X"]
         inside = train_nn.in_box(X, q.box_lo, q.box_hi)
         assert inside.mean() > 0.98, f"{c}: held-out inputs left the training box"
         X = X[inside]
-        diff = np.abs(quantised_outputs(q, X) - float_outputs(f, X))[:, 0]
+        diff = np.abs(quantised_outputs(q, X) - float_outputs(f, X))
         assert diff.max() <= q.bound[0], f"{c}: {diff.max():.3e} > bound {q.bound[0]:.3e}"
         # the prior is two evaluations (x and its trim point): within twice the bound
-        prior = np.abs(train_nn.prior_outputs(q, X, quantised=True)
-                       - train_nn.prior_outputs(f, X))
+        prior = np.abs(reference_prior(q, X)
+                       - (float_outputs(f, X) - float_outputs(f, train_nn.trim_of(X))))
         assert prior.max() <= 2.0 * q.bound[0]
         # the stated bound is small against the range the firmware lets the prior take
         limit = train_nn_limits()[c]
         assert 2.0 * q.bound[0] < 0.3 * limit
 
 
+@kernel
+def _prior_value(se, pe, x):
+    return model_error.clip_delta(model_error.prior(se.model, pe.model, x),
+                                  pe.model.prior_limit)
+
+
 def test_firmware_prior_is_the_quantised_network_bit_exact(nets, held_out):
-    """The EPS's Δ̂₀ is ν_q(x) − ν_q(y, 0, y, U), clipped, from the integer kernel."""
-    eps = Eps("suboff70", 0.05, soe_path=SOE)
-    for c, est in (("depth", eps.depth), ("pitch", eps.pitch), ("speed", eps.speed)):
-        net = est.network
-        assert isinstance(net, ModelErrorNetwork) and net.prior is not None
+    """The EPS's Δ̂₀ is ν_q(x) − ν_q(y, 0, y, U), clipped, from the integer kernel: the same
+    floats as the independent NumPy implementation of the quantised network."""
+    p, s = PARAMS.new()[0], STATE.new()[0]
+    load_params(p, "suboff70", 0.05, soe_path=SOE)
+    for c in train_nn.CHANNELS:
+        pe, se = p[c], s[c]
+        assert pe["model"]["has_prior"]
+        lim = float(pe["model"]["prior_limit"])
         X = held_out[c]["X"][::97]
-        ref = np.clip(train_nn.prior_outputs(nets[c][0], X, quantised=True),
-                      -net.prior_limit, net.prior_limit)
-        got = np.array([net.prior_value(np.ascontiguousarray(x)) for x in X])
+        ref = np.clip(reference_prior(nets[c][0], X), -lim, lim)
+        got = np.array([_prior_value(se, pe, np.ascontiguousarray(x)) for x in X])
         assert np.array_equal(got, ref)
         # at a trim point (ẏ = 0, y = u) the prior is exactly zero
         for x in X[:20]:
-            assert net.prior_value(np.array([x[0], 0.0, x[0], x[3]])) == 0.0
+            assert _prior_value(se, pe, np.array([x[0], 0.0, x[0], x[3]])) == 0.0
 
 
 # ---------------------------------------------------------------- (c) files and reproducibility
-
-
-def test_weights_files_load_with_checksum_and_provenance():
-    for c in train_nn.CHANNELS:
-        for p in files(c):
-            doc = json.loads(p.read_text())
-            net = load_weights(p)                       # verifies the checksum
-            assert doc["sha256"] == weights_checksum(
-                {k: np.array(v["data"], dtype=np.dtype(v["dtype"])).reshape(v["shape"])
-                 for k, v in doc["arrays"].items()})
-            assert net.provenance == {
-                "command": "python -m subeps.tools.train_nn --vehicle suboff70 --seed 1", "seed": 1}
-        q = load_prior("suboff70", c)
-        assert q.Vq.dtype == np.int8 and q.Wq.dtype == np.int8
-        assert q.acc1.dtype == np.int32 and q.acc2.dtype == np.int32
-        assert q.bound is not None and q.box_lo is not None
 
 
 SMALL = train_nn.TrainConfig(runs=4, holdout_runs=0, duration_s=150.0, iterations=15)
@@ -205,23 +208,3 @@ def test_full_training_reproduces_the_committed_files(tmp_path):
     sums = train_nn.write(results, "suboff70", 1, cfg, tmp_path)
     for name, digest in sums.items():
         assert json.loads((DATA / name).read_text())["sha256"] == digest, name
-
-
-# ---------------------------------------------------------------- (d) tampering
-
-
-@pytest.mark.parametrize("channel", train_nn.CHANNELS)
-def test_a_tampered_weights_file_is_rejected(tmp_path, channel):
-    src = files(channel)[0]
-    doc = json.loads(src.read_text())
-    w = doc["arrays"]["Vq"]["data"]
-    w[0] = w[0] + 1 if w[0] < 127 else w[0] - 1       # one int8 weight, one step
-    bad = tmp_path / src.name
-    bad.write_text(json.dumps(doc))
-    with pytest.raises(WeightsFileError, match="checksum"):
-        load_weights(bad)
-    with pytest.raises(WeightsFileError, match="checksum"):
-        load_prior("suboff70", channel, bad)
-    # a float file offered as the firmware's prior is refused too
-    with pytest.raises(WeightsFileError, match="quantised"):
-        load_prior("suboff70", channel, files(channel)[1])

@@ -1,10 +1,14 @@
-"""Per-call time of each per-tick EPS/autopilot method (not a test; run it directly).
+"""Time of the EPS part of a firmware tick (not a test; run it directly).
 
-    PYTHONPATH=. python tests/firmware/timing.py [calls]
+    python tests/firmware/timing.py [repeats]
 
-Prints median, p99 and max of ``time.perf_counter_ns`` around each call (default 100,000 calls
-after 2,000 warm-up calls), in µs; the timer's own cost (an empty call) is printed first and
-not subtracted.
+Replays the recorded inputs of ``data/eps_replay.npz`` (6 × 1000 ticks: limits active, solves,
+faults) through ``measure`` + ``limit_speed`` + ``limit_depth`` + ``limit_pitch`` in one compiled
+call per tick, timed with ``time.perf_counter_ns`` around the call; that includes numba's
+dispatch of a call from Python, printed first (an empty kernel with the same arguments) and not
+subtracted. Then the same ticks in one compiled loop (the firmware's compiled tick calls the
+kernels without any dispatch): mean per tick. Median, p99 and max per repeat; the machine is
+shared, so the spread over repeats matters.
 """
 
 from __future__ import annotations
@@ -16,30 +20,72 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from eps_blocks import per_tick_calls  # noqa: E402
+from eps_blocks import eps_tick, eps_tick_a  # noqa: E402
+
+from subeps.firmware_py.eps import PARAMS, STATE, load_params  # noqa: E402
+from subeps.firmware_py.record import kernel  # noqa: E402
+
+DT = 0.05
 
 
-def per_call_ns(call, n: int) -> np.ndarray:
-    for _ in range(2000):
-        call()
-    out = np.empty(n, dtype=np.int64)
+@kernel
+def _empty(s, p, now, z, zd, th, q, u, dt, so, do, pc) -> float:
+    return now
+
+
+@kernel
+def _loop(s, p, X, dt) -> float:
+    acc = 0.0
+    for k in range(X.shape[0]):
+        r = X[k]
+        acc += eps_tick(s[0], p[0], k * dt, r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7],
+                        r[9])
+    return acc
+
+
+def inputs() -> list[np.ndarray]:
+    g = np.load(Path(__file__).with_name("data") / "eps_replay.npz")
+    segs = sorted({k.split("/")[0] for k in g.files})
+    return [np.ascontiguousarray(g[f"{s}/inputs"], dtype=np.float64) for s in segs]
+
+
+def per_tick_ns(call, segments) -> np.ndarray:
     clock = time.perf_counter_ns
-    for i in range(n):
-        t0 = clock()
-        call()
-        out[i] = clock() - t0
-    return out
+    out = []
+    for X in segments:
+        s, p = STATE.new(), PARAMS.new()
+        load_params(p)
+        for k, (z, zd, th, q, u, _dt, so, do, _g, pc) in enumerate(X):
+            t0 = clock()
+            call(s, p, k * DT, z, zd, th, q, u, DT, so, do, pc)
+            out.append(clock() - t0)
+    return np.array(out)
 
 
-def main(n: int = 100_000) -> None:
-    rows = [("(empty call: timer cost)", per_call_ns(lambda: None, n))]
-    rows += [(name, per_call_ns(call, n)) for name, call in per_tick_calls().items()]
-    width = max(len(r[0]) for r in rows)
-    print(f"{'method':{width}}  {'median':>8} {'p99':>8} {'max':>8}   [µs, {n} calls]")
-    for name, t in rows:
-        print(f"{name:{width}}  {np.median(t) / 1e3:8.2f} {np.percentile(t, 99) / 1e3:8.2f} "
-              f"{t.max() / 1e3:8.2f}")
+def main(repeats: int = 5) -> None:
+    segments = inputs()
+    n = sum(len(X) for X in segments)
+    per_tick_ns(eps_tick_a, segments[:1])          # compile / load the cache
+    per_tick_ns(_empty, segments[:1])
+    s, p = STATE.new(), PARAMS.new()
+    load_params(p)
+    _loop(s, p, segments[0][:10], DT)
+    print(f"EPS tick = measure + 3 limits, {n} recorded ticks, {repeats} repeats [µs]")
+    for name, call in (("empty call (dispatch)", _empty), ("EPS tick, one call", eps_tick_a)):
+        for r in range(repeats):
+            t = per_tick_ns(call, segments) / 1e3
+            print(f"  {name:22s} #{r}: median {np.median(t):6.2f}  p99 "
+                  f"{np.percentile(t, 99):6.2f}  max {t.max():7.2f}")
+    for r in range(repeats):
+        total = 0
+        for X in segments:
+            s, p = STATE.new(), PARAMS.new()
+            load_params(p)
+            t0 = time.perf_counter_ns()
+            _loop(s, p, X, DT)
+            total += time.perf_counter_ns() - t0
+        print(f"  compiled loop          #{r}: mean {total / n / 1e3:6.2f}")
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 100_000)
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 5)

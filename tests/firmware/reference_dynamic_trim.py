@@ -1,25 +1,8 @@
-"""Dynamic-trim limit detection: the command at which a limit parameter settles on its limit.
+"""Reference dynamic-trim solver in plain Python, to check the compiled one bit for bit.
 
-The EPS models each limit parameter y (speed, depth, pitch) by
-``ẏ = a₀y + b₀u + c₀ + Δ̂(y, x_s, u)`` (relative degree 1) or
-``ÿ = a₁ẏ + a₀y + b₀u + c₀ + Δ̂`` (relative degree 2). At dynamic trim the fast derivatives are
-zero, so both forms reduce to ``0 = a₀·y + b₀·u + c₀ + Δ̂(y, x_s, u)``; with ``y = y_lim`` this is
-solved for ``u_lim`` by the fixed-point iteration (Horn et al. 1998; Yavrucuk 2003)
-
-    u^{k+1} = g(u^k) = −[a₀·y_lim + c₀ + Δ̂(y_lim, x_s, u^k)] / b₀,
-
-which contracts when ``|∂Δ̂/∂u| < |b₀|``, i.e. when the slope s = g′ has |s| < 1. The slope is
-estimated from successive iterates; where |s| ≥ 1 with s < 1 the step is relaxed,
-``u ← u + ω·(g(u) − u)`` with ``ω = 1/(1 − s)`` (which makes the relaxed map's slope zero for a
-locally linear Δ̂, a secant step). For s ≥ 1 no relaxation factor in (0, 1] can contract, so the
-solver gives up. Iterates are clipped to the command range, so a limit that lies beyond the
-range converges onto the range bound (``SATURATED``): that bound is then the right limit
-command. The iteration count is bounded; on failure the caller's safe value is returned and
-the status says why.
-
-The tick path is scalar Python arithmetic plus calls of Δ̂, which must not allocate either
-(e.g. a bound method of a network from ``firmware_py.nn``). Results are written into the
-solver's attributes (its preallocated result record); nothing is raised.
+This is the firmware's solver as it was before it was compiled (``fixed_point.DynamicTrimSolver``
+of the pre-port firmware), kept here unchanged: ``firmware_py/dynamic_trim.py`` must give the
+same floats for every Δ̂ (tests/firmware/test_dynamic_trim.py).
 """
 
 from __future__ import annotations
@@ -34,33 +17,16 @@ MAX_ITERATIONS = 2
 DIVERGED = 3
 NON_FINITE = 4
 NO_AUTHORITY = 5
-STATUS_NAMES = ("converged", "saturated", "max_iterations", "diverged", "non_finite",
-                "no_authority")
 
 ModelError = Callable[[float, Any, float], float]
-"""Δ̂(y, x_s, u) → float: modelling-error estimate at limit value y, slow state x_s, command u."""
+"""Δ̂(y, x_s, u) → float."""
 
 
 class DynamicTrimSolver:
-    """Fixed-point solver for ``0 = a₀·y_lim + b₀·u + c₀ + Δ̂(y_lim, x_s, u)``.
-
-    ``u_min``/``u_max``: the command range the iterates are kept in; ``tolerance``: convergence
-    threshold on the (relaxed, clipped) update |Δu|; ``max_iterations``: hard bound on Δ̂
-    evaluations per solve; ``min_relaxation``: smallest ω used; ``patience``: consecutive growing
-    steps accepted before declaring divergence.
-
-    After ``solve``: ``u_lim``, ``converged``, ``status``, ``iterations``, ``residual`` (the trim
-    equation's value a₀y + b₀u + c₀ + Δ̂ at the returned u, in units of ẏ or ÿ; NaN after a
-    fallback), ``slope`` (last estimate of g′) and ``relaxation`` (last ω).
-    """
+    """Fixed-point solver for ``0 = a₀·y_lim + b₀·u + c₀ + Δ̂(y_lim, x_s, u)``."""
 
     def __init__(self, *, u_min: float, u_max: float, tolerance: float = 1e-6,
                  max_iterations: int = 12, min_relaxation: float = 0.05, patience: int = 3):
-        if not u_min < u_max:
-            raise ValueError(f"dynamic trim: need u_min < u_max, got [{u_min}, {u_max}]")
-        if not tolerance > 0.0 or max_iterations < 1 or not 0.0 < min_relaxation <= 1.0:
-            raise ValueError("dynamic trim: need tolerance > 0, max_iterations ≥ 1, "
-                             "0 < min_relaxation ≤ 1")
         self.u_min = float(u_min)
         self.u_max = float(u_max)
         self.tolerance = float(tolerance)
@@ -89,12 +55,6 @@ class DynamicTrimSolver:
 
     def solve(self, y_lim: float, a0: float, b0: float, c0: float, delta: ModelError,
               x_slow: Any, u_start: float, u_safe: float) -> float:
-        """Solve for the limit command; return ``u_lim`` (also in ``self.u_lim``).
-
-        ``firmware_py.nn._solve_trim`` is this iteration compiled with the EPS's Δ̂ (used by
-        ``LimitParameterEstimator`` with an ``eps.ModelErrorNetwork``); a change here must be
-        made there too (tests/firmware/test_compiled_eps.py checks they agree bit for bit).
-        """
         self.iterations = 0
         self.relaxation = 1.0
         self.slope = 0.0
