@@ -11,14 +11,15 @@ order) and **pitch** (limits the pitch command the depth loop asks of the pitch 
   settle on its limits, one channel per tick in turn (all three on the first);
 * a :mod:`limiter` clamping the order to those commands with rate limit and hysteresis.
 
-The EPS is a parameter record :data:`PARAMS` (filled once by :func:`load_params` from
+The EPS is a parameter record :data:`PARAMS` (filled once by :func:`~eps_data.load_params` from
 ``eps_<vehicle>.toml``, ``eps_model_<vehicle>.json``, the prior weights files and the SOE table)
 and a state record :data:`STATE`, whose ``status`` is the :data:`~signals.EPS_STATUS` group by
 name, with :class:`~signals.EpsLimit` and :class:`~signals.EpsChannel` bits. The firmware's tick
 calls, in this order: :func:`measure` (which primes the EPS with :func:`reset` on its first
 call), :func:`limit_speed`, :func:`limit_depth`, :func:`guard_pitch_order` (under a pitch order)
 and :func:`limit_pitch` (which writes the status bits); all are kernels taking ``(s, p, …)``,
-the state and parameter record views. They allocate nothing and never raise.
+the state and parameter record views. They allocate nothing and never raise. (A Python front
+end for tests: ``tests/firmware/eps_blocks.py``.)
 
 The SOE-derived limits are *soft*: with the operator's override engaged (:mod:`override`,
 :func:`override_request` outside the tick) the limiters hold only the *hard* limits of the
@@ -28,23 +29,18 @@ configuration (test depth, ±30° pitch, the speed range) and the status carries
 
 from __future__ import annotations
 
-import json
 import math
-import tomllib
-from pathlib import Path
 
 import numpy as np
 
-from subeps.firmware_py import dynamic_trim, estimator, limiter, model_error, network, override
+from subeps.firmware_py import estimator, limiter, override
 from subeps.firmware_py.arith import clip, lerp_table
-from subeps.firmware_py.quantised import QuantisedNetwork
-from subeps.firmware_py.record import F, ParameterError, Record, fill, kernel
+from subeps.firmware_py.record import F, Record, kernel
 from subeps.firmware_py.signals import (
     CHANNEL_DEPTH,
     CHANNEL_PITCH,
     CHANNEL_SPEED,
     EPS_STATUS,
-    KNOT_MPS,
     LIMIT_DEPTH_HI,
     LIMIT_DEPTH_LO,
     LIMIT_OVERRIDE,
@@ -54,9 +50,7 @@ from subeps.firmware_py.signals import (
     LIMIT_SPEED_LO,
     OVERRIDE_ENGAGED,
 )
-from subeps.firmware_py.weights import WeightsFileError, load_weights
 
-DATA_DIR = Path(__file__).with_name("data")
 CHANNELS = ("depth", "pitch", "speed")
 MAX_SOE_ROWS = 64
 _DEPTH, _PITCH, _SPEED = 0, 1, 2          # round-robin slots (tick % 3)
@@ -195,9 +189,9 @@ def measure(s, p, now_s: float, z: float, zd: float, th: float, q: float, u: flo
     s.tick += 1
     s.iterations = 0
     override.tick(s.override, p.override, now_s)
-    estimator.update(s.depth, p.depth, z, zd, s.depth_limiter.command, u, dt)
-    estimator.update(s.pitch, p.pitch, th, q, s.pitch_limiter.command, u, dt)
-    estimator.update(s.speed, p.speed, u, math.nan, s.speed_limiter.command, u, dt)
+    estimator.update(s.depth, p.depth, s.depth_limiter.command, z, zd, u, dt)
+    estimator.update(s.pitch, p.pitch, s.pitch_limiter.command, th, q, u, dt)
+    estimator.update(s.speed, p.speed, s.speed_limiter.command, u, math.nan, u, dt)
     if abs(u) < math.inf:
         s.boundary_speed_mps = u
     s.z_max_m = lerp_table(p.soe_speed_mps, p.soe_z_max_m, p.n_soe, s.boundary_speed_mps)
@@ -390,296 +384,3 @@ def override_request(s, p, kind: int, now_s: float, authenticated: bool) -> tupl
     if isinstance(s, np.ndarray):
         s, p = s[0], p[0]
     return override.request(s["override"], p["override"], kind, now_s, authenticated)
-
-
-# --------------------------------------------------------------------------- loading
-def load_soe_table(vehicle: str = "suboff70", path: str | Path | None = None) -> dict:
-    """The SOE table built by ``subeps soe``: speed_kn, z_max_m (None → −1: no safe depth) and
-    z_min_m (None → 0) lists, and the path read."""
-    p = Path(path) if path else DATA_DIR / "soe" / f"{vehicle}.json"
-    d = json.loads(p.read_text())
-    return {"path": str(p), "speed_kn": d["speed_kn"],
-            "z_max_m": [-1.0 if z is None else z for z in d["z_max_m"]],
-            "z_min_m": [0.0 if z is None else z for z in d["z_min_m"]]}
-
-
-def _table(doc: dict, key: str, file: str, keys: set[str] | None = None) -> dict:
-    t = doc.get(key)
-    if not isinstance(t, dict):
-        raise ParameterError(f"{file}: missing table [{key}]")
-    if keys is not None and set(t) != keys:
-        raise ParameterError(f"{file}: [{key}]: unknown keys {sorted(set(t) - keys)}, "
-                             f"missing keys {sorted(keys - set(t))}")
-    return t
-
-
-def _integer(v, file: str, key: str, lo: int, hi: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-        raise ParameterError(f"{file}: {key} = {v!r}: expected an integer in [{lo}, {hi}]")
-    return v
-
-
-def _row(v, n: int, file: str, key: str, increasing: bool = False) -> np.ndarray:
-    """``n`` finite numbers (strictly increasing if asked)."""
-    try:
-        a = np.array(v, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(f"{file}: {key}: expected {n} numbers ({exc})") from exc
-    if a.shape != (n,) or not np.all(np.isfinite(a)) or any(isinstance(x, bool) for x in v):
-        raise ParameterError(f"{file}: {key}: expected {n} finite numbers, got {v!r}")
-    if increasing and np.any(np.diff(a) <= 0.0):
-        raise ParameterError(f"{file}: {key}: must increase strictly, got {v!r}")
-    return a
-
-
-def _load_soe(p, vehicle: str, path) -> None:
-    try:
-        soe = load_soe_table(vehicle, path)
-        file = soe["path"]
-        n = len(soe["speed_kn"])
-    except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
-        raise ParameterError(f"SOE table of {vehicle} ({path or 'default'}): cannot read: "
-                             f"{exc!r}") from exc
-    if not 1 <= n <= MAX_SOE_ROWS:
-        raise ParameterError(f"{file}: speed_kn: 1 to {MAX_SOE_ROWS} rows, got {n}")
-    p["n_soe"] = n
-    p["soe_speed_mps"][:n] = _row(soe["speed_kn"], n, file, "speed_kn", True) * KNOT_MPS
-    p["soe_z_max_m"][:n] = _row(soe["z_max_m"], n, file, "z_max_m")
-    p["soe_z_min_m"][:n] = _row(soe["z_min_m"], n, file, "z_min_m")
-
-
-def _load_model(pe, model: dict, channel: str, file: str) -> None:
-    try:
-        speeds = model["speed_kn"]
-        rows = model[channel]
-        n = len(speeds)
-        cols = {k: [r[k] for r in rows] for k in ("a0", "a1", "b0", "c0")}
-    except (KeyError, TypeError) as exc:
-        raise ParameterError(f"{file}: {channel}: missing or malformed {exc!r}") from exc
-    if not 1 <= n <= estimator.MAX_ROWS or len(rows) != n:
-        raise ParameterError(f"{file}: {channel}: need one row per speed_kn entry "
-                             f"(1 to {estimator.MAX_ROWS}), got {len(rows)} for {n}")
-    pe["n_rows"] = n
-    pe["speed_mps"][:n] = _row(speeds, n, file, "speed_kn", True) * KNOT_MPS
-    for k, v in cols.items():
-        pe[k][:n] = _row(v, n, file, f"{channel}.{k}")
-
-
-def load_params(p, vehicle: str = "suboff70", dt: float = 0.05, *,
-                soe_path: str | Path | None = None, config_path: str | Path | None = None,
-                prior: bool | None = None, learn: bool = True) -> None:
-    """Fill the EPS parameter record view ``p`` (or its 1-element array) for ``vehicle``.
-
-    From ``eps_<vehicle>.toml`` (or ``config_path``), ``eps_model_<vehicle>.json``, the prior
-    weights files ``nn_<vehicle>_<channel>.json`` (checksums verified) and the SOE table (or
-    ``soe_path``). ``prior``: use the quantised priors Δ̂₀ (None: the file's ``nn_prior``);
-    ``learn``: the online parts Δ̂₁ learn. Anything missing or malformed raises
-    :class:`~record.ParameterError` (or :class:`~weights.WeightsFileError`) naming the file
-    and the key: the firmware does not start without its EPS.
-    """
-    if isinstance(p, np.ndarray):
-        p = p[0]
-    cfg_path = Path(config_path) if config_path else DATA_DIR / f"eps_{vehicle}.toml"
-    file = str(cfg_path)
-    try:
-        cfg = tomllib.loads(cfg_path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ParameterError(f"{file}: cannot read: {exc}") from exc
-    top = {"source", "nn_prior", "limits", "solver", "online_network", "override", *CHANNELS}
-    if set(cfg) != top:
-        raise ParameterError(f"{file}: unknown keys {sorted(set(cfg) - top)}, "
-                             f"missing keys {sorted(top - set(cfg))}")
-    if not (dt > 0.0 and math.isfinite(dt)):
-        raise ParameterError(f"eps: dt = {dt!r}: must be a positive number of seconds")
-    PARAMS.initialise(p)
-    p["dt_s"] = dt
-    fill(PARAMS, p, _table(cfg, "limits", file), file, "limits.", skip=("dt_s", "n_soe"))
-    if not 0.0 <= p["pitch_margin_rad"] < p["pitch_max_rad"] <= p["pitch_cmd_range_rad"]:
-        raise ParameterError(f"{file}: limits: need 0 ≤ pitch_margin_rad < pitch_max_rad ≤ "
-                             "pitch_cmd_range_rad")
-    if not p["hard_depth_min_m"] < p["hard_depth_max_m"]:
-        raise ParameterError(f"{file}: limits: need hard_depth_min_m < hard_depth_max_m")
-    use_prior = cfg["nn_prior"] if prior is None else prior
-    if not isinstance(use_prior, bool):
-        raise ParameterError(f"{file}: nn_prior = {use_prior!r}: expected true or false")
-
-    solver = dict(_table(cfg, "solver", file, {"max_iterations", "min_relaxation", "patience"}))
-    _integer(solver["max_iterations"], file, "solver.max_iterations", 1, 1000)
-    _integer(solver["patience"], file, "solver.patience", 1, 1000)
-    keys = {"hidden", "gamma_w", "gamma_v", "kappa", "w_max", "v_max", "bias_v", "bias_w",
-            "init_scale", "taylor_term", "seed"}
-    nn = _table(cfg, "online_network", file, keys)
-    hidden = _integer(nn["hidden"], file, "online_network.hidden", 1, network.MAX_HIDDEN)
-    seed = _integer(nn["seed"], file, "online_network.seed", 0, 2**63 - 1)
-    if not isinstance(nn["taylor_term"], bool):
-        raise ParameterError(f"{file}: online_network.taylor_term: expected true or false")
-    for k in keys - {"hidden", "seed", "taylor_term"}:
-        v = nn[k]
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise ParameterError(f"{file}: online_network.{k} = {v!r}: expected a number")
-
-    model_file = DATA_DIR / f"eps_model_{vehicle}.json"
-    try:
-        model = json.loads(model_file.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ParameterError(f"{model_file}: cannot read: {exc}") from exc
-
-    ranges = {"depth": (0.0, float(p["depth_order_max_m"])),
-              "pitch": (-float(p["pitch_cmd_range_rad"]), float(p["pitch_cmd_range_rad"])),
-              "speed": (0.0, float(p["speed_order_max_mps"]))}
-    channel_keys = {"gain_y", "gain_rate", "rate_weight", "online_limit", "prior_limit",
-                    "tolerance", "input_offset", "input_scale", "limiter"}
-    for ch in CHANNELS:
-        t = _table(cfg, ch, file, channel_keys)
-        pe = p[ch]
-        fill(estimator.PARAMS, pe, {k: t[k] for k in ("gain_y", "gain_rate", "rate_weight")},
-             file, f"{ch}.", skip=("relative_degree", "delta_limit", "learn", "n_rows"))
-        pe["relative_degree"] = 1 if ch == "speed" else 2
-        pe["learn"] = bool(learn)
-        _load_model(pe, model, ch, str(model_file))
-        pm = pe["model"]
-        fill(model_error.PARAMS, pm, {k: t[k] for k in ("prior_limit", "online_limit")},
-             file, f"{ch}.", skip=("has_prior", "has_online"))
-        pe["delta_limit"] = pm["prior_limit"] + pm["online_limit"]
-        u_min, u_max = ranges[ch]
-        fill(dynamic_trim.PARAMS, pe["solver"],
-             {**solver, "tolerance": t["tolerance"]}, file, f"{ch}.", skip=("u_min", "u_max"))
-        pe["solver"]["u_min"], pe["solver"]["u_max"] = u_min, u_max
-        try:
-            network.configure(
-                pm["online"], 4, hidden, input_offset=_row(t["input_offset"], 4, file,
-                                                           f"{ch}.input_offset"),
-                input_scale=_row(t["input_scale"], 4, file, f"{ch}.input_scale"),
-                bias_v=nn["bias_v"], bias_w=nn["bias_w"], gamma_w=nn["gamma_w"],
-                gamma_v=nn["gamma_v"], kappa=nn["kappa"], w_max=nn["w_max"], v_max=nn["v_max"],
-                taylor_term=nn["taylor_term"], seed=seed, init_scale=nn["init_scale"])
-        except ValueError as exc:
-            raise ParameterError(f"{file}: [online_network] / [{ch}]: {exc}") from exc
-        pm["has_online"] = True
-        pm["has_prior"] = use_prior
-        if use_prior:
-            path = DATA_DIR / f"nn_{vehicle}_{ch}.json"
-            q = load_weights(path)
-            if not isinstance(q, QuantisedNetwork):
-                raise WeightsFileError(f"{path}: the firmware's prior must be a quantised network")
-            if q.n_inputs != len(model_error.INPUTS):
-                raise WeightsFileError(f"{path}: the prior needs inputs "
-                                       f"{model_error.INPUTS}, it has {q.n_inputs}")
-            pm["prior"] = q.p
-        pl = p[f"{ch}_limiter"]
-        fill(limiter.PARAMS, pl, _table(t, "limiter", f"{file}: [{ch}]"), file, f"{ch}.limiter.",
-             skip=("u_min", "u_max", "hard"))
-        pl["u_min"], pl["u_max"], pl["hard"] = u_min, u_max, True
-    fill(override.PARAMS, p["override"], _table(cfg, "override", file), file, "override.")
-    override.check(p["override"], file)
-    _load_soe(p, vehicle, soe_path)
-
-
-# --------------------------------------------------------------------------- Python front end
-class Eps:
-    """The EPS of one vehicle with its own records, for tests and tools: the kernels behind
-    the same method names (the firmware's tick calls the kernels on its records).
-
-    ``params``/``state`` are the 1-element record arrays, ``p``/``s`` their views; ``status``
-    is the status record view (fields of :data:`~signals.EPS_STATUS`).
-    """
-
-    def __init__(self, vehicle: str = "suboff70", dt: float = 0.05, **kw):
-        self.params = PARAMS.new()
-        self.state = STATE.new()
-        self.p = self.params[0]
-        self.s = self.state[0]
-        load_params(self.p, vehicle, dt, **kw)
-        self.dt = dt
-        _warm_up(self.params)
-
-    @property
-    def status(self):
-        return self.s["status"]
-
-    def status_dict(self) -> dict:
-        return STATUS.as_dict(self.s["status"])
-
-    def reset(self, z: float, zd: float, th: float, q: float, u: float) -> None:
-        _reset_a(self.state, self.params, z, zd, th, q, u)
-
-    def measure(self, now_s: float, z: float, zd: float, th: float, q: float, u: float,
-                dt: float) -> None:
-        _measure_a(self.state, self.params, now_s, z, zd, th, q, u, dt)
-
-    def limit_speed(self, order_mps: float, z: float, u: float, dt: float) -> float:
-        return _limit_speed_a(self.state, self.params, order_mps, z, u, dt)
-
-    def limit_depth(self, order_m: float, z: float, u: float, dt: float) -> float:
-        return _limit_depth_a(self.state, self.params, order_m, z, u, dt)
-
-    def guard_pitch_order(self, order_rad: float, z: float) -> float:
-        return _guard_a(self.state, self.params, order_rad, z)
-
-    def limit_pitch(self, cmd_rad: float, th: float, u: float, dt: float) -> float:
-        return _limit_pitch_a(self.state, self.params, cmd_rad, th, u, dt)
-
-    def override_tick(self, now_s: float) -> None:
-        _override_tick_a(self.state, self.params, now_s)
-
-    def override_request(self, kind: int, now_s: float, authenticated: bool) -> tuple[int, str]:
-        return override_request(self.s, self.p, kind, now_s, authenticated)
-
-    def override_counters(self) -> dict:
-        return override.counters(self.s["override"])
-
-    @property
-    def override_engaged(self) -> bool:
-        return int(self.s["override"]["state"]) == OVERRIDE_ENGAGED
-
-    def interventions(self) -> int:
-        return int(self.s["status"]["interventions"])
-
-
-@kernel
-def _reset_a(s, p, z, zd, th, q, u):
-    reset(s[0], p[0], z, zd, th, q, u)
-
-
-@kernel
-def _measure_a(s, p, now_s, z, zd, th, q, u, dt):
-    measure(s[0], p[0], now_s, z, zd, th, q, u, dt)
-
-
-@kernel
-def _limit_speed_a(s, p, order, z, u, dt):
-    return limit_speed(s[0], p[0], order, z, u, dt)
-
-
-@kernel
-def _limit_depth_a(s, p, order, z, u, dt):
-    return limit_depth(s[0], p[0], order, z, u, dt)
-
-
-@kernel
-def _guard_a(s, p, order, z):
-    return guard_pitch_order(s[0], p[0], order, z)
-
-
-@kernel
-def _limit_pitch_a(s, p, cmd, th, u, dt):
-    return limit_pitch(s[0], p[0], cmd, th, u, dt)
-
-
-@kernel
-def _override_tick_a(s, p, now_s):
-    override_tick(s[0], p[0], now_s)
-
-
-def _warm_up(params: np.ndarray) -> None:
-    """Compile (or load from the cache) the front end's kernels on scratch records, so that
-    the first tick is not a compile and no state changes."""
-    s = STATE.new()
-    p = params.copy()
-    _reset_a(s, p, 100.0, 0.0, 0.0, 0.0, 5.0)
-    _measure_a(s, p, 0.0, 100.0, 0.0, 0.0, 0.0, 5.0, 0.05)
-    _limit_speed_a(s, p, 5.0, 100.0, 5.0, 0.05)
-    _limit_depth_a(s, p, 100.0, 100.0, 5.0, 0.05)
-    _guard_a(s, p, 0.0, 100.0)
-    _limit_pitch_a(s, p, 0.0, 0.0, 5.0, 0.05)
-    _override_tick_a(s, p, 0.0)

@@ -100,9 +100,10 @@ def reset(s, p, y: float, rate: float) -> None:
 
 
 @kernel
-def update(s, p, y: float, y_rate: float, u: float, speed: float, dt: float) -> float:
-    """Take the tick's measurement y (and ẏ; NaN for relative degree 1), order u and speed;
-    advance by dt. Returns ŷ, the estimate predicted for the next tick."""
+def update(s, p, u: float, y: float, y_rate: float, speed: float, dt: float) -> float:
+    """Take the tick's order u (last tick's command), the measurement y (and ẏ; NaN for
+    relative degree 1) and the speed; advance by dt. Returns ŷ, the estimate predicted for the
+    next tick. (Order before measurement, as in every block: target, then measurement.)"""
     if not (dt > 0.0 and abs(dt) < math.inf):
         s.faults += 1
         return s.y_hat

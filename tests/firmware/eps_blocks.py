@@ -1,4 +1,5 @@
-"""Representative instances of the EPS blocks and their per-tick kernels, for the tests.
+"""The EPS's Python front end for the tests, and representative instances of the EPS blocks
+and their per-tick kernels.
 
 Shared by the estimator tests, the allocation test and the timing script
 (``python tests/firmware/timing.py``) so that they measure the same thing: a channel with a
@@ -21,11 +22,10 @@ from subeps.firmware_py import (
     network,
     quantised,
 )
-from subeps.firmware_py.eps import PARAMS, STATE, load_params
-from subeps.firmware_py.eps import limit_depth as eps_limit_depth
-from subeps.firmware_py.eps import limit_pitch as eps_limit_pitch
-from subeps.firmware_py.eps import limit_speed as eps_limit_speed
-from subeps.firmware_py.eps import measure as eps_measure
+from subeps.firmware_py import eps as E
+from subeps.firmware_py import override as override_
+from subeps.firmware_py.eps import PARAMS, STATE
+from subeps.firmware_py.eps_data import load_params
 from subeps.firmware_py.network import Network
 from subeps.firmware_py.quantiser import quantise
 from subeps.firmware_py.record import fill, kernel
@@ -104,8 +104,8 @@ class Estimator:
     def reset(self, y, rate=0.0):
         _est_reset(self.state, self.params, y, rate)
 
-    def update(self, y, y_rate, u, speed, dt):
-        return _est_update(self.state, self.params, y, y_rate, u, speed, dt)
+    def update(self, u, y, y_rate, speed, dt):
+        return _est_update(self.state, self.params, u, y, y_rate, speed, dt)
 
     def dynamic_trim(self):
         return _est_trim(self.state)
@@ -123,8 +123,8 @@ def _est_reset(s, p, y, rate):
 
 
 @kernel
-def _est_update(s, p, y, y_rate, u, speed, dt):
-    return estimator.update(s[0], p[0], y, y_rate, u, speed, dt)
+def _est_update(s, p, u, y, y_rate, speed, dt):
+    return estimator.update(s[0], p[0], u, y, y_rate, speed, dt)
 
 
 @kernel
@@ -145,10 +145,10 @@ def _est_lower(s, p, y, u_safe):
 @kernel
 def eps_tick(s, p, now, z, zd, th, q, u, dt, speed_order, depth_order, pitch_cmd) -> float:
     """The EPS part of one firmware tick: measure and the three limits."""
-    eps_measure(s, p, now, z, zd, th, q, u, dt)
-    eps_limit_speed(s, p, speed_order, z, u, dt)
-    eps_limit_depth(s, p, depth_order, z, u, dt)
-    return eps_limit_pitch(s, p, pitch_cmd, th, u, dt)
+    E.measure(s, p, now, z, zd, th, q, u, dt)
+    E.limit_speed(s, p, speed_order, z, u, dt)
+    E.limit_depth(s, p, depth_order, z, u, dt)
+    return E.limit_pitch(s, p, pitch_cmd, th, u, dt)
 
 
 @kernel
@@ -174,7 +174,7 @@ def per_tick_calls() -> dict[str, tuple[Callable[[], object], int]]:
 
     p, s = make_estimator(NETWORK)
     pe, se = p[0], s[0]
-    calls["estimator.update"] = (lambda: estimator.update(se, pe, 0.1, 0.01, 0.12, 5.0, 0.02),
+    calls["estimator.update"] = (lambda: estimator.update(se, pe, 0.12, 0.1, 0.01, 5.0, 0.02),
                                  0)
     calls["estimator.predicted_trim"] = (lambda: estimator.predicted_trim(se), 0)
     calls["estimator.upper_limit_command (warm)"] = (
@@ -204,5 +204,114 @@ def per_tick_calls() -> dict[str, tuple[Callable[[], object], int]]:
                           0.05, 10.0, 290.0, -0.2)
 
     calls["eps: measure + 3 limits (arrays)"] = (tick, 2)
-    assert math.isfinite(estimator.update(se, pe, 0.1, 0.01, 0.12, 5.0, 0.02))
+    assert math.isfinite(estimator.update(se, pe, 0.12, 0.1, 0.01, 5.0, 0.02))
     return calls
+
+
+class Eps:
+    """The EPS of one vehicle with its own records, for the tests: the kernels behind the same
+    method names (the firmware's tick calls the kernels on its records).
+
+    ``params``/``state`` are the 1-element record arrays, ``p``/``s`` their views; ``status``
+    is the status record view (fields of :data:`~signals.EPS_STATUS`).
+    """
+
+    def __init__(self, vehicle: str = "suboff70", dt: float = 0.05, **kw):
+        self.params = E.PARAMS.new()
+        self.state = E.STATE.new()
+        self.p = self.params[0]
+        self.s = self.state[0]
+        load_params(self.p, vehicle, dt, **kw)
+        self.dt = dt
+        _warm_up(self.params)
+
+    @property
+    def status(self):
+        return self.s["status"]
+
+    def status_dict(self) -> dict:
+        return E.STATUS.as_dict(self.s["status"])
+
+    def reset(self, z: float, zd: float, th: float, q: float, u: float) -> None:
+        _reset_a(self.state, self.params, z, zd, th, q, u)
+
+    def measure(self, now_s: float, z: float, zd: float, th: float, q: float, u: float,
+                dt: float) -> None:
+        _measure_a(self.state, self.params, now_s, z, zd, th, q, u, dt)
+
+    def limit_speed(self, order_mps: float, z: float, u: float, dt: float) -> float:
+        return _limit_speed_a(self.state, self.params, order_mps, z, u, dt)
+
+    def limit_depth(self, order_m: float, z: float, u: float, dt: float) -> float:
+        return _limit_depth_a(self.state, self.params, order_m, z, u, dt)
+
+    def guard_pitch_order(self, order_rad: float, z: float) -> float:
+        return _guard_a(self.state, self.params, order_rad, z)
+
+    def limit_pitch(self, cmd_rad: float, th: float, u: float, dt: float) -> float:
+        return _limit_pitch_a(self.state, self.params, cmd_rad, th, u, dt)
+
+    def override_tick(self, now_s: float) -> None:
+        _override_tick_a(self.state, self.params, now_s)
+
+    def override_request(self, kind: int, now_s: float, authenticated: bool) -> tuple[int, str]:
+        return E.override_request(self.s, self.p, kind, now_s, authenticated)
+
+    def override_counters(self) -> dict:
+        return override_.counters(self.s["override"])
+
+    @property
+    def override_engaged(self) -> bool:
+        return int(self.s["override"]["state"]) == E.OVERRIDE_ENGAGED
+
+    def interventions(self) -> int:
+        return int(self.s["status"]["interventions"])
+
+
+@kernel
+def _reset_a(s, p, z, zd, th, q, u):
+    E.reset(s[0], p[0], z, zd, th, q, u)
+
+
+@kernel
+def _measure_a(s, p, now_s, z, zd, th, q, u, dt):
+    E.measure(s[0], p[0], now_s, z, zd, th, q, u, dt)
+
+
+@kernel
+def _limit_speed_a(s, p, order, z, u, dt):
+    return E.limit_speed(s[0], p[0], order, z, u, dt)
+
+
+@kernel
+def _limit_depth_a(s, p, order, z, u, dt):
+    return E.limit_depth(s[0], p[0], order, z, u, dt)
+
+
+@kernel
+def _guard_a(s, p, order, z):
+    return E.guard_pitch_order(s[0], p[0], order, z)
+
+
+@kernel
+def _limit_pitch_a(s, p, cmd, th, u, dt):
+    return E.limit_pitch(s[0], p[0], cmd, th, u, dt)
+
+
+@kernel
+def _override_tick_a(s, p, now_s):
+    E.override_tick(s[0], p[0], now_s)
+
+
+def _warm_up(params: np.ndarray) -> None:
+    """Compile (or load from the cache) the front end's kernels on scratch records, so that
+    the first tick is not a compile and no state changes."""
+    s = E.STATE.new()
+    p = params.copy()
+    _reset_a(s, p, 100.0, 0.0, 0.0, 0.0, 5.0)
+    _measure_a(s, p, 0.0, 100.0, 0.0, 0.0, 0.0, 5.0, 0.05)
+    _limit_speed_a(s, p, 5.0, 100.0, 5.0, 0.05)
+    _limit_depth_a(s, p, 100.0, 100.0, 5.0, 0.05)
+    _guard_a(s, p, 0.0, 100.0)
+    _limit_pitch_a(s, p, 0.0, 0.0, 5.0, 0.05)
+    _override_tick_a(s, p, 0.0)

@@ -10,7 +10,8 @@ import reference_dynamic_trim as ref
 
 from subeps.firmware_py import dynamic_trim as dt
 from subeps.firmware_py import estimator, model_error
-from subeps.firmware_py.eps import PARAMS, STATE, load_params
+from subeps.firmware_py.eps import PARAMS, STATE
+from subeps.firmware_py.eps_data import load_params
 from subeps.firmware_py.network import Network
 from subeps.firmware_py.quantiser import quantise
 from subeps.firmware_py.record import kernel

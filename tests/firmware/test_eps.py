@@ -12,10 +12,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from eps_blocks import Eps
 from numba.core.runtime import _nrt_python, rtsys
 
 from subeps.firmware_py import eps as E
-from subeps.firmware_py.eps import STATUS, Eps, load_params
+from subeps.firmware_py import eps_data
+from subeps.firmware_py.dynamic_trim import MAX_ITERATIONS
+from subeps.firmware_py.eps import STATUS
+from subeps.firmware_py.eps_data import load_params
 from subeps.firmware_py.record import ParameterError
 from subeps.firmware_py.signals import EPS_STATUS, KNOT_MPS, EpsChannel, EpsLimit, EpsOverride
 from subeps.firmware_py.weights import WeightsFileError
@@ -115,7 +119,7 @@ def test_converged_bits_name_the_channel_whose_solve_failed(linear):
         sol["max_iterations"] = 1                # one Δ̂ evaluation can never converge
         tick(e, 0, 100.0, KN15, speed=KN15, depth=120.0, pitch=0.0)
         assert e.status["converged"] == EpsChannel.ALL & ~bit, ch
-        assert int(e.s[ch]["upper"]["status"]) == E.dynamic_trim.MAX_ITERATIONS
+        assert int(e.s[ch]["upper"]["status"]) == MAX_ITERATIONS
 
 
 def test_iterations_is_the_largest_count_of_this_ticks_solves(linear):
@@ -300,7 +304,7 @@ def _config(tmp_path: Path, edit) -> Path:
 
     import tomli_w
 
-    doc = tomllib.loads((E.DATA_DIR / "eps_suboff70.toml").read_text())
+    doc = tomllib.loads((eps_data.DATA_DIR / "eps_suboff70.toml").read_text())
     edit(doc)
     path = tmp_path / "eps_test.toml"
     path.write_text(tomli_w.dumps(doc))
@@ -341,24 +345,24 @@ def test_missing_or_malformed_files_are_refused(tmp_path):
     with pytest.raises(ParameterError, match=r"soe\.json: z_max_m"):
         load_params(p, soe_path=bad)
     with pytest.raises(ParameterError, match="eps_model_nosuch.json"):
-        load_params(p, "nosuch", config_path=E.DATA_DIR / "eps_suboff70.toml")
+        load_params(p, "nosuch", config_path=eps_data.DATA_DIR / "eps_suboff70.toml")
     with pytest.raises(ParameterError, match="dt"):
         load_params(p, dt=0.0)
 
 
 def test_a_tampered_prior_is_refused(tmp_path, monkeypatch):
     data = tmp_path / "data"
-    shutil.copytree(E.DATA_DIR, data)
+    shutil.copytree(eps_data.DATA_DIR, data)
     f = data / "nn_suboff70_pitch.json"
     doc = json.loads(f.read_text())
     doc["arrays"]["Vq"]["data"][0] += 1
     f.write_text(json.dumps(doc))
-    monkeypatch.setattr(E, "DATA_DIR", data)
+    monkeypatch.setattr(eps_data, "DATA_DIR", data)
     with pytest.raises(WeightsFileError, match="nn_suboff70_pitch.json: checksum"):
         load_params(E.PARAMS.new())
     load_params(E.PARAMS.new(), prior=False)         # without the priors it loads
     (data / "nn_suboff70_pitch.json").write_text(
-        (E.DATA_DIR / "nn_suboff70_pitch_float.json").read_text())
+        (eps_data.DATA_DIR / "nn_suboff70_pitch_float.json").read_text())
     with pytest.raises(WeightsFileError, match="must be a quantised network"):
         load_params(E.PARAMS.new())
 

@@ -18,8 +18,8 @@ from pathlib import Path
 import harness
 import numpy as np
 import pytest
+from eps_blocks import Eps
 
-from subeps.firmware_py.eps import Eps
 from subeps.firmware_py.firmware import Firmware
 from subeps.firmware_py.signals import EpsLimit, EpsOverride
 from subeps.sim.trim import KNOT, trim_level

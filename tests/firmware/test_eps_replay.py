@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from eps_blocks import Eps
 
-from subeps.firmware_py.eps import DATA_DIR, Eps
+from subeps.firmware_py.eps_data import DATA_DIR
 from subeps.firmware_py.signals import EPS_STATUS
 
 HERE = Path(__file__).with_name("data")

@@ -56,7 +56,7 @@ def excite(est: Estimator, plant: PitchPlant, t_end: float, seed: int = 0):
     for k in range(int(t_end / DT)):
         if k % int(15.0 / DT) == 0:
             theta_c = rng.uniform(-0.45, 0.45)
-        est.update(plant.theta, plant.q, theta_c, SPEED, DT)
+        est.update(theta_c, plant.theta, plant.q, SPEED, DT)
         xis.append(est.xi)
         plant.step(theta_c)
     return np.array(xis)
@@ -99,7 +99,7 @@ def test_learned_limit_command_holds_the_limit_the_linear_one_breaks(learned):
     # ... and ordered at the limit in closed loop (estimator running) it settles on it
     plant = PitchPlant()
     for _ in range(int(300.0 / DT)):
-        est.update(plant.theta, plant.q, u_nn, SPEED, DT)
+        est.update(u_nn, plant.theta, plant.q, SPEED, DT)
         u_nn = est.upper_limit_command(theta_max, 0.0)
         plant.step(u_nn)
     settled_nn = plant.theta
@@ -121,7 +121,7 @@ def test_limit_is_theta_max_minus_delta_over_omega_squared_when_delta_ignores_u(
     V[3, :] = 0.0  # row of the command input: Δ̂ does not depend on u
     W[:] = np.random.default_rng(0).uniform(-0.05, 0.05, W.shape)
     est.learn = False
-    est.update(0.1, 0.0, 0.1, SPEED, DT)
+    est.update(0.1, 0.1, 0.0, SPEED, DT)
     u = est.upper_limit_command(0.35, 0.0)
     net = Network(4, 8)
     net.params[0] = est.p["model"]["online"]
@@ -149,7 +149,7 @@ def test_first_order_channel_tracks_and_predicts_trim():
                                     u_min=-200.0, u_max=200.0, table=_speed_table))
     u, n = 0.0, 80.0
     for _ in range(int(400.0 / DT)):
-        est.update(u, math.nan, n, u, DT)
+        est.update(n, u, math.nan, u, DT)
         u += DT * (-0.05 * u + 0.005 * n - 0.002 * u * abs(u))
     assert est.dynamic_trim() == pytest.approx(8.0)  # b₀n/−a₀ of the model
     # the compensator holds the estimate within |Δ|/(k_y − a₀) of the measurement, where the
@@ -165,14 +165,14 @@ def test_bad_measurements_do_not_raise_or_learn():
     _, W = est.online()
     W0 = W.copy()
     for bad in ((math.nan, 0.0), (0.1, math.nan), (math.inf, 0.0)):
-        est.update(*bad, 0.1, SPEED, DT)
+        est.update(0.1, *bad, SPEED, DT)
     assert est.faults == 3 and np.array_equal(W, W0)
     assert math.isfinite(est.y_hat) and math.isfinite(est.dynamic_trim())
-    assert est.update(0.1, 0.0, 0.1, SPEED, 0.0) == est.y_hat and est.faults == 4
-    assert est.update(0.1, 0.0, 0.1, SPEED, math.nan) == est.y_hat and est.faults == 5
-    est.update(0.1, 0.0, math.nan, SPEED, DT)       # no order: the last one held
+    assert est.update(0.1, 0.1, 0.0, SPEED, 0.0) == est.y_hat and est.faults == 4
+    assert est.update(0.1, 0.1, 0.0, SPEED, math.nan) == est.y_hat and est.faults == 5
+    est.update(math.nan, 0.1, 0.0, SPEED, DT)       # no order: the last one held
     assert est.command == 0.1
-    est.update(0.2, 0.01, 0.1, SPEED, DT)
+    est.update(0.1, 0.2, 0.01, SPEED, DT)
     assert not np.array_equal(W, W0)                # a good tick learns
 
 
@@ -193,7 +193,7 @@ def test_same_inputs_give_the_same_outputs_bit_for_bit():
         out = []
         for k in range(3000):
             theta_c = 0.4 * math.sin(0.01 * k)
-            out.append(est.update(plant.theta, plant.q, theta_c, SPEED, DT))
+            out.append(est.update(theta_c, plant.theta, plant.q, SPEED, DT))
             out.append(est.upper_limit_command(0.35, 0.0))
             out.append(est.lower_limit_command(-0.35, 0.0))
             plant.step(theta_c)

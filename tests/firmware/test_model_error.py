@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from subeps.firmware_py import model_error as me
-from subeps.firmware_py.eps import DATA_DIR, PARAMS, STATE, load_params
+from subeps.firmware_py.eps import PARAMS, STATE
+from subeps.firmware_py.eps_data import DATA_DIR, load_params
 from subeps.firmware_py.network import Network
 from subeps.firmware_py.record import kernel
 from subeps.firmware_py.weights import load_weights

@@ -26,7 +26,8 @@ from eps_blocks import Estimator
 from reference_network import float_outputs, quantised_outputs
 
 from subeps.firmware_py import estimator, model_error
-from subeps.firmware_py.eps import PARAMS, STATE, load_params
+from subeps.firmware_py.eps import PARAMS, STATE
+from subeps.firmware_py.eps_data import load_params
 from subeps.firmware_py.network import Network
 from subeps.firmware_py.quantised import QuantisedNetwork
 from subeps.firmware_py.record import kernel
@@ -99,7 +100,7 @@ def estimator_errors(est: Estimator, d: dict, rd2: bool, runs: int) -> np.ndarra
         est.reset(X[0, 0], X[0, 1] if rd2 else 0.0)
         e = np.empty(len(X) - 1)
         for k in range(len(X) - 1):
-            y_hat = est.update(X[k, 0], X[k, 1] if rd2 else math.nan, X[k, 2], X[k, 3], 0.05)
+            y_hat = est.update(X[k, 2], X[k, 0], X[k, 1] if rd2 else math.nan, X[k, 3], 0.05)
             e[k] = est.rate_hat - X[k + 1, 1] if rd2 else y_hat - X[k + 1, 0]
         out.append(e[100:])
     return np.concatenate(out)

@@ -22,7 +22,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 from eps_blocks import eps_tick, eps_tick_a  # noqa: E402
 
-from subeps.firmware_py.eps import PARAMS, STATE, load_params  # noqa: E402
+from subeps.firmware_py.eps import PARAMS, STATE  # noqa: E402
+from subeps.firmware_py.eps_data import load_params  # noqa: E402
 from subeps.firmware_py.record import kernel  # noqa: E402
 
 DT = 0.05
