@@ -83,7 +83,8 @@ STATE = Record("autopilot_state", (
 ))
 
 _SCALARS = ("depth_ki", "pitch_cmd_max_rad", "pitch_kp", "pitch_ki", "pitch_kq", "sail_kzdot",
-            "sail_pitch_share", "plane_filter_s", "stern_max_rad", "sail_max_rad", "heading_kp", "heading_kr",
+            "sail_pitch_share", "plane_filter_s", "stern_max_rad", "sail_max_rad", "heading_kp",
+            "heading_kr",
             "rudder_max_rad", "speed_kp", "speed_ki", "speed_accel_mps2", "rpm_max",
             "plane_ref_speed_mps", "plane_gain_max", "depth_rate_limit_mps",
             "depth_rate_per_speed2", "depth_rate_min_mps", "depth_ref_moving_mps")

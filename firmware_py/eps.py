@@ -1,52 +1,386 @@
-"""PLACEHOLDER (lead's branch only): the interface of the compiled EPS, pass-through limits.
+"""Envelope protection: estimate → dynamic trim → command limits, per limit parameter.
 
-Replaced by the compiled EPS port before this branch is merged; it exists so the new tick can
-be compiled and tested while the EPS is ported on its own branch.
+Three channels, as in the paper: **speed** (limits the speed order), **depth** (limits the depth
+order) and **pitch** (limits the pitch command the depth loop asks of the pitch loop). For each:
+
+* limits from the SOE table at the present speed (deep boundary z_max(U), shallow boundary
+  z_min(U)); the speed limits at the present depth are the speeds whose boundary lies below it;
+* an :mod:`estimator` — linear approximation of the closed loop + linear compensator + model
+  error Δ̂ (:mod:`model_error`: quantised prior Δ̂₀ + online network Δ̂₁);
+* the dynamic-trim solves (:mod:`dynamic_trim`) for the orders at which the parameter would
+  settle on its limits, one channel per tick in turn (all three on the first);
+* a :mod:`limiter` clamping the order to those commands with rate limit and hysteresis.
+
+The EPS is a parameter record :data:`PARAMS` (filled once by :func:`~eps_data.load_params` from
+``eps_<vehicle>.toml``, ``eps_model_<vehicle>.json``, the prior weights files and the SOE table)
+and a state record :data:`STATE`, whose ``status`` is the :data:`~signals.EPS_STATUS` group by
+name, with :class:`~signals.EpsLimit` and :class:`~signals.EpsChannel` bits. The firmware's tick
+calls, in this order: :func:`measure` (which primes the EPS with :func:`reset` on its first
+call), :func:`limit_speed`, :func:`limit_depth`, :func:`guard_pitch_order` (under a pitch order)
+and :func:`limit_pitch` (which writes the status bits); all are kernels taking ``(s, p, …)``,
+the state and parameter record views. They allocate nothing and never raise. (A Python front
+end for tests: ``tests/firmware/eps_blocks.py``.)
+
+The SOE-derived limits are *soft*: with the operator's override engaged (:mod:`override`,
+:func:`override_request` outside the tick) the limiters hold only the *hard* limits of the
+configuration (test depth, ±30° pitch, the speed range) and the status carries
+``EpsLimit.OVERRIDE``; the soft limits are still computed and reported.
 """
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
+
+from subeps.firmware_py import estimator, limiter, override
+from subeps.firmware_py.arith import clip, lerp_table
 from subeps.firmware_py.record import F, Record, kernel
-from subeps.firmware_py.signals import EPS_STATUS, OVERRIDE_IDLE
+from subeps.firmware_py.signals import (
+    CHANNEL_DEPTH,
+    CHANNEL_PITCH,
+    CHANNEL_SPEED,
+    EPS_STATUS,
+    LIMIT_DEPTH_HI,
+    LIMIT_DEPTH_LO,
+    LIMIT_OVERRIDE,
+    LIMIT_PITCH_HI,
+    LIMIT_PITCH_LO,
+    LIMIT_SPEED_HI,
+    LIMIT_SPEED_LO,
+    OVERRIDE_ENGAGED,
+)
 
-STATUS = Record("eps_status", tuple(F(s.name, s.unit, s.doc, s.dtype) for s in EPS_STATUS.signals))
-PARAMS = Record("eps_params", (F("dt_s", "s"),))
-STATE = Record("eps_state", (F("status", dtype=STATUS), F("override_state", "", "", "i8")))
+CHANNELS = ("depth", "pitch", "speed")
+MAX_SOE_ROWS = 64
+_DEPTH, _PITCH, _SPEED = 0, 1, 2          # round-robin slots (tick % 3)
+
+STATUS = Record("eps_status", tuple(F(g.name, g.unit, g.doc, g.dtype)
+                                    for g in EPS_STATUS.signals), EPS_STATUS.doc)
+"""The status as a record type: the fields of :data:`~signals.EPS_STATUS`, in its order."""
+
+_LIMITS = (
+    F("pitch_max_rad", "rad", "operational pitch limit", lo=1e-3, hi=1.5),
+    F("pitch_cmd_range_rad", "rad", "pitch commands are confined to ±this", lo=1e-3, hi=1.5),
+    F("pitch_order_depth_band_m", "m", "a pitch order fades out within this of a depth limit",
+      lo=1e-3),
+    F("pitch_margin_rad", "rad", "pitch limit command inside the pitch limit by this", lo=0.0),
+    F("depth_margin_m", "m", "deep limit above the SOE's deep boundary by this"),
+    F("depth_shallow_margin_m", "m", "shallow limit below the SOE's shallow boundary by this"),
+    F("depth_cmd_beyond_limit_m", "m", "how far a depth limit command may lie beyond the limit",
+      lo=0.0),
+    F("depth_order_max_m", "m", "depth orders are confined to [0, this]", lo=1e-3),
+    F("speed_order_max_mps", "m/s", "speed orders are confined to [0, this]", lo=1e-3),
+    F("speed_margin_mps", "m/s", "upper speed limit below the table's fastest safe speed",
+      lo=0.0),
+    F("speed_trim_filter_s", "s", "time constant of the speed limits' trim correction",
+      lo=1e-3),
+    F("hard_depth_min_m", "m", "hard shallow depth limit"),
+    F("hard_depth_max_m", "m", "hard deep depth limit"),
+    F("hard_pitch_max_rad", "rad", "hard pitch limit", lo=1e-3, hi=1.5),
+    F("hard_speed_max_mps", "m/s", "hard speed limit", lo=0.0),
+)
+
+PARAMS = Record("eps_params", (
+    F("dt_s", "s", "tick period the EPS was configured for (the kernels take each tick's dt)"),
+    F("n_soe", "", "rows of the SOE table in use", "i8", init=1),
+    F("soe_speed_mps", "m/s", "SOE table speeds (increasing)", shape=(MAX_SOE_ROWS,)),
+    F("soe_z_max_m", "m", "deep boundary at each speed (−1: no safe depth)",
+      shape=(MAX_SOE_ROWS,)),
+    F("soe_z_min_m", "m", "shallow boundary at each speed", shape=(MAX_SOE_ROWS,)),
+    *_LIMITS,
+    *(F(ch, "", f"{ch} estimator", estimator.PARAMS) for ch in CHANNELS),
+    *(F(f"{ch}_limiter", "", f"{ch} order limiter", limiter.PARAMS) for ch in CHANNELS),
+    F("override", "", "override procedure timing", override.PARAMS),
+), "Everything the EPS of one vehicle is configured with.")
+
+STATE = Record("eps_state", (
+    F("primed", "", "the first measurement has been taken", "?"),
+    F("tick", "", "measurements since priming (the round robin's clock)", "i8"),
+    F("boundary_speed_mps", "m/s", "last finite speed (the SOE boundary is read at it)",
+      init=math.nan),
+    F("z_max_m", "m", "SOE deep boundary at that speed"),
+    F("z_min_m", "m", "SOE shallow boundary at that speed"),
+    *(F(ch, "", f"{ch} estimator", estimator.STATE) for ch in CHANNELS),
+    *(F(f"{ch}_limiter", "", f"{ch} order limiter", limiter.STATE) for ch in CHANNELS),
+    F("override", "", "override procedure", override.STATE),
+    F("depth_hi_m", "m", "deep depth limit command in force"),
+    F("depth_lo_m", "m", "shallow depth limit command in force"),
+    F("pitch_hi_rad", "rad", "bow-up pitch limit command in force"),
+    F("pitch_lo_rad", "rad", "bow-down pitch limit command in force"),
+    F("speed_hi_mps", "m/s", "upper speed limit command in force"),
+    F("speed_lo_mps", "m/s", "lower speed limit command in force"),
+    F("speed_up_mps", "m/s", "smoothed dynamic-trim correction of the upper speed limit"),
+    F("speed_down_mps", "m/s", "smoothed dynamic-trim correction of the lower speed limit"),
+    F("converged", "", "EpsChannel bits: the channel's last limit refresh converged", "i8"),
+    F("iterations", "", "largest fixed-point iteration count of this tick's solves", "i8"),
+    F("status", "", "what the EPS is doing this tick (signals.EPS_STATUS)", STATUS),
+), "State of the EPS of one vehicle.")
 
 
-def load_params(p, vehicle="suboff70", dt=0.05, **kw):
-    p["dt_s"] = dt
+# --------------------------------------------------------------------------- kernels
+@kernel
+def _min(a: float, b: float) -> float:
+    """Python's ``min(a, b)``: b only if b < a (so a NaN ``a`` is kept)."""
+    return b if b < a else a
 
 
 @kernel
-def reset(s, p, z, zd, th, q, u):
-    s.override_state = OVERRIDE_IDLE
+def _max(a: float, b: float) -> float:
+    """Python's ``max(a, b)``: b only if b > a."""
+    return b if b > a else a
 
 
 @kernel
-def measure(s, p, now_s, z, zd, th, q, u, dt):
-    pass
+def _engaged(s) -> bool:
+    return s.override.state == OVERRIDE_ENGAGED
 
 
 @kernel
-def limit_speed(s, p, order_mps, z, u, dt):
-    return order_mps
+def _due(s, slot: int) -> bool:
+    """Round robin: each tick re-solves one channel's limits (all three on the first).
+
+    Limits move with speed and Δ̂, both slow against the tick: refreshing each channel at a
+    third of the tick rate bounds the worst tick to one channel's two solves.
+    """
+    return s.tick <= 1 or s.tick % 3 == slot
 
 
 @kernel
-def limit_depth(s, p, order_m, z, u, dt):
-    return order_m
+def _solved(s, channel: int, ok: bool, iterations: int) -> None:
+    """Record a channel's limit refresh: its convergence bit and the tick's iteration count."""
+    s.converged = (s.converged | channel) if ok else (s.converged & ~channel)
+    if iterations > s.iterations:
+        s.iterations = iterations
 
 
 @kernel
-def guard_pitch_order(s, p, order_rad, z):
-    return order_rad
+def reset(s, p, z: float, zd: float, th: float, q: float, u: float) -> None:
+    """Start from the present measurement: estimates on it, the online networks at their
+    initial weights, the depth and speed limiters' commands at the present depth and speed
+    (the pitch limiter's at level), all three channels solved on the next tick. Counters and
+    the override are kept. :func:`measure` calls it on its first tick."""
+    estimator.reset(s.depth, p.depth, z, zd)
+    estimator.reset(s.pitch, p.pitch, th, q)
+    estimator.reset(s.speed, p.speed, u, 0.0)
+    limiter.reset(s.depth_limiter, p.depth_limiter, z)
+    limiter.reset(s.pitch_limiter, p.pitch_limiter, 0.0)
+    limiter.reset(s.speed_limiter, p.speed_limiter, u)
+    s.depth.command = z
+    s.pitch.command = 0.0
+    s.speed.command = u
+    s.tick = 0
+    s.primed = True
 
 
 @kernel
-def limit_pitch(s, p, cmd_rad, th, u, dt):
-    return cmd_rad
+def override_tick(s, p, now_s: float) -> None:
+    """Expiry of an engaged override or an unused arm (:func:`measure` runs it too)."""
+    override.tick(s.override, p.override, now_s)
 
 
-def override_request(s, p, kind, now_s, authenticated):
-    return 3, "EPS override: placeholder EPS"
+@kernel
+def measure(s, p, now_s: float, z: float, zd: float, th: float, q: float, u: float,
+            dt: float) -> None:
+    """Feed the estimators this tick's measurements (their orders are last tick's commands)
+    and read the SOE boundary at the present speed."""
+    if not s.primed:
+        reset(s, p, z, zd, th, q, u)
+    s.tick += 1
+    s.iterations = 0
+    override.tick(s.override, p.override, now_s)
+    estimator.update(s.depth, p.depth, s.depth_limiter.command, z, zd, u, dt)
+    estimator.update(s.pitch, p.pitch, s.pitch_limiter.command, th, q, u, dt)
+    estimator.update(s.speed, p.speed, s.speed_limiter.command, u, math.nan, u, dt)
+    if abs(u) < math.inf:
+        s.boundary_speed_mps = u
+    s.z_max_m = lerp_table(p.soe_speed_mps, p.soe_z_max_m, p.n_soe, s.boundary_speed_mps)
+    s.z_min_m = lerp_table(p.soe_speed_mps, p.soe_z_min_m, p.n_soe, s.boundary_speed_mps)
+    s.status.z_max_m = s.z_max_m
+    s.status.z_min_m = s.z_min_m
+
+
+@kernel
+def speed_limits(s, p, z: float):
+    """(lo, hi): the speeds whose deep boundary (less ``depth_margin_m``) lies at or below z,
+    around the present speed: the first and the last such row of the table; hi is moved down
+    by ``speed_margin_mps`` where it is a boundary of the table's envelope (the deep boundary
+    can fall steeply above it: jam to rise at speed); the table's ends mean 0 and the speed
+    range. Nowhere safe at this depth: the speed whose boundary is deepest."""
+    n = p.n_soe
+    sp = p.soe_speed_mps
+    zm = p.soe_z_max_m
+    margin = p.depth_margin_m
+    i = 0
+    while i < n and not zm[i] - margin >= z:
+        i += 1
+    if i == n:
+        best = 0
+        for k in range(n):
+            if zm[k] > zm[best]:
+                best = k
+        return sp[best], sp[best]
+    k = n - 1
+    while not zm[k] - margin >= z:
+        k -= 1
+    lo = sp[i]
+    hi = sp[k]
+    if hi >= sp[n - 1]:
+        hi = p.speed_order_max_mps
+    else:
+        hi -= p.speed_margin_mps
+    if lo <= sp[0]:
+        lo = 0.0
+    if lo > hi:
+        lo = hi
+    return lo, hi
+
+
+@kernel
+def limit_speed(s, p, order_mps: float, z: float, u: float, dt: float) -> float:
+    """The speed order after limiting."""
+    lo, hi = speed_limits(s, p, z)
+    if _due(s, _SPEED):
+        # the dynamic-trim correction of the table's speed limits, smoothed: the speed loop
+        # is slow (a₀ ≈ −0.05/s), so Δ̂ reaches the solution magnified by 1/|a₀| (a
+        # 0.025 m/s² swing is 1 kn); never beyond the limit (the loop settles on its order)
+        k = _min(1.0, 3.0 * dt / p.speed_trim_filter_s)
+        up = _min(estimator.upper_limit_command(s.speed, p.speed, hi, hi) - hi, 0.0)
+        n_it = s.speed.upper.iterations
+        ok = s.speed.upper.converged
+        down = 0.0
+        if lo > 0.0:
+            down = _max(estimator.lower_limit_command(s.speed, p.speed, lo, lo) - lo, 0.0)
+            n_it = _max(n_it, s.speed.lower.iterations)
+            ok = ok and s.speed.lower.converged
+        _solved(s, CHANNEL_SPEED, ok, n_it)
+        s.speed_up_mps += k * (up - s.speed_up_mps)
+        s.speed_down_mps += k * (down - s.speed_down_mps)
+        s.speed_hi_mps = hi + s.speed_up_mps
+        s.speed_lo_mps = lo + s.speed_down_mps if lo > 0.0 else 0.0
+    u_hi = s.speed_hi_mps
+    u_lo = s.speed_lo_mps
+    if _engaged(s):
+        u_hi = p.hard_speed_max_mps
+        u_lo = 0.0
+    cmd = limiter.update(s.speed_limiter, p.speed_limiter, order_mps, u_lo, _max(u_hi, u_lo),
+                         dt, False)
+    st = s.status
+    st.speed_hi_mps = s.speed_hi_mps
+    st.speed_lo_mps = s.speed_lo_mps
+    st.speed_margin_mps = s.speed_limiter.margin
+    st.trim_speed_mps = estimator.predicted_trim(s.speed)
+    st.speed_requested_mps = order_mps
+    st.speed_limited_mps = cmd
+    return cmd
+
+
+@kernel
+def _depth_band(s, p):
+    """(z_lo, z_hi): the shallow and deep depth limits at the present speed (soft ones)."""
+    return s.z_min_m + p.depth_shallow_margin_m, s.z_max_m - p.depth_margin_m
+
+
+@kernel
+def limit_depth(s, p, order_m: float, z: float, u: float, dt: float) -> float:
+    """The depth order after limiting (never beyond the depth limit by more than
+    ``depth_cmd_beyond_limit_m``)."""
+    z_lo, z_hi = _depth_band(s, p)
+    if z_hi < z_lo:
+        z_hi = z_lo
+    if _due(s, _DEPTH):
+        beyond = p.depth_cmd_beyond_limit_m
+        s.depth_hi_m = _min(estimator.upper_limit_command(s.depth, p.depth, z_hi, z_hi),
+                            z_hi + beyond)
+        s.depth_lo_m = _max(estimator.lower_limit_command(s.depth, p.depth, z_lo, z_lo),
+                            z_lo - beyond)
+        up, lw = s.depth.upper, s.depth.lower
+        _solved(s, CHANNEL_DEPTH, up.converged and lw.converged,
+                _max(up.iterations, lw.iterations))
+    u_hi = s.depth_hi_m
+    u_lo = s.depth_lo_m
+    if _engaged(s):
+        u_hi = p.hard_depth_max_m
+        u_lo = p.hard_depth_min_m
+    cmd = limiter.update(s.depth_limiter, p.depth_limiter, order_m, u_lo, _max(u_hi, u_lo), dt,
+                         False)
+    st = s.status
+    st.depth_hi_m = s.depth_hi_m
+    st.depth_lo_m = s.depth_lo_m
+    st.depth_margin_m = z_hi - z
+    st.trim_depth_m = estimator.predicted_trim(s.depth)
+    st.depth_requested_m = order_m
+    st.depth_limited_m = cmd
+    return cmd
+
+
+@kernel
+def guard_pitch_order(s, p, order_rad: float, z: float) -> float:
+    """A pitch order replaces the depth loop, but the depth limits still hold: within
+    ``pitch_order_depth_band_m`` of the deep (shallow) limit the bow-down (bow-up) part of
+    the order fades out linearly, and beyond the limit the guard asks for the opposite
+    angle. The limits are the soft ones, or the hard ones with the override engaged."""
+    if _engaged(s):
+        z_lo = p.hard_depth_min_m
+        z_hi = p.hard_depth_max_m
+    else:
+        z_lo, z_hi = _depth_band(s, p)
+    pmax = p.pitch_max_rad
+    band = p.pitch_order_depth_band_m
+    lo = clip(-pmax * (z_hi - z) / band, -pmax, pmax)
+    hi = clip(pmax * (z - z_lo) / band, -pmax, pmax)
+    if lo > hi:
+        lo = hi = 0.5 * (lo + hi)
+    if not abs(order_rad) < math.inf:
+        return 0.5 * (lo + hi) if abs(lo + hi) < math.inf else 0.0
+    return clip(order_rad, lo, hi)
+
+
+@kernel
+def limit_pitch(s, p, cmd_rad: float, th: float, u: float, dt: float) -> float:
+    """The pitch command after limiting; then the status bits of the tick (active limits,
+    convergence, iterations, interventions)."""
+    lim = p.pitch_max_rad - p.pitch_margin_rad
+    if _due(s, _PITCH):
+        s.pitch_hi_rad = estimator.upper_limit_command(s.pitch, p.pitch, lim, lim)
+        s.pitch_lo_rad = estimator.lower_limit_command(s.pitch, p.pitch, -lim, -lim)
+        up, lw = s.pitch.upper, s.pitch.lower
+        _solved(s, CHANNEL_PITCH, up.converged and lw.converged,
+                _max(up.iterations, lw.iterations))
+    u_hi = s.pitch_hi_rad
+    u_lo = s.pitch_lo_rad
+    if _engaged(s):
+        u_hi = p.hard_pitch_max_rad
+        u_lo = -p.hard_pitch_max_rad
+    out = limiter.update(s.pitch_limiter, p.pitch_limiter, cmd_rad, u_lo, _max(u_hi, u_lo), dt,
+                         False)
+    st = s.status
+    st.pitch_hi_rad = s.pitch_hi_rad
+    st.pitch_lo_rad = s.pitch_lo_rad
+    st.pitch_margin_rad = p.pitch_max_rad - abs(th)
+    st.trim_pitch_rad = estimator.predicted_trim(s.pitch)
+    st.pitch_requested_rad = cmd_rad
+    st.pitch_limited_rad = out
+    dl, pl, sl = s.depth_limiter, s.pitch_limiter, s.speed_limiter
+    bits = 0
+    if sl.active:
+        bits |= LIMIT_SPEED_HI if sl.side > 0 else LIMIT_SPEED_LO
+    if dl.active:
+        bits |= LIMIT_DEPTH_HI if dl.side > 0 else LIMIT_DEPTH_LO
+    if pl.active:
+        bits |= LIMIT_PITCH_HI if pl.side > 0 else LIMIT_PITCH_LO
+    if _engaged(s):
+        bits |= LIMIT_OVERRIDE
+    st.active_limits = bits
+    st.converged = s.converged
+    st.iterations = s.iterations
+    st.interventions = dl.interventions + pl.interventions + sl.interventions
+    return out
+
+
+def override_request(s, p, kind: int, now_s: float, authenticated: bool) -> tuple[int, str]:
+    """An operator's override request (outside the tick) on the EPS record views (or their
+    1-element arrays): (MAV_RESULT, event text). See :mod:`override`."""
+    if isinstance(s, np.ndarray):
+        s, p = s[0], p[0]
+    return override.request(s["override"], p["override"], kind, now_s, authenticated)

@@ -31,7 +31,18 @@ from pathlib import Path
 
 import numpy as np
 
-from subeps.firmware_py import autopilot, detectors, eps, heave, nav, recovery, timing, validate
+from subeps.firmware_py import (
+    autopilot,
+    detectors,
+    eps,
+    eps_data,
+    heave,
+    nav,
+    override,
+    recovery,
+    timing,
+    validate,
+)
 from subeps.firmware_py.arith import finite
 from subeps.firmware_py.record import F, ParameterError, Record, fill, kernel
 from subeps.firmware_py.signals import (
@@ -395,7 +406,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
                       h[SNS.mbt_aft_water_frac])
     if s.casualty != CASUALTY_NONE and s.mode != MODE_NORMAL:
         fs |= FS_FLOODING_DETECTED if s.casualty == CASUALTY_FLOODING else FS_JAM_DETECTED
-    if p.eps_enabled and e.override_state == OVERRIDE_ENGAGED:
+    if p.eps_enabled and e.override.state == OVERRIDE_ENGAGED:
         fs |= FS_EPS_OVERRIDDEN
     timing.mark(tp, timing.ST_CASUALTY)
     ok = True
@@ -467,7 +478,7 @@ def load_params(vehicle: str = "suboff70", rate_hz: float = 20.0, *, eps_enabled
         fill(rtype, p["recovery"][k], {a: b for a, b in subs[k].items() if a != "source"},
              str(f), f"recovery.{k}.")
     if eps_enabled:
-        eps.load_params(p["eps"], vehicle, dt, soe_path=soe_path, **eps_options)
+        eps_data.load_params(p["eps"], vehicle, dt, soe_path=soe_path, **eps_options)
     return P
 
 
@@ -603,6 +614,8 @@ class Firmware:
                 "heaviness_rate_tps": float(hv["heaviness_rate_tps"]),
                 "heaviness_rejected": int(hv["rejected"]),
                 "nav_skipped": int(s["nav"]["skipped"]),
+                "eps_override": (override.counters(s["eps"]["override"]) if self.eps_enabled
+                                 else None),
                 "validator": validate.counts(s["validator"])}
 
 

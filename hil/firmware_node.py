@@ -178,7 +178,7 @@ class EventLog:
         self._override = self._override_state()
 
     def _override_state(self) -> int:
-        return int(self.fw.s["eps"]["override_state"]) if self.fw.eps_enabled else 0
+        return int(self.fw.s["eps"]["override"]["state"]) if self.fw.eps_enabled else 0
 
     def add(self, t_s: float, severity: Severity, text: str, **fields) -> StatusText:
         self.events.append({"t_s": t_s, **fields})

@@ -7,21 +7,37 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from subeps.firmware_py.command_limiter import (
-    TIER_ADVISORY,
-    TIER_HARD,
-    TIER_NONE,
-    TIER_SOFT,
-    ChannelLimiter,
-    CommandLimiter,
-)
+from subeps.firmware_py import limiter
+from subeps.firmware_py.limiter import TIER_ADVISORY, TIER_HARD, TIER_NONE, TIER_SOFT
+from subeps.firmware_py.record import fill
 
 
-def pitch_limiter(**kw) -> ChannelLimiter:
+class Limiter:
+    """Test-side front end of one limiter's records."""
+
+    def __init__(self, *, u_min, u_max, rate_limit, hysteresis, advisory_margin=0.0,
+                 hard=True, initial=None):
+        self.p, self.s = limiter.PARAMS.new()[0], limiter.STATE.new()[0]
+        fill(limiter.PARAMS, self.p, dict(u_min=u_min, u_max=u_max, rate_limit=rate_limit,
+                                          hysteresis=hysteresis,
+                                          advisory_margin=advisory_margin), "test",
+             skip=("hard",))
+        self.p["hard"] = hard
+        start = 0.5 * (u_min + u_max) if initial is None else initial
+        limiter.reset(self.s, self.p, start)
+
+    def update(self, request, lo, hi, dt, override=False) -> float:
+        return limiter.update(self.s, self.p, request, lo, hi, dt, override)
+
+    def __getattr__(self, name):
+        return self.s[name].item()
+
+
+def pitch_limiter(**kw) -> Limiter:
     args = dict(u_min=-0.5, u_max=0.5, rate_limit=0.05, hysteresis=0.02, advisory_margin=0.05,
                 initial=0.0)
     args.update(kw)
-    return ChannelLimiter("pitch", **args)
+    return Limiter(**args)
 
 
 @settings(max_examples=50, deadline=None)
@@ -105,13 +121,17 @@ def test_faults_hold_and_never_raise():
     assert lim.update(0.2, 0.25, 0.15, 0.05) == pytest.approx(0.2)  # crossed: midpoint
     assert lim.lo == lim.hi == pytest.approx(0.2)
     assert lim.faults == 3
+    assert lim.update(0.4, -0.3, 0.3, 0.0) == pytest.approx(0.2)    # dt 0: the command holds
 
 
-def test_three_channel_container():
+def test_each_channel_clips_at_both_limits():
+    """The three EPS orders (depth, pitch, speed ranges), each limited on its own."""
     mk = dict(rate_limit=1e3, hysteresis=0.0)
-    lim = CommandLimiter(ChannelLimiter("depth", u_min=0, u_max=400, **mk),
-                         ChannelLimiter("pitch", u_min=-0.5, u_max=0.5, **mk),
-                         ChannelLimiter("speed", u_min=-5, u_max=12, hard=False, **mk))
-    lim.update(300.0, 20.0, 250.0, 0.0, -0.3, 0.3, 11.0, -4.0, 10.0, 1.0)
-    assert lim.depth.command == 250.0 and lim.speed.command == 10.0
-    assert lim.pitch.command == 0.0 and lim.interventions == 2
+    depth = Limiter(u_min=0, u_max=400, **mk)
+    pitch = Limiter(u_min=-0.5, u_max=0.5, **mk)
+    speed = Limiter(u_min=-5, u_max=12, hard=False, **mk)
+    assert depth.update(300.0, 20.0, 250.0, 1.0) == 250.0
+    assert pitch.update(0.0, -0.3, 0.3, 1.0) == 0.0
+    assert speed.update(11.0, -4.0, 10.0, 1.0) == 10.0
+    assert depth.interventions + pitch.interventions + speed.interventions == 2
+    assert depth.update(-10.0, 20.0, 250.0, 1.0) == 20.0 and depth.side == -1
