@@ -377,8 +377,8 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     if s.rudder_jam.stuck:
         s.rudder_ok = False
     hv = s.heave
-    heave.update(hv, p.heave, dt, u, s.nav.w_mps, th, phi, q, h[SNS.stern_plane_rad],
-                 h[SNS.sail_plane_rad])
+    heave.update(hv, p.heave, dt, u, s.nav.w_mps, th, phi, h[SNS.q_radps],   # the raw gyro:
+                 h[SNS.stern_plane_rad], h[SNS.sail_plane_rad])             # no filter lag
     detectors.flood_update(s.flood, p.flood, dt, hv.heaviness_t, hv.heaviness_rate_tps,
                            hv.age_s, z, disagree or sj)
     full_rise = (ap.stern_cmd_rad <= -p.sinking.full_rise_share * p.autopilot.stern_max_rad

@@ -14,8 +14,10 @@ filter on x = (z, c, b) estimates it from
 
 with c and b random walks (``heave_accel_mps2``, ``dvl_bias_drift``). Without the DVL the
 filter runs on depth alone (b is then unobservable and is left where it is). Outputs: the depth
-ẑ, the depth rate ż = −u·sinθ + ĉ and the heave velocity w = (ĉ − v̂·cosθ·sinφ)/(cosθ·cosφ)
-(v̂ the DVL sway velocity, 0 without it) for the heaviness observer.
+ẑ and the depth rate ż = −u·sinθ + ĉ, smooth enough for the loops (``heave_accel_mps2`` is
+small), and for the heaviness observer, which needs the heave velocity without the filter's lag,
+w = the INS/DVL heave velocity less the estimated bias where it is usable, else
+(ĉ − v̂·cosθ·sinφ)/(cosθ·cosφ).
 
 Pitch for the loops: the INS pitch θ_m and pitch rate q_m are blended by a complementary filter,
 θ̂ ← θ̂ + dt·q_m + (dt/τ_θ)(θ_m − θ̂) (``pitch_filter_s`` = τ_θ): the gyro carries the fast
@@ -138,12 +140,12 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
         _update(s, 1.0, 0.0, 0.0, z_meas, p.depth_noise_m ** 2)
     elif depth_ok:
         s.skipped += 1
-    v_used = 0.0
+    cc = ct * cp
     if dvl_ok and abs(v_dvl + w_dvl) < math.inf:
         c_dvl = v_dvl * ct * sp + w_dvl * ct * cp
         _update(s, 0.0, 1.0, 1.0, c_dvl, p.dvl_noise_mps ** 2)
         s.dvl_updates += 1
-        v_used = v_dvl
+        s.w_mps = w_dvl - s.bias_mps / cc if cc > 0.1 else math.nan
+    else:
+        s.w_mps = s.c_mps / cc if cc > 0.1 else math.nan
     s.depth_rate_mps = -u * st + s.c_mps
-    cc = ct * cp
-    s.w_mps = (s.c_mps - v_used * ct * sp) / cc if cc > 0.1 else math.nan
