@@ -84,9 +84,12 @@ class Plant:
         si, self.ii = self.v.state_index, self.v.input_index
         self.x[si["psi_rad"]] = math.radians(sc.heading_deg)
         self.si = si
-        dropouts = [SensorFault(f.channel, "dropout", f.t_s, f.duration_s)
-                    for f in sc.faults if f.kind == "sensor_dropout"]
-        self.sensors = SensorModel(self.v, seed=sc.seed, faults=dropouts)
+        from subeps.hil.scenario import SENSOR_FAULTS
+
+        sensor_faults = [SensorFault(f.channel, SENSOR_FAULTS[f.kind], f.t_s, f.duration_s,
+                                     0.0 if math.isnan(f.value) else f.value)
+                         for f in sc.faults if f.kind in SENSOR_FAULTS]
+        self.sensors = SensorModel(self.v, seed=sc.seed, faults=sensor_faults)
         self.dt = sc.dt
         self.last_cmd = np.array([self.u[self.ii[n]] for n in CMD_NAMES])
         self.last_cmd_t = 0.0

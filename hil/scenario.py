@@ -11,11 +11,19 @@ Layout (every key below; anything else is an error naming the file and the key):
     [[faults]]  t_s = 30.0  kind = "stern_plane_jam"  angle_deg = 25.0   # positive = dive
     [[faults]]  t_s = 30.0  kind = "flooding"  hole_area_m2 = 0.1  compartment = "mid"
     [[faults]]  t_s = 30.0  kind = "sensor_dropout"  channel = "depth_m"  duration_s = 2.0
+    [[faults]]  t_s = 30.0  kind = "sensor_bias"  channel = "depth_m"  value = 2.0  duration_s = 9
     [[faults]]  t_s = 30.0  kind = "link_loss"  duration_s = 1.0
 
 Fault kinds: stern_plane_jam, sail_plane_jam, rudder_jam (angle_deg), flooding (hole_area_m2,
-compartment fwd|mid|aft), sensor_dropout (channel of :data:`sim.sensors.CHANNELS`,
+compartment: one of the vehicle's compartments), sensor_dropout and sensor_stuck (channel of
+:data:`sim.sensors.CHANNELS`, duration_s), sensor_bias (channel, value in the channel's unit,
 duration_s), link_loss (duration_s).
+
+Checked against the vehicle file (its ``limits`` table, plane and rudder ``max_rad``,
+compartments): the initial speed and speed orders within 0 .. ``limits.speed_max_kn``, the
+initial depth and depth orders between the surface (0 m) and ``limits.collapse_depth_m``, pitch
+orders within ±90°, jam angles within the surface's ``max_rad``, hole areas ≥ 0, fault times
+and durations ≥ 0 — each a :class:`ScenarioError` naming the file and the key.
 
 ``gcs_signing_key``: a key file (64 hex digits or 32 raw bytes; a relative path is taken from
 the scenario file's folder). With it the GCS signs its orders and the firmware accepts only
@@ -29,11 +37,14 @@ import json
 import math
 import tomllib
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from pathlib import Path
 
 LINKS = ("mavlink", "can", "inproc")
 FAULT_KINDS = ("stern_plane_jam", "sail_plane_jam", "rudder_jam", "flooding", "sensor_dropout",
-               "link_loss")
+               "sensor_bias", "sensor_stuck", "link_loss")
+SENSOR_FAULTS = {"sensor_dropout": "dropout", "sensor_bias": "bias", "sensor_stuck": "stuck"}
+"""Scenario fault kind -> :class:`sim.sensors.SensorFault` kind."""
 COMPARTMENTS = ("fwd", "mid", "aft")
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 
@@ -46,10 +57,12 @@ _ORDER = {"t_s": float, "depth_m": float, "speed_kn": float, "heading_deg": floa
 EPS_OVERRIDE_REQUESTS = {"": 0, "engage": 1, "release": 2}
 """A scenario order's ``eps_override`` as the ICD's SUBEPS_EPS_OVERRIDE value."""
 _FAULT = {"t_s": float, "kind": str, "angle_deg": float, "hole_area_m2": float,
-          "compartment": str, "channel": str, "duration_s": float}
+          "compartment": str, "channel": str, "duration_s": float, "value": float}
 _FAULT_NEEDS = {"stern_plane_jam": ("angle_deg",), "sail_plane_jam": ("angle_deg",),
                 "rudder_jam": ("angle_deg",), "flooding": ("hole_area_m2", "compartment"),
-                "sensor_dropout": ("channel", "duration_s"), "link_loss": ("duration_s",)}
+                "sensor_dropout": ("channel", "duration_s"),
+                "sensor_bias": ("channel", "value", "duration_s"),
+                "sensor_stuck": ("channel", "duration_s"), "link_loss": ("duration_s",)}
 
 
 class ScenarioError(ValueError):
@@ -80,6 +93,8 @@ class Fault:
     compartment: str = "mid"
     channel: str = ""
     duration_s: float = math.inf
+    value: float = math.nan
+    """sensor_bias: the bias, in the channel's unit (m, rad, rad/s, m/s, rpm)."""
 
     def active(self, t: float) -> bool:
         return self.t_s <= t < self.t_s + self.duration_s
@@ -151,8 +166,86 @@ def _table(file: str, prefix: str, raw: dict, spec: dict) -> dict:
     return out
 
 
+def _finite(file: str, key: str, value: float) -> None:
+    if not math.isfinite(value):
+        raise ScenarioError(f"{file}: {key}: expected a finite number, got {value!r}")
+
+
+@lru_cache(maxsize=8)
+def vehicle_bounds(vehicle: str) -> dict:
+    """The physical ranges a scenario on ``vehicle`` must respect, from its vehicle file."""
+    from subeps.sim.schema import SchemaError
+    from subeps.sim.vehicle import load_vehicle, vehicle_path
+
+    try:
+        path = vehicle_path(vehicle)
+        values = load_vehicle(vehicle).values
+    except SchemaError as e:
+        raise ScenarioError(str(e)) from None
+    lim = values.get("limits", {})
+    surfaces = {s: math.degrees(values[s]["max_rad"])
+                for s in ("stern_plane", "sail_plane", "rudder") if s in values}
+    return {"file": str(path), "speed_max_kn": lim.get("speed_max_kn", math.inf),
+            "collapse_depth_m": lim.get("collapse_depth_m", math.inf),
+            "surface_max_deg": surfaces,
+            "compartments": tuple(c["name"] for c in values.get("compartment", ()))
+            or COMPARTMENTS}
+
+
+def _in_range(file: str, key: str, value: float, lo: float, hi: float, what: str) -> None:
+    _finite(file, key, value)
+    if not lo <= value <= hi:
+        raise ScenarioError(f"{file}: {key} = {value:g} is outside {what} [{lo:g}, {hi:g}]")
+
+
+def check_against_vehicle(sc: Scenario, file: str | None = None) -> None:
+    """Raise :class:`ScenarioError` (file and key named) where ``sc`` leaves the physical range
+    of its vehicle: speeds beyond ``limits.speed_max_kn``, depths above the surface or past
+    ``limits.collapse_depth_m``, jam angles past the surface's ``max_rad``, unknown
+    compartments, negative times, durations or hole areas."""
+    file = file or sc.path
+    b = vehicle_bounds(sc.vehicle)
+    vfile = Path(b["file"]).name
+    speed = (0.0, b["speed_max_kn"], f"0 .. the vehicle's speed ({vfile} limits.speed_max_kn)")
+    depth = (0.0, b["collapse_depth_m"], f"the surface .. the collapse depth ({vfile} "
+             "limits.collapse_depth_m)")
+    _in_range(file, "initial.speed_kn", sc.speed_kn, *speed)
+    _in_range(file, "initial.depth_m", sc.depth_m, *depth)
+    _finite(file, "initial.heading_deg", sc.heading_deg)
+    for i, o in enumerate(sc.orders):
+        where = f"orders[{i}]."
+        _in_range(file, where + "t_s", o.t_s, 0.0, math.inf, "the run's time")
+        if not math.isnan(o.speed_kn):
+            _in_range(file, where + "speed_kn", o.speed_kn, *speed)
+        if not math.isnan(o.depth_m):
+            _in_range(file, where + "depth_m", o.depth_m, *depth)
+        if not math.isnan(o.heading_deg):
+            _finite(file, where + "heading_deg", o.heading_deg)
+        if not math.isnan(o.pitch_deg):
+            _in_range(file, where + "pitch_deg", o.pitch_deg, -90.0, 90.0, "a pitch angle")
+    for i, f in enumerate(sc.faults):
+        where = f"faults[{i}]."
+        _in_range(file, where + "t_s", f.t_s, 0.0, math.inf, "the run's time")
+        if f.duration_s < 0 or math.isnan(f.duration_s):
+            raise ScenarioError(f"{file}: {where}duration_s = {f.duration_s:g}: expected >= 0")
+        if f.kind.endswith("_jam"):
+            surface = f.kind[: -len("_jam")]
+            m = b["surface_max_deg"].get(surface, 90.0)
+            _in_range(file, where + "angle_deg", f.angle_deg, -m, m,
+                      f"the {surface}'s travel ({vfile} {surface}.max_rad)")
+        elif f.kind == "flooding":
+            _in_range(file, where + "hole_area_m2", f.hole_area_m2, 0.0, math.inf, "a hole area")
+            if f.compartment not in b["compartments"]:
+                raise ScenarioError(f"{file}: {where}compartment: {f.compartment!r} is not a "
+                                    f"compartment of {sc.vehicle}; expected one of "
+                                    f"{', '.join(b['compartments'])}")
+        elif f.kind == "sensor_bias":
+            _finite(file, where + "value", f.value)
+
+
 def parse_scenario(raw: dict, file: str = "<scenario>") -> Scenario:
-    """Validate a parsed TOML tree and build the :class:`Scenario`."""
+    """Validate a parsed TOML tree and build the :class:`Scenario` (checked against its
+    vehicle: :func:`check_against_vehicle`)."""
     top = _table(file, "", raw, _TOP)
     if top.get("link", "mavlink") not in LINKS:
         raise ScenarioError(f"{file}: link: expected one of {', '.join(LINKS)}")
@@ -182,10 +275,7 @@ def parse_scenario(raw: dict, file: str = "<scenario>") -> Scenario:
         missing = [k for k in _FAULT_NEEDS[kind] if k not in f]
         if missing:
             raise ScenarioError(f"{file}: faults[{i}] ({kind}): missing {', '.join(missing)}")
-        if kind == "flooding" and f["compartment"] not in COMPARTMENTS:
-            raise ScenarioError(f"{file}: faults[{i}].compartment: expected one of "
-                                f"{', '.join(COMPARTMENTS)}")
-        if kind == "sensor_dropout":
+        if kind in SENSOR_FAULTS:
             from subeps.sim.sensors import CHANNELS
 
             if f["channel"] not in CHANNELS:
@@ -193,8 +283,15 @@ def parse_scenario(raw: dict, file: str = "<scenario>") -> Scenario:
                                     f"{', '.join(CHANNELS)}")
         faults.append(Fault(**f))
     name = Path(file).stem
-    return Scenario(name=name, path=file, orders=tuple(sorted(orders, key=lambda o: o.t_s)),
-                    faults=tuple(faults), **top, **initial)
+    sc = Scenario(name=name, path=file, orders=tuple(sorted(orders, key=lambda o: o.t_s)),
+                  faults=tuple(faults), **top, **initial)
+    check_against_vehicle(sc, file)
+    return sc
+
+
+def bundled_scenarios() -> list[str]:
+    """Names of the scenarios shipped in ``hil/scenarios/``."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -202,6 +299,9 @@ def load_scenario(path: str | Path) -> Scenario:
     p = Path(path)
     if not p.exists() and (SCENARIO_DIR / f"{p.name}.toml").exists():
         p = SCENARIO_DIR / f"{p.name}.toml"
+    if not p.exists():
+        raise ScenarioError(f"{p}: no such scenario file, and no bundled scenario of that name; "
+                            f"bundled: {', '.join(bundled_scenarios())}")
     try:
         raw = tomllib.loads(p.read_text())
     except (OSError, tomllib.TOMLDecodeError) as e:
