@@ -125,3 +125,50 @@ def run(sc: Scenario, out: Path | None = None) -> RunRecord:
         node.write(out)
     return RunRecord(sc, truth, log, list(node.events), node.fw.counters(), stats,
                      node.eps_note, wall)
+
+
+# plant.csv column -> truth field (plant.csv has no other states: they read NaN)
+_PLANT_CSV_TRUTH = {"depth_m": "z_m", "pitch_rad": "theta_rad", "roll_rad": "phi_rad",
+                    "heading_rad": "psi_rad", "speed_mps": "u_mps"}
+
+
+def record_from_logs(out_dir: Path, sc: Scenario) -> RunRecord:
+    """A :class:`RunRecord` from the logs a SIL run wrote into ``out_dir`` (``plant.csv``,
+    ``firmware.csv``, ``firmware_summary.json``, ``plant_stats.json``), so a run over MAVLink
+    or CAN is judged like one in process. Truth fields that ``plant.csv`` lacks are NaN; its
+    columns carry 6 significant digits."""
+    import csv
+    import json
+
+    from subeps.sim.vehicle import load_vehicle
+
+    def table(path: Path) -> tuple[list[str], np.ndarray]:
+        with open(path, newline="") as f:
+            rows = list(csv.reader(f))
+        head, body = rows[0], rows[1:]
+        data = np.array([[float(v) if v not in ("", "nan") else math.nan for v in r]
+                         for r in body if len(r) == len(head)], dtype=float)
+        return head, data.reshape(-1, len(head))
+
+    out_dir = Path(out_dir)
+    head, data = table(out_dir / "plant.csv")
+    truth = np.zeros(len(data), dtype=truth_dtype(load_vehicle(sc.vehicle)))
+    for name in truth.dtype.names:
+        if name != "stale":
+            truth[name] = math.nan
+    for j, h in enumerate(head):
+        name = _PLANT_CSV_TRUTH.get(h, h)
+        if name in truth.dtype.names:
+            truth[name] = data[:, j]
+    fhead, fdata = table(out_dir / "firmware.csv")
+    log = np.zeros(len(fdata), dtype=[(h, "f8") for h in fhead])
+    for j, h in enumerate(fhead):
+        log[h] = fdata[:, j]
+    fpath = out_dir / "firmware_summary.json"
+    fsum = json.loads(fpath.read_text()) if fpath.exists() else {}
+    spath = out_dir / "plant_stats.json"
+    stats = json.loads(spath.read_text()) if spath.exists() else {}
+    counters = dict(fsum.get("counters", {}))
+    counters["loop_errors"] = fsum.get("loop_errors", 0)
+    return RunRecord(sc, truth, log, list(fsum.get("events", [])), counters, stats,
+                     fsum.get("eps", ""), float(stats.get("wall_s", 0.0)))
