@@ -12,6 +12,7 @@ SUBCOMMAND_MODULES = (
     "subeps.tools.plant_cli",
     "subeps.tools.bench",
     "subeps.tools.soe.cli",
+    "subeps.tools.campaign.cli",
     "subeps.tools.sil_cli",
     "subeps.tools.decode",
 )

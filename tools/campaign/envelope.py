@@ -1,0 +1,159 @@
+"""What the verdicts judge against: the shipped SOE table, the SOE spec's criteria, the EPS margins.
+
+Three sources, each read by one small function so that a change of source is one line:
+
+* :func:`read_soe_table` — the firmware's SOE table (``firmware_py/data/soe/<vehicle>.json``:
+  per speed the deep and shallow boundaries, the limiting casualty, the pitch limits);
+* :func:`read_soe_criteria` — the SOE spec (``tools/soe/default_spec.toml`` through
+  :func:`subeps.tools.soe.spec.load_spec`): limit depth (default: the vehicle's
+  ``limits.test_depth_m``), peak-pitch criterion, broach depth, each casualty's detection delay,
+  the flooding hole and the jam angle;
+* :func:`read_eps_margins` — the EPS configuration (``firmware_py/data/eps_<vehicle>.toml``:
+  depth margins, speed margin, pitch limit and margin, the pitch-order guard band) and the
+  autopilot's depth-rate reference (``autopilot_<vehicle>.toml``), which says how fast a depth
+  order can be reached at a speed.
+
+Boundaries between the table's speeds are interpolated linearly and held flat beyond its ends
+(as the SIL summary does); depths are positive down.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+KNOT = 0.514444
+
+
+def _firmware_data() -> Path:
+    import subeps.firmware_py
+
+    return Path(subeps.firmware_py.__file__).with_name("data")
+
+
+def read_soe_table(vehicle: str) -> dict:
+    """The shipped SOE table of ``vehicle`` (the one place that reads it; switch to
+    ``subeps.firmware_py.soe_table.load_soe_table`` here once that exists)."""
+    p = _firmware_data() / "soe" / f"{vehicle}.json"
+    d = json.loads(p.read_text())
+    return {"path": str(p), "sha256": hashlib.sha256(p.read_bytes()).hexdigest(),
+            "speed_kn": [float(s) for s in d["speed_kn"]],
+            "z_max_m": [-1.0 if z is None else float(z) for z in d["z_max_m"]],
+            "z_min_m": [0.0 if z is None else float(z) for z in d["z_min_m"]],
+            "pitch_max_deg": [float(p) for p in d["pitch_max_deg"]],
+            "pitch_min_deg": [float(p) for p in d["pitch_min_deg"]],
+            "limiting_casualty": list(d.get("limiting_casualty", []))}
+
+
+def read_soe_criteria(vehicle_values: dict, spec_path: str | Path | None = None) -> dict:
+    """Criteria of the SOE spec the table was built with (limit depth, pitch, delays, hole)."""
+    from subeps.tools.soe.spec import DEFAULT_SPEC, load_spec
+
+    spec = load_spec(spec_path)
+    crit = spec["criteria"]
+    limit = crit["limit_depth_m"]
+    if limit is None:
+        limit = float(vehicle_values["limits"]["test_depth_m"])
+    delays = {c: float(spec[c]["detection_delay_s"]) for c in ("jam_dive", "jam_rise",
+                                                                 "flooding")}
+    return {"path": str(spec_path or DEFAULT_SPEC), "limit_depth_m": float(limit),
+            "peak_pitch_deg": float(crit["peak_pitch_deg"]), "broach_m": float(crit["broach_m"]),
+            "detection_delay_s": delays,
+            "hole_area_m2": float(spec["flooding"]["hole_area_m2"]),
+            "jam_deg": float(spec["jam_dive"]["jam_deg"]),
+            "rise_jam_deg": float(spec["jam_rise"]["jam_deg"])}
+
+
+def read_eps_margins(vehicle: str) -> dict:
+    """The EPS margins and the autopilot's depth-rate reference of ``vehicle``."""
+    data = _firmware_data()
+    eps = tomllib.loads((data / f"eps_{vehicle}.toml").read_text())
+    ap = tomllib.loads((data / f"autopilot_{vehicle}.toml").read_text())
+    return {"depth_margin_m": float(eps["depth_margin_m"]),
+            "depth_shallow_margin_m": float(eps["depth_shallow_margin_m"]),
+            "speed_margin_mps": float(eps["speed_margin_mps"]),
+            "pitch_max_rad": float(eps["pitch_max_rad"]),
+            "pitch_margin_rad": float(eps["pitch_margin_rad"]),
+            "pitch_order_depth_band_m": float(eps["pitch_order_depth_band_m"]),
+            "depth_rate_per_speed2": float(ap["depth_rate_per_speed2"]),
+            "depth_rate_limit_mps": float(ap["depth_rate_limit_mps"])}
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """The SOE table with the criteria and margins; boundaries as functions of speed (kn)."""
+
+    vehicle: str
+    speed_kn: np.ndarray
+    z_max_m: np.ndarray
+    z_min_m: np.ndarray
+    pitch_max_deg: float
+    pitch_min_deg: float
+    criteria: dict
+    margins: dict
+    limits: dict             # the vehicle file's limits (test, collapse depth, speed)
+    compartments: tuple[str, ...]
+    surface_max_deg: dict    # plane / rudder travel
+    table: dict              # read_soe_table's provenance (path, sha256, limiting casualty)
+
+    def z_max(self, u_kn):
+        return np.interp(u_kn, self.speed_kn, self.z_max_m)
+
+    def z_min(self, u_kn):
+        return np.interp(u_kn, self.speed_kn, self.z_min_m)
+
+    def z_hi(self, u_kn):
+        """Deep boundary less the EPS depth margin."""
+        return self.z_max(u_kn) - self.margins["depth_margin_m"]
+
+    def z_lo(self, u_kn):
+        """Shallow boundary plus the EPS shallow margin."""
+        return self.z_min(u_kn) + self.margins["depth_shallow_margin_m"]
+
+    @property
+    def speed_margin_kn(self) -> float:
+        return self.margins["speed_margin_mps"] / KNOT
+
+    @property
+    def pitch_inside_deg(self) -> float:
+        """The pitch limit less the EPS pitch margin."""
+        m = self.margins
+        return math.degrees(m["pitch_max_rad"] - m["pitch_margin_rad"])
+
+    def depth_rate_mps(self, u_mps):
+        """The autopilot's reference depth rate at speed ``u_mps``."""
+        m = self.margins
+        return np.minimum(m["depth_rate_limit_mps"], m["depth_rate_per_speed2"] * u_mps ** 2)
+
+    def provenance(self) -> dict:
+        """What the verdicts were judged against (for campaign.json)."""
+        return {"soe_table": {"path": Path(self.table["path"]).name,
+                              "sha256": self.table["sha256"]},
+                "criteria": self.criteria | {"path": Path(self.criteria["path"]).name},
+                "eps_margins": self.margins, "vehicle_limits": self.limits,
+                "pitch_limits_deg": [self.pitch_min_deg, self.pitch_max_deg]}
+
+
+@lru_cache(maxsize=4)
+def load_envelope(vehicle: str = "suboff70") -> Envelope:
+    """The envelope of ``vehicle`` (cached per process)."""
+    from subeps.sim.vehicle import load_vehicle
+
+    values = load_vehicle(vehicle).values
+    t = read_soe_table(vehicle)
+    return Envelope(
+        vehicle=vehicle, speed_kn=np.array(t["speed_kn"]), z_max_m=np.array(t["z_max_m"]),
+        z_min_m=np.array(t["z_min_m"]), pitch_max_deg=min(t["pitch_max_deg"]),
+        pitch_min_deg=max(t["pitch_min_deg"]), criteria=read_soe_criteria(values),
+        margins=read_eps_margins(vehicle), limits=dict(values["limits"]),
+        compartments=tuple(c["name"] for c in values["compartment"]),
+        surface_max_deg={s: math.degrees(values[s]["max_rad"])
+                         for s in ("stern_plane", "sail_plane", "rudder")},
+        table=t)
