@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 # Benchmarks defined in other modules: name -> "module:function(args) -> results dict".
-EXTERNAL = {"sil": "subeps.tools.bench_sil:bench_sil", "soe": "subeps.tools.soe.bench:bench_soe"}
+EXTERNAL = {"sil": "subeps.tools.bench_sil:bench_sil", "soe": "subeps.tools.soe.bench:bench_soe",
+            "campaign": "subeps.tools.campaign.bench:bench_campaign"}
 
 
 def _stats(values: list[float]) -> dict:
@@ -203,7 +204,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("bench", help="benchmarks: plant, firmware, soe, sil",
+    p = sub.add_parser("bench", help="benchmarks: plant, firmware, soe, sil, campaign",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("which", choices=sorted(set(BENCHMARKS) | set(EXTERNAL)))
     p.add_argument("--ticks", type=int, default=100_000, help="firmware ticks to time")
@@ -212,6 +213,10 @@ def register(sub) -> None:
     p.add_argument("--steps", type=int, default=20_000, help="single-vehicle steps per repeat")
     p.add_argument("--batch-vehicle-steps", type=float, default=200_000,
                    help="vehicle-steps per batch repeat")
+    p.add_argument("--runs", type=int, default=10, help="campaign: runs per repeat")
+    p.add_argument("--duration", type=float, default=None,
+                   help="campaign: seconds per run (default: the campaign spec's)")
+    p.add_argument("--seed", type=int, default=0, help="campaign: seed of the runs")
     p.add_argument("--baseline", help="an earlier results JSON to compare medians with")
     p.add_argument("--out", help="results file (default bench/results/WHICH.json)")
     p.set_defaults(func=run)

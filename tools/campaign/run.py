@@ -82,11 +82,14 @@ def executor_for(workers: int | None = None, scheduler: str | None = None):
                                     initializer=_ignore_sigint)
         try:
             yield ex
-        finally:
+        except BaseException:        # Ctrl-C: stop the workers now, not after their chunks
+            procs = list((getattr(ex, "_processes", None) or {}).values())
             ex.shutdown(wait=False, cancel_futures=True)
-            for p in list(getattr(ex, "_processes", {}).values()):   # no waiting on Ctrl-C
+            for p in procs:
                 if p.is_alive():
                     p.terminate()
+            raise
+        ex.shutdown(wait=True)
     else:
         yield InProcessExecutor()
 

@@ -1,0 +1,90 @@
+"""Shared pieces of the campaign tests: the envelope, specs, and runs built by hand."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+import tomli_w
+
+from subeps.hil.loop import RunRecord
+from subeps.hil.scenario import Scenario
+from subeps.tools.campaign.envelope import KNOT, load_envelope
+from subeps.tools.campaign.spec import DEFAULT_CAMPAIGN, load_campaign_spec
+
+
+@pytest.fixture(scope="session")
+def env():
+    return load_envelope("suboff70")
+
+
+@pytest.fixture(scope="session")
+def spec():
+    return load_campaign_spec()
+
+
+@pytest.fixture(scope="session")
+def vspec(spec):
+    return spec["verdict"]
+
+
+def write_spec(path: Path, **changes) -> Path:
+    """The default campaign spec with ``section__key=value`` changes, written to ``path``."""
+    raw = tomllib.loads(DEFAULT_CAMPAIGN.read_text())
+    for k, v in changes.items():
+        sec, key = k.split("__")
+        raw[sec][key] = v
+    path.write_bytes(tomli_w.dumps(raw).encode())
+    return path
+
+
+SHORT = {"run__duration_s": 60.0, "casualty__onset_s_min": 10.0, "casualty__tail_s": 30.0,
+         "sensor_faults__onset_s": [5.0, 40.0], "link_loss__onset_s": [5.0, 40.0],
+         "orders__interval_s": [20.0, 40.0]}
+"""A campaign of 60 s runs (the default suite's; the default spec flies 300 s)."""
+
+
+@pytest.fixture(scope="session")
+def short_spec_path(tmp_path_factory) -> Path:
+    return write_spec(tmp_path_factory.mktemp("spec") / "short.toml", **SHORT)
+
+
+def make_record(duration_s: float = 300.0, depth=100.0, speed_kn=10.0, pitch_deg=0.0,
+                mode=None, orders=(), faults=(), counters=None, dt: float = 0.05,
+                start_depth: float | None = None, start_speed: float | None = None) -> RunRecord:
+    """A run built by hand: each signal a constant, an array over the ticks, or a function of
+    time; ``mode`` an array of firmware mode numbers (default NORMAL throughout)."""
+    from subeps.firmware_py import io
+
+    n = int(round(duration_s / dt))
+    t = np.arange(n) * dt
+
+    def sig(x):
+        if callable(x):
+            return np.asarray(x(t), dtype=float)
+        return np.broadcast_to(np.asarray(x, dtype=float), t.shape).copy()
+
+    z, u, th = sig(depth), sig(speed_kn) * KNOT, np.radians(sig(pitch_deg))
+    names = ("t_s", "z_m", "theta_rad", "phi_rad", "psi_rad", "u_mps", "stern_plane_rad",
+             "sail_plane_rad", "rudder_rad")
+    truth = np.zeros(n, dtype=[(k, "f8") for k in names])
+    truth["t_s"], truth["z_m"], truth["theta_rad"], truth["u_mps"] = t, z, th, u
+    truth["stern_plane_rad"] = 0.01 * np.sin(0.1 * t)
+    log = np.zeros(n, dtype=[("t_s", "f8"), ("mode", "f8"), ("failsafe", "f8")])
+    log["t_s"] = t
+    log["mode"] = io.MODE_NORMAL if mode is None else sig(mode)
+    sc = Scenario(name="hand", path="hand.toml", duration_s=duration_s, eps=True,
+                  link="inproc", depth_m=float(z[0] if start_depth is None else start_depth),
+                  speed_kn=float(u[0] / KNOT if start_speed is None else start_speed),
+                  orders=tuple(orders), faults=tuple(faults))
+    c = {"failsafe_entries": 0, "internal_errors": 0, "jam_detected_at_s": math.nan}
+    c.update(counters or {})
+    return RunRecord(sc, truth, log, [], c, {"error": "", "stale_steps": 0})
+
+
+def step(t0: float, before: float, after: float):
+    """A signal that is ``before`` until t0 and ``after`` from then on."""
+    return lambda t: np.where(t < t0, before, after)

@@ -1,0 +1,188 @@
+"""Each verdict on runs built by hand to pass it and to fail it (a verdict that cannot fail is a
+defect)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import make_record, step
+
+from subeps.firmware_py import io
+from subeps.hil.scenario import Fault, Order
+from subeps.tools.campaign.verdict import judge, mode_names, response_kind
+
+JAM = io.MODE_JAM_RECOVERY
+FLOOD = io.MODE_FLOOD_RECOVERY
+
+
+def test_mode_names_come_from_the_firmware_constants() -> None:
+    names = mode_names()
+    assert names[io.MODE_NORMAL] == "NORMAL" and names[io.MODE_FAILSAFE] == "FAILSAFE"
+    assert response_kind(names[JAM]) == "jam" and response_kind(names[FLOOD]) == "flood"
+    assert response_kind("AFTER_RECOVERY") == "other"
+
+
+def test_a_level_run_inside_the_soe_passes_every_verdict(env, vspec) -> None:
+    v = judge(make_record(), env, vspec)
+    assert v["failures"] == []
+    assert v["exit"]["soe_exit_s"] == 0.0 and v["exit"]["judged_s"] == 300.0
+    margin = min(float(env.z_max(10.0)) - 100.0, 100.0 - float(env.z_min(10.0)))
+    assert v["exit"]["worst_soe_margin_m"] == pytest.approx(margin, abs=1e-3)
+    assert v["false_alarm"]["count"] == 0 and v["detection"] is None and v["recovery"] is None
+
+
+def test_deeper_than_the_deep_boundary_in_normal_mode_is_an_exit(env, vspec) -> None:
+    zmax = float(env.z_max(10.0))
+    v = judge(make_record(depth=step(100.0, 200.0, zmax + 3.0)), env, vspec)
+    assert "soe_exit" in v["failures"]
+    assert v["exit"]["soe_exit_s"] == pytest.approx(200.0, abs=0.06)
+    assert v["exit"]["worst_soe_margin_m"] == pytest.approx(-3.0, abs=1e-3)
+    assert v["exit"]["first_exit_t_s"] == pytest.approx(100.0)
+    # the same depth at 16 kn, where the boundary is ~56 m: also an exit
+    v = judge(make_record(depth=100.0, speed_kn=16.0), env, vspec)
+    assert "soe_exit" in v["failures"]
+
+
+def test_shallower_than_the_shallow_boundary_is_an_exit(env, vspec) -> None:
+    v = judge(make_record(depth=step(50.0, 60.0, float(env.z_min(10.0)) - 1.0)), env, vspec)
+    assert "soe_exit" in v["failures"] and v["exit"]["worst_soe_margin_m"] < 0
+
+
+def test_steeper_than_the_soe_pitch_limit_is_an_exit(env, vspec) -> None:
+    v = judge(make_record(pitch_deg=step(50.0, 0.0, env.pitch_max_deg + 2.0)), env, vspec)
+    assert "soe_exit" in v["failures"] and v["exit"]["pitch_exit_s"] > 0
+    assert v["exit"]["soe_exit_s"] == 0.0
+    assert v["exit"]["worst_pitch_margin_deg"] == pytest.approx(-2.0, abs=1e-3)
+
+
+def test_outside_the_soe_in_failsafe_or_after_a_casualty_is_not_an_eps_exit(env, vspec) -> None:
+    deep = float(env.z_max(10.0)) + 5.0
+    v = judge(make_record(depth=step(100.0, 200.0, deep),
+                          mode=step(99.0, io.MODE_NORMAL, io.MODE_FAILSAFE)), env, vspec)
+    assert "soe_exit" not in v["failures"] and v["exit"]["judged_s"] == pytest.approx(99.0)
+    v = judge(make_record(depth=step(100.0, 200.0, deep),
+                          faults=[Fault(90.0, "rudder_jam", angle_deg=15.0)]), env, vspec)
+    assert v["exit"]["soe_exit_s"] == 0.0
+
+
+def test_a_recovery_with_no_casualty_is_a_false_alarm(env, vspec) -> None:
+    v = judge(make_record(mode=step(120.0, io.MODE_NORMAL, FLOOD)), env, vspec)
+    assert v["failures"] == ["false_alarm"]
+    assert v["false_alarm"]["t_s"] == pytest.approx(120.0) and v["false_alarm"]["mode"] == \
+        "FLOOD_RECOVERY"
+    # before the casualty struck: still false
+    v = judge(make_record(mode=step(100.0, io.MODE_NORMAL, JAM),
+                          faults=[Fault(150.0, "stern_plane_jam", angle_deg=20.0)]), env, vspec)
+    assert "false_alarm" in v["failures"]
+
+
+def test_detection_in_time_late_missed_and_misidentified(env, vspec) -> None:
+    jam = [Fault(100.0, "stern_plane_jam", angle_deg=20.0)]
+    allowed = env.criteria["detection_delay_s"]["jam_dive"]
+    ok = judge(make_record(mode=step(100.0 + allowed, io.MODE_NORMAL, JAM), faults=jam), env,
+               vspec)
+    assert ok["failures"] == [] and ok["detection"]["detected"]
+    assert ok["detection"]["detection_delay_s"] == pytest.approx(allowed, abs=0.051)
+    late = judge(make_record(mode=step(100.0 + allowed + 1.0, io.MODE_NORMAL, JAM), faults=jam),
+                 env, vspec)
+    assert late["failures"] == ["late"]
+    missed = judge(make_record(faults=jam), env, vspec)
+    assert missed["failures"] == ["missed"] and not missed["detection"]["detected"]
+    wrong = judge(make_record(mode=step(101.0, io.MODE_NORMAL, FLOOD), faults=jam), env, vspec)
+    assert wrong["failures"] == ["misidentified"]
+
+
+def test_casualties_below_the_detection_thresholds_need_not_be_detected(env, vspec) -> None:
+    small = [Fault(100.0, "flooding", hole_area_m2=0.5 * vspec["detect_min_hole_m2"],
+                   compartment="fwd")]
+    v = judge(make_record(faults=small), env, vspec)
+    assert v["failures"] == [] and not v["detection"]["must_detect"]
+    big = [Fault(100.0, "flooding", hole_area_m2=0.05, compartment="fwd")]
+    v = judge(make_record(faults=big), env, vspec)
+    assert v["failures"] == ["missed"] and v["detection"]["compartment"] == "fwd"
+    v = judge(make_record(faults=[Fault(100.0, "rudder_jam", angle_deg=-20.0)]), env, vspec)
+    assert v["detection"]["must_detect"] is vspec["must_detect_rudder_jam"]
+
+
+def test_a_recovery_past_the_limit_depth_or_the_pitch_criterion_fails(env, vspec) -> None:
+    jam = [Fault(100.0, "stern_plane_jam", angle_deg=25.0)]
+    mode = step(101.0, io.MODE_NORMAL, JAM)
+    limit = env.criteria["limit_depth_m"]
+    ok = judge(make_record(depth=step(120.0, 200.0, limit - 1.0), mode=mode, faults=jam), env,
+               vspec)
+    assert ok["failures"] == [] and ok["recovery"]["inside_soe_at_onset"]
+    deep = judge(make_record(depth=step(120.0, 200.0, limit + 1.0), mode=mode, faults=jam), env,
+                 vspec)
+    assert deep["failures"] == ["failed_recovery"] and deep["recovery"]["causes"] == ["depth"]
+    steep = judge(make_record(pitch_deg=step(110.0, 0.0, -(env.criteria["peak_pitch_deg"] + 1)),
+                              mode=mode, faults=jam), env, vspec)
+    assert steep["recovery"]["causes"] == ["pitch"] and "failed_recovery" in steep["failures"]
+
+
+def test_a_jam_to_rise_that_broaches_fails_and_a_start_outside_is_not_judged(env, vspec) -> None:
+    rise = [Fault(100.0, "stern_plane_jam", angle_deg=-25.0)]
+    mode = step(101.0, io.MODE_NORMAL, JAM)
+    v = judge(make_record(depth=step(130.0, 60.0, env.criteria["broach_m"] - 2.0), mode=mode,
+                          faults=rise), env, vspec)
+    assert v["recovery"]["causes"] == ["broach"] and "failed_recovery" in v["failures"]
+    # struck outside the SOE (16 kn at 100 m): the SOE promised nothing
+    v = judge(make_record(depth=step(120.0, 100.0, 400.0), speed_kn=16.0, mode=mode,
+                          faults=[Fault(100.0, "stern_plane_jam", angle_deg=25.0)]), env, vspec)
+    assert not v["recovery"]["inside_soe_at_onset"] and "failed_recovery" not in v["failures"]
+
+
+def _reach(t, z0, z1, t0, rate):
+    return np.where(t < t0, z0, np.minimum(z1, z0 + rate * (t - t0)) if z1 > z0
+                    else np.maximum(z1, z0 - rate * (t - t0)))
+
+
+def test_an_inside_order_the_boat_does_not_reach_is_a_needless_restriction(env, vspec) -> None:
+    order = [Order(10.0, depth_m=150.0)]
+    ok = judge(make_record(depth=lambda t: _reach(t, 100.0, 150.0, 10.0, 0.5), orders=order),
+               env, vspec)
+    r = ok["restriction"]
+    assert ok["failures"] == [] and r["judged"] == 1 and r["orders"][0]["reached"]
+    held = judge(make_record(depth=lambda t: _reach(t, 100.0, 130.0, 10.0, 0.5), orders=order),
+                 env, vspec)
+    assert held["failures"] == ["restriction"]
+    assert held["restriction"]["orders"][0]["shortfall"] == pytest.approx(20.0, abs=1e-3)
+    # beyond the SOE less the EPS margins: not judged, whatever the boat did
+    far = judge(make_record(orders=[Order(10.0, depth_m=float(env.z_hi(10.0)) + 1.0)]), env,
+                vspec)
+    assert far["restriction"]["inside_orders"] == 0 and far["failures"] == []
+    # too short to be reached at the reference rate: not judged
+    short = judge(make_record(orders=[Order(10.0, depth_m=150.0), Order(30.0, depth_m=100.0)]),
+                  env, vspec)
+    assert short["restriction"]["judged"] == 1            # only the second (already there)
+    # a failsafe inside the window: not judged
+    fs = judge(make_record(orders=order, mode=step(50.0, io.MODE_NORMAL, io.MODE_FAILSAFE)),
+               env, vspec)
+    assert fs["restriction"]["judged"] == 0
+
+
+def test_speed_and_pitch_orders_are_judged_too(env, vspec) -> None:
+    sp = [Order(10.0, speed_kn=12.0)]
+    assert judge(make_record(speed_kn=step(40.0, 10.0, 12.0), orders=sp), env,
+                 vspec)["failures"] == []
+    v = judge(make_record(speed_kn=10.0, orders=sp), env, vspec)
+    assert v["failures"] == ["restriction"] and v["restriction"]["orders"][0]["axis"] == "speed"
+    # 12 kn at 290 m lies beyond the SOE less the margins: not judged
+    v = judge(make_record(depth=290.0, speed_kn=10.0, orders=sp), env, vspec)
+    assert v["restriction"]["inside_orders"] == 0
+    pitch = [Order(10.0, pitch_deg=10.0), Order(60.0, depth_m=100.0)]
+    assert judge(make_record(pitch_deg=step(20.0, 0.0, 10.0), orders=pitch), env,
+                 vspec)["failures"] == []
+    v = judge(make_record(pitch_deg=step(20.0, 0.0, 5.0), orders=pitch), env, vspec)
+    assert "restriction" in v["failures"]
+
+
+def test_loop_errors_and_plane_activity(env, vspec) -> None:
+    v = judge(make_record(counters={"internal_errors": 2}), env, vspec)
+    assert v["failures"] == ["loop_error"]
+    a = v["activity"]
+    assert a["stern_plane_rms_rate_dps"] > 0 and a["rudder_rms_rate_dps"] == 0.0
+
+
+def test_a_new_recovery_mode_counts_as_a_casualty_response(env, vspec) -> None:
+    v = judge(make_record(mode=step(50.0, io.MODE_NORMAL, 99)), env, vspec)
+    assert v["failures"] == ["false_alarm"] and v["false_alarm"]["mode"] == "99"
