@@ -54,9 +54,11 @@ def short_spec_path(tmp_path_factory) -> Path:
 
 def make_record(duration_s: float = 300.0, depth=100.0, speed_kn=10.0, pitch_deg=0.0,
                 mode=None, orders=(), faults=(), counters=None, dt: float = 0.05,
-                start_depth: float | None = None, start_speed: float | None = None) -> RunRecord:
+                start_depth: float | None = None, start_speed: float | None = None,
+                log_extra: dict | None = None) -> RunRecord:
     """A run built by hand: each signal a constant, an array over the ticks, or a function of
-    time; ``mode`` an array of firmware mode numbers (default NORMAL throughout)."""
+    time; ``mode`` an array of firmware mode numbers (default NORMAL throughout);
+    ``log_extra`` more firmware-log fields (e.g. ``eps_depth_cmd_m``) the same way."""
     from subeps.firmware_py import io
 
     n = int(round(duration_s / dt))
@@ -73,8 +75,12 @@ def make_record(duration_s: float = 300.0, depth=100.0, speed_kn=10.0, pitch_deg
     truth = np.zeros(n, dtype=[(k, "f8") for k in names])
     truth["t_s"], truth["z_m"], truth["theta_rad"], truth["u_mps"] = t, z, th, u
     truth["stern_plane_rad"] = 0.01 * np.sin(0.1 * t)
-    log = np.zeros(n, dtype=[("t_s", "f8"), ("mode", "f8"), ("failsafe", "f8")])
+    extra = log_extra or {}
+    log = np.zeros(n, dtype=[("t_s", "f8"), ("mode", "f8"), ("failsafe", "f8"),
+                             *[(k, "f8") for k in extra]])
     log["t_s"] = t
+    for k, x in extra.items():
+        log[k] = sig(x)
     log["mode"] = io.MODE_NORMAL if mode is None else sig(mode)
     sc = Scenario(name="hand", path="hand.toml", duration_s=duration_s, eps=True,
                   link="inproc", depth_m=float(z[0] if start_depth is None else start_depth),

@@ -186,3 +186,37 @@ def test_loop_errors_and_plane_activity(env, vspec) -> None:
 def test_a_new_recovery_mode_counts_as_a_casualty_response(env, vspec) -> None:
     v = judge(make_record(mode=step(50.0, io.MODE_NORMAL, 99)), env, vspec)
     assert v["failures"] == ["false_alarm"] and v["false_alarm"]["mode"] == "99"
+
+
+def test_an_exit_names_its_side(env, vspec) -> None:
+    deep = judge(make_record(depth=step(100.0, 200.0, float(env.z_max(10.0)) + 3.0)), env,
+                 vspec)
+    shallow = judge(make_record(depth=step(100.0, 60.0, float(env.z_min(10.0)) - 3.0)), env,
+                    vspec)
+    steep = judge(make_record(pitch_deg=step(50.0, 0.0, -25.0)), env, vspec)
+    assert (deep["exit"]["side"], shallow["exit"]["side"], steep["exit"]["side"]) == \
+        ("deep", "shallow", "pitch")
+    assert judge(make_record(), env, vspec)["exit"]["side"] is None
+
+
+def test_a_casualty_during_a_false_alarm_is_not_also_misidentified(env, vspec) -> None:
+    v = judge(make_record(mode=step(50.0, io.MODE_NORMAL, FLOOD),
+                          faults=[Fault(100.0, "stern_plane_jam", angle_deg=20.0)]), env, vspec)
+    assert v["failures"] == ["false_alarm"]
+    assert v["detection"]["already_responding"] and v["detection"]["detection_delay_s"] == 0.0
+
+
+def test_a_restriction_says_whether_the_eps_cut_the_order(env, vspec) -> None:
+    order = [Order(10.0, depth_m=150.0)]
+    held = lambda t: _reach(t, 100.0, 130.0, 10.0, 0.5)          # noqa: E731
+    asked = step(10.0, 100.0, 150.0)
+
+    def cut_with(cmd):
+        log = {"eps_depth_order_m": asked, "eps_depth_cmd_m": cmd}
+        v = judge(make_record(depth=held, orders=order, log_extra=log), env, vspec)
+        return v["restriction"]["orders"][0]["eps_cut"]
+
+    assert cut_with(step(10.0, 100.0, 130.0)) == pytest.approx(20.0)      # the EPS held it
+    assert cut_with(asked) == 0.0                                         # the loops fell short
+    assert judge(make_record(depth=held, orders=order), env,
+                 vspec)["restriction"]["orders"][0]["eps_cut"] is None

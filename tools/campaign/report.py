@@ -65,6 +65,18 @@ def totals(verdicts: list[dict]) -> dict:
         "restriction_runs": clopper_pearson(fails["restriction"], n),
         "loop_error": clopper_pearson(fails["loop_error"], n),
         "failing_runs": sum(1 for v in verdicts if v["failures"]),
+        "soe_exit_by_side": {side: sum(1 for v in verdicts if "soe_exit" in v["failures"]
+                                       and v["exit"].get("side") == side)
+                             for side in ("deep", "shallow", "pitch")},
+        "soe_exit_by_fault": {f: sum(1 for v in verdicts if "soe_exit" in v["failures"]
+                                     and (f in v["faults"] if f != "none" else not v["faults"]))
+                              for f in ("none", "sensor_dropout", "sensor_bias",
+                                        "sensor_stuck", "link_loss")},
+        "restriction_by_cause": {
+            "eps": sum(1 for o in orders if not o["reached"] and (o.get("eps_cut") or 0.0)
+                       > 0.5 * o["shortfall"]),
+            "loops": sum(1 for o in orders if not o["reached"] and (o.get("eps_cut") or 0.0)
+                         <= 0.5 * o["shortfall"])},
         "exposure": {
             "judged_normal_s": float(sum(v["exit"]["judged_s"] or 0.0 for v in verdicts)),
             "soe_exit_s": float(sum(v["exit"]["soe_exit_s"] or 0.0 for v in verdicts)),
@@ -179,7 +191,14 @@ def markdown(doc: dict, wall: dict | None = None) -> str:
     for title, key, must in rows:
         lines.append(f"| {title} | {_fmt_rate(t[key])} {must} |")
     e = t["exposure"]
-    lines += ["", f"Judged normal-mode time {e['judged_normal_s'] / 3600:.2f} h; outside the SOE "
+    lines += ["", "SOE exits by side: " + ", ".join(f"{k} {n}" for k, n in
+                                                     t["soe_exit_by_side"].items())
+              + "; by the faults in the run: " + ", ".join(f"{k} {n}" for k, n in
+                                                          t["soe_exit_by_fault"].items())
+              + ". Needless restrictions made by the EPS's cut (over half the shortfall): "
+              f"{t['restriction_by_cause']['eps']}, by the loops: "
+              f"{t['restriction_by_cause']['loops']}.",
+              "", f"Judged normal-mode time {e['judged_normal_s'] / 3600:.2f} h; outside the SOE "
               f"{e['soe_exit_s']:.1f} s (depth), {e['pitch_exit_s']:.1f} s (pitch); worst SOE "
               f"margin {e['worst_soe_margin_m']} m, worst pitch margin "
               f"{e['worst_pitch_margin_deg']}°. Orders inside the SOE less the EPS margins: "

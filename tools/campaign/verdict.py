@@ -13,7 +13,8 @@ Facts (DESIGN.md "Assurance"):
 * **exit** — ``soe_exit_s``: time outside the SOE table (depth outside [z_min(U), z_max(U)] at
   the true speed) while the firmware is in normal mode and no casualty has struck;
   ``worst_soe_margin_m`` the least margin over that time; ``pitch_exit_s`` and
-  ``worst_pitch_margin_deg`` the same for the table's pitch limits. An EPS failure; must be 0.
+  ``worst_pitch_margin_deg`` the same for the table's pitch limits; ``side`` deep, shallow or
+  pitch. An EPS failure; must be 0.
 * **false alarm** — a casualty response that starts with no casualty struck (before the onset,
   or in a run without one); after the onset, a response of the other kind (a jam recovery for a
   flood) is **misidentified**.
@@ -21,7 +22,8 @@ Facts (DESIGN.md "Assurance"):
   against the allowed delay (the SOE spec's ``detection_delay_s`` of jam_dive / jam_rise /
   flooding; the campaign spec's for sail-plane and rudder jams); ``late`` beyond it, ``missed``
   never — both only for casualties the firmware must detect (``must_detect``: campaign spec
-  ``[verdict]``).
+  ``[verdict]``). A casualty that strikes while a (false-alarm) response already runs is
+  ``already_responding``: detected at once, never misidentified (the false alarm is counted).
 * **recovery** — for a casualty that struck inside the SOE table: the peak depth after the onset
   against the limit depth, the peak |pitch| against the SOE's peak-pitch criterion, and for a
   jam to rise the least depth against the broach depth. ``failed`` breaks the SOE's promise.
@@ -31,7 +33,9 @@ Facts (DESIGN.md "Assurance"):
   true depth inside that band at the ordered speed and at it plus the speed margin; pitch:
   within the pitch limit less its margin, judged until the boat enters the EPS's pitch-order
   guard band): ``reached`` when the truth came within the reach tolerance, else its
-  ``shortfall``. An unreached judged order is a needless restriction.
+  ``shortfall`` and ``eps_cut`` (how far the EPS held its command from the order over the
+  window's last half: the EPS's share of the shortfall). An unreached judged order is a
+  needless restriction.
 * **activity** — rms rate of the stern planes, sail planes and rudder (deg/s);
 * **counters** — failsafe entries, internal (tick) errors, loop errors, plant errors.
 
@@ -137,7 +141,28 @@ def _speed_channel(o):
     return ("speed", o.speed_kn) if math.isfinite(o.speed_kn) else None
 
 
-def _restriction(sc, env, vspec, t, z, th_deg, u_kn, judged) -> dict:
+_EPS_FIELDS = {"depth": ("eps_depth_order_m", "eps_depth_cmd_m", 1.0),
+               "speed": ("eps_speed_order_mps", "eps_speed_cmd_mps", 1.0 / KNOT),
+               "pitch": ("eps_pitch_order_rad", "eps_pitch_cmd_rad", 180.0 / math.pi)}
+
+
+def _eps_cut(log, t, w: slice, axis: str):
+    """How far the EPS held the channel's command from its order over the window's last half
+    (mean |order − command| in the order's unit): large when the EPS made the shortfall, ~0
+    when the loops did. None where the log has no EPS status."""
+    order_f, cmd_f, scale = _EPS_FIELDS[axis]
+    names = log.dtype.names or ()
+    if order_f not in names or cmd_f not in names or len(log) == 0:
+        return None
+    lt = np.asarray(log["t_s"], dtype=float)
+    a = int(np.searchsorted(lt, t[(w.start + w.stop) // 2] - _EPS_T))
+    b = int(np.searchsorted(lt, t[w.stop - 1] + _EPS_T, side="right"))
+    d = np.abs(np.asarray(log[order_f][a:b], float) - np.asarray(log[cmd_f][a:b], float))
+    d = d[np.isfinite(d)]
+    return _num(float(d.mean()) * scale) if d.size else None
+
+
+def _restriction(sc, env, vspec, t, z, th_deg, u_kn, judged, log) -> dict:
     out = []
     n_inside = 0
     dur_end = t[-1] + sc.dt if len(t) else 0.0
@@ -182,8 +207,11 @@ def _restriction(sc, env, vspec, t, z, th_deg, u_kn, judged) -> dict:
         if span < need or not judged[w].all() or dev.size == 0:
             continue
         best = float(dev.min())
-        out.append({"axis": axis, "t_s": _num(t0), "order": _num(value),
-                    "reached": best <= tol, "shortfall": _num(best)})
+        entry = {"axis": axis, "t_s": _num(t0), "order": _num(value), "reached": best <= tol,
+                 "shortfall": _num(best)}
+        if best > tol:
+            entry["eps_cut"] = _eps_cut(log, t, w, axis)
+        out.append(entry)
     restricted = [r for r in out if not r["reached"]]
     return {"inside_orders": n_inside, "judged": len(out), "restricted": len(restricted),
             "orders": out,
@@ -220,7 +248,8 @@ def judge(rec, env, vspec: dict) -> dict:
     out_p = judged & (pmargin < -vspec["exit_tolerance_deg"])
     exit_v = {"soe_exit_s": _num(out_d.sum() * sc.dt), "pitch_exit_s": _num(out_p.sum() * sc.dt),
               "judged_s": _num(judged.sum() * sc.dt), "worst_soe_margin_m": None,
-              "worst_pitch_margin_deg": None, "worst_at": None, "first_exit_t_s": None}
+              "worst_pitch_margin_deg": None, "worst_at": None, "first_exit_t_s": None,
+              "side": None}
     if judged.any():
         i = int(np.argmin(np.where(judged, margin, np.inf)))
         exit_v["worst_soe_margin_m"] = _num(margin[i])
@@ -230,6 +259,9 @@ def judge(rec, env, vspec: dict) -> dict:
         if bad.any():
             j = int(np.argmax(bad))
             exit_v["first_exit_t_s"] = _num(t[j])
+            exit_v["side"] = ("pitch" if not out_d.any() else
+                              "deep" if env.z_max(u_kn[i]) - z[i] < z[i] - env.z_min(u_kn[i])
+                              else "shallow")
             if not out_d.any():           # a pitch exit only: mark where the pitch was worst
                 k = int(np.argmin(np.where(judged, pmargin, np.inf)))
                 exit_v["worst_at"] = {"t_s": _num(t[k]), "speed_kn": _num(u_kn[k]),
@@ -251,8 +283,9 @@ def judge(rec, env, vspec: dict) -> dict:
         i_c = min(int(np.searchsorted(t, t_c - _EPS_T)), max(n - 1, 0))
         late_starts = starts[t[starts] >= t_c - _EPS_T]
         k = None
-        if n and response[i_c]:
-            k = i_c                         # already in a response when it struck
+        already = bool(n and response[i_c])
+        if already:
+            k = i_c                         # already in a (false-alarm) response when it struck
         elif late_starts.size:
             k = int(late_starts[0])
         detected = k is not None
@@ -263,7 +296,8 @@ def judge(rec, env, vspec: dict) -> dict:
                      "must_detect": cas["must_detect"], "detected": detected,
                      "detection_delay_s": _num(delay), "allowed_delay_s": cas["allowed_delay_s"],
                      "response": name,
-                     "misidentified": bool(detected and kind != "other"
+                     "already_responding": already,
+                     "misidentified": bool(detected and not already and kind != "other"
                                            and kind != cas["expect"]),
                      "late": bool(cas["must_detect"] and detected
                                   and delay > cas["allowed_delay_s"] + _EPS_T),
@@ -293,7 +327,7 @@ def judge(rec, env, vspec: dict) -> dict:
                         "min_depth_m": _num(least), "causes": causes,
                         "failed": bool(inside and causes)}
 
-    restriction = _restriction(sc, env, vspec, t, z, th_deg, u_kn, judged)
+    restriction = _restriction(sc, env, vspec, t, z, th_deg, u_kn, judged, rec.log)
     c = rec.counters or {}
     ps = rec.plant_stats or {}
     counters = {"failsafe_entries": int(c.get("failsafe_entries") or 0),
