@@ -143,7 +143,8 @@ def test_bad_input_is_a_clear_error(tmp_path, capsys) -> None:
 
 @pytest.mark.slow
 def test_ten_thousand_run_campaign(tmp_path) -> None:
-    """The issue's campaign: 10,000 runs of the default spec (300 s each) on two processes."""
+    """The issue's campaign: 10,000 runs of the default spec (300 s each) on two processes
+    (about 3 h at today's ≈270 µs per tick; 30 min at the 50 µs budget)."""
     out = tmp_path / "c10k"
     doc, interrupted = cli.campaign("suboff70", 10_000, 1, out, workers=2, progress=False,
                                     quiet=True)
@@ -151,3 +152,18 @@ def test_ten_thousand_run_campaign(tmp_path) -> None:
     assert not interrupted and doc["complete"] and t["runs"] == 10_000
     assert t["soe_exit"]["count"] == sum("soe_exit" in v["failures"] for v in doc["verdicts"])
     assert t["loop_error"]["count"] == 0
+
+
+def test_bench_campaign_prints_us_per_tick_and_runs_per_second(tmp_path, capsys) -> None:
+    from subeps.tools.cli import main
+
+    out = tmp_path / "bench.json"
+    assert main(["bench", "campaign", "--runs", "2", "--duration", "10", "--repeats", "2",
+                 "--out", str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert r["us_per_closed_loop_tick"]["repeats"] == 2
+    assert 0 < r["verdict_us_per_tick"]["median"] < r["us_per_closed_loop_tick"]["median"]
+    assert r["runs_per_s_of_300s_one_core"]["median"] > 0
+    assert main(["bench", "campaign", "--runs", "1", "--duration", "10", "--repeats", "1",
+                 "--out", str(tmp_path / "b2.json"), "--baseline", str(out)]) == 0
+    assert "vs baseline" in capsys.readouterr().out
