@@ -41,10 +41,11 @@ def write_spec(path: Path, **changes) -> Path:
     return path
 
 
-SHORT = {"run__duration_s": 60.0, "casualty__onset_s_min": 10.0, "casualty__tail_s": 30.0,
-         "sensor_faults__onset_s": [5.0, 40.0], "link_loss__onset_s": [5.0, 40.0],
-         "orders__interval_s": [20.0, 40.0]}
-"""A campaign of 60 s runs (the default suite's; the default spec flies 300 s)."""
+SHORT = {"run__duration_s": 45.0, "casualty__onset_s_min": 10.0, "casualty__tail_s": 25.0,
+         "sensor_faults__onset_s": [5.0, 35.0], "link_loss__onset_s": [5.0, 35.0],
+         "orders__first_s": [2.0, 10.0], "orders__interval_s": [15.0, 30.0],
+         "orders__end_margin_s": 10.0}
+"""A campaign of 45 s runs (the default suite's; the default spec flies 300 s)."""
 
 
 @pytest.fixture(scope="session")

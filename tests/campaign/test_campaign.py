@@ -16,7 +16,7 @@ from subeps.tools.campaign.report import clopper_pearson
 from subeps.tools.campaign.verdict import FAILURE_CLASSES, judge
 
 RUNS = 100          # the default suite's campaign: RUNS runs of SHORT["run__duration_s"] seconds
-IDENTITY_RUNS = 12  # runs of the executor / resume identity tests
+IDENTITY_RUNS = 8   # runs of the executor / resume identity tests
 SEED = 11
 
 

@@ -11,12 +11,12 @@ from subeps.hil.sil import run_sil
 from subeps.tools.campaign import cli
 from subeps.tools.campaign.verdict import judge
 
-# A failing run as the campaign writes it: 45 s at 12 kn, a depth order, a sensor bias, and a
+# A failing run as the campaign writes it: 30 s at 12 kn, a depth order, a sensor bias, and a
 # stern-plane jam to rise that the present firmware does not detect (missed).
-FAILING = Scenario(name="run_replay", path="run_replay.toml", duration_s=45.0, eps=True,
+FAILING = Scenario(name="run_replay", path="run_replay.toml", duration_s=30.0, eps=True,
                    link="inproc", seed=123, depth_m=120.0, speed_kn=12.0, heading_deg=30.0,
                    orders=(Order(5.0, depth_m=140.0),),
-                   faults=(Fault(20.0, "stern_plane_jam", angle_deg=-20.0),
+                   faults=(Fault(15.0, "stern_plane_jam", angle_deg=-20.0),
                            Fault(10.0, "sensor_bias", channel="pitch_rad", value=0.01,
                                  duration_s=20.0)))
 

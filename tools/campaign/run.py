@@ -162,8 +162,10 @@ def fly(spec: dict, vehicle: str, seed: int, runs: int, out: Path, *,
                     for i in todo:
                         take(run_one(spec, vehicle, seed, i))
                 else:
-                    n_workers = workers or 8
-                    size = chunk or max(1, min(25, math.ceil(len(todo) / (4 * n_workers))))
+                    # local processes: chunks of up to 10 runs, so the bar moves; a cluster:
+                    # up to 25, fewer tasks for its scheduler
+                    n_workers, cap = (workers, 10) if workers else (8, 25)
+                    size = chunk or max(1, min(cap, math.ceil(len(todo) / (4 * n_workers))))
                     futures = [ex.submit(run_chunk, spec, vehicle, seed, c)
                                for c in _chunks(todo, size)]
                     try:
