@@ -254,3 +254,20 @@ def record_to_json(rec: RunRecord) -> str:
     """The run's counters and events as JSON (the summary's firmware part)."""
     return json.dumps({"counters": rec.counters, "events": rec.events,
                        "plant": rec.plant_stats}, indent=2, default=float)
+
+
+def record_from_logs(out_dir: Path, sc: Scenario) -> RunRecord:
+    """A :class:`RunRecord` from the typed logs a SIL run wrote into ``out_dir``
+    (``plant_truth.bin``, ``firmware_log.bin``, ``firmware_summary.json``, ``plant_stats.json``),
+    so a run over MAVLink or CAN is judged like one in process, from the same records."""
+    from subeps.hil.sil import read_run
+
+    out_dir = Path(out_dir)
+    truth, log = read_run(out_dir)
+    fpath, spath = out_dir / "firmware_summary.json", out_dir / "plant_stats.json"
+    fsum = json.loads(fpath.read_text()) if fpath.exists() else {}
+    stats = json.loads(spath.read_text()) if spath.exists() else {}
+    counters = dict(fsum.get("counters", {}))
+    counters["loop_errors"] = fsum.get("loop_errors", 0)
+    return RunRecord(sc, truth, log, list(fsum.get("events", [])), counters, stats,
+                     fsum.get("eps", ""), float(stats.get("wall_s", 0.0)))

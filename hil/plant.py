@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from subeps.hil.icd.messages import ActuatorFrame, SensorFrame, SensorValid
-from subeps.hil.scenario import Scenario
+from subeps.hil.scenario import SENSOR_FAULTS, Scenario
 
 STALE_HOLD_S = 0.5
 CMD_NAMES = ("stern_plane_cmd_rad", "sail_plane_cmd_rad", "rudder_cmd_rad", "rpm_cmd",
@@ -64,9 +64,9 @@ class Plant:
         si, self.ii = self.v.state_index, self.v.input_index
         self.x[si["psi_rad"]] = math.radians(sc.heading_deg)
         self.si = si
-        sensor_faults = [SensorFault(f.channel, f.kind[len("sensor_"):], f.t_s, f.duration_s,
-                                     float(getattr(f, "value", 0.0)))
-                         for f in sc.faults if f.kind.startswith("sensor_")]
+        sensor_faults = [SensorFault(f.channel, SENSOR_FAULTS[f.kind], f.t_s, f.duration_s,
+                                     0.0 if math.isnan(f.value) else f.value)
+                         for f in sc.faults if f.kind in SENSOR_FAULTS]
         self.sensors = SensorSuite(self.v, seed=sc.seed, faults=sensor_faults)
         self.channels = CHANNELS
         self.dt = sc.dt
