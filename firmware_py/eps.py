@@ -34,7 +34,7 @@ import math
 import numpy as np
 
 from subeps.firmware_py import estimator, limiter, override
-from subeps.firmware_py.arith import clip, lerp_table
+from subeps.firmware_py.arith import clip
 from subeps.firmware_py.record import F, Record, kernel
 from subeps.firmware_py.signals import (
     CHANNEL_DEPTH,
@@ -194,45 +194,85 @@ def measure(s, p, now_s: float, z: float, zd: float, th: float, q: float, u: flo
     estimator.update(s.speed, p.speed, s.speed_limiter.command, u, math.nan, u, dt)
     if abs(u) < math.inf:
         s.boundary_speed_mps = u
-    s.z_max_m = lerp_table(p.soe_speed_mps, p.soe_z_max_m, p.n_soe, s.boundary_speed_mps)
-    s.z_min_m = lerp_table(p.soe_speed_mps, p.soe_z_min_m, p.n_soe, s.boundary_speed_mps)
+    s.z_max_m, s.z_min_m = boundary(p, s.boundary_speed_mps)
     s.status.z_max_m = s.z_max_m
     s.status.z_min_m = s.z_min_m
 
 
 @kernel
-def speed_limits(s, p, z: float):
-    """(lo, hi): the speeds whose deep boundary (less ``depth_margin_m``) lies at or below z,
-    around the present speed: the first and the last such row of the table; hi is moved down
-    by ``speed_margin_mps`` where it is a boundary of the table's envelope (the deep boundary
-    can fall steeply above it: jam to rise at speed); the table's ends mean 0 and the speed
-    range. Nowhere safe at this depth: the speed whose boundary is deepest."""
+def boundary(p, u: float):
+    """(z_max, z_min): the SOE's deep and shallow boundary at speed ``u``. Between two rows of
+    the table the worse of the two holds (the shallower deep boundary, the deeper shallow one):
+    the boundary can fall steeply between rows (jam to rise at speed) and the table does not say
+    where; beyond the table's ends its end rows hold."""
     n = p.n_soe
     sp = p.soe_speed_mps
-    zm = p.soe_z_max_m
-    margin = p.depth_margin_m
-    i = 0
-    while i < n and not zm[i] - margin >= z:
-        i += 1
-    if i == n:
-        best = 0
-        for k in range(n):
-            if zm[k] > zm[best]:
-                best = k
+    if n <= 1 or not u > sp[0]:
+        return p.soe_z_max_m[0], p.soe_z_min_m[0]
+    if u >= sp[n - 1]:
+        return p.soe_z_max_m[n - 1], p.soe_z_min_m[n - 1]
+    k = 1
+    while sp[k] < u:
+        k += 1
+    if u == sp[k]:
+        return p.soe_z_max_m[k], p.soe_z_min_m[k]
+    return (_min(p.soe_z_max_m[k - 1], p.soe_z_max_m[k]),
+            _max(p.soe_z_min_m[k - 1], p.soe_z_min_m[k]))
+
+
+@kernel
+def _row_violation(p, i: int, z: float) -> float:
+    """How far depth z lies outside row i's band (less the margins); 0 inside it."""
+    hi = p.soe_z_max_m[i] - p.depth_margin_m
+    lo = p.soe_z_min_m[i] + p.depth_shallow_margin_m
+    if hi < lo:
+        return math.inf
+    return _max(z - hi, 0.0) + _max(lo - z, 0.0)
+
+
+@kernel
+def speed_limits(s, p, z: float):
+    """(lo, hi): the speeds at which depth z lies inside the SOE less its margins — both the
+    deep boundary less ``depth_margin_m`` and the shallow one plus ``depth_shallow_margin_m`` —
+    as the run of adjacent safe table rows around the present speed (the safe row nearest to it
+    where its own row is not safe). Between safe rows the speeds are safe (:func:`boundary`
+    takes the worse row). hi is moved down by ``speed_margin_mps`` where the next row is not
+    safe (the boundary may fall steeply just above it), lo up by the same where the row below
+    is not; the table's ends mean 0 and the speed range. Nowhere safe at this depth: the
+    speed of the row nearest to safety, held."""
+    n = p.n_soe
+    sp = p.soe_speed_mps
+    u = s.boundary_speed_mps
+    here = 0
+    while here + 1 < n and sp[here + 1] <= u:
+        here += 1
+    if here + 1 < n and abs(sp[here + 1] - u) < abs(u - sp[here]):
+        here += 1
+    best = -1
+    worst = math.inf
+    for d in range(n):
+        for i in (here - d, here + d):
+            if 0 <= i < n and best < 0 and _row_violation(p, i, z) == 0.0:
+                best = i
+        if best >= 0:
+            break
+    if best < 0:
+        for i in range(n):
+            v = _row_violation(p, i, z)
+            if v < worst:
+                worst = v
+                best = i
         return sp[best], sp[best]
-    k = n - 1
-    while not zm[k] - margin >= z:
-        k -= 1
-    lo = sp[i]
-    hi = sp[k]
-    if hi >= sp[n - 1]:
-        hi = p.speed_order_max_mps
-    else:
-        hi -= p.speed_margin_mps
-    if lo <= sp[0]:
-        lo = 0.0
+    i0 = best
+    while i0 > 0 and _row_violation(p, i0 - 1, z) == 0.0:
+        i0 -= 1
+    i1 = best
+    while i1 + 1 < n and _row_violation(p, i1 + 1, z) == 0.0:
+        i1 += 1
+    lo = 0.0 if i0 == 0 else sp[i0] + p.speed_margin_mps
+    hi = p.speed_order_max_mps if i1 == n - 1 else sp[i1] - p.speed_margin_mps
     if lo > hi:
-        lo = hi
+        lo = hi = 0.5 * (sp[i0] + sp[i1])
     return lo, hi
 
 

@@ -377,8 +377,10 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     if s.rudder_jam.stuck:
         s.rudder_ok = False
     hv = s.heave
+    v_dvl = h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else 0.0
     heave.update(hv, p.heave, dt, u, s.nav.w_mps, th, phi, h[SNS.q_radps],   # the raw gyro:
-                 h[SNS.stern_plane_rad], h[SNS.sail_plane_rad])             # no filter lag
+                 h[SNS.stern_plane_rad], h[SNS.sail_plane_rad], v_dvl, r,   # no filter lag
+                 h[SNS.p_radps])
     detectors.flood_update(s.flood, p.flood, dt, hv.heaviness_t, hv.heaviness_rate_tps,
                            hv.age_s, z, disagree or sj)
     full_rise = (ap.stern_cmd_rad <= -p.sinking.full_rise_share * p.autopilot.stern_max_rad

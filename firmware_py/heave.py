@@ -3,10 +3,12 @@
 The heave velocity w comes from the navigation estimate (:mod:`subeps.firmware_py.nav`). The
 heave model identified by ``tools/heave_model.py``,
 
-    ẇ = φᵀc + d,   φ = (u·q, u·w, w|w|, u²·δs*, u²·δb*, q|q|, w|q|, q|w|),   d = ΔW·g/(m − Z_ẇ),
+    ẇ = φᵀc + d,   φ = (u·q, u·w, w|w|, u²·δs*, u²·δb*, q|q|, w|q|, q|w|, v², r², v·r, v·p, p·r),
+    d = ΔW·g/(m − Z_ẇ),
 
-(δ* the plane angle clipped at its stall angle) leaves d, the specific force of a weight ΔW
-the hydrodynamics do not explain. A flooding
+(δ* the plane angle clipped at its stall angle; the last five the heave force and the
+rigid-body coupling of a heeled turn, v the INS/DVL sway velocity, 0 without one) leaves d, the specific force of a weight ΔW the
+hydrodynamics do not explain. A flooding
 compartment makes ΔW grow at the inflow rate, so d is modelled as a ramp (ḋ = r, ṙ = 0) and
 estimated by a third-order Luenberger observer on w,
 
@@ -28,11 +30,11 @@ from pathlib import Path
 from subeps.firmware_py.record import F, ParameterError, Record, kernel
 
 DATA_DIR = Path(__file__).with_name("data")
-N_REGRESSORS = 8
+N_REGRESSORS = 13
 
 PARAMS = Record("heave_params", (
-    F("c", "", "heave model coefficients (u·q, u·w, w|w|, u²δs*, u²δb*, q|q|, w|q|, q|w|)",
-      shape=(N_REGRESSORS,)),
+    F("c", "", "heave model coefficients (u·q, u·w, w|w|, u²δs*, u²δb*, q|q|, w|q|, q|w|, "
+      "v², r², v·r, v·p, p·r)", shape=(N_REGRESSORS,)),
     F("stern_stall_rad", "rad", "stern-plane stall angle: its lift stops growing", lo=0.0),
     F("sail_stall_rad", "rad", "sail-plane stall angle", lo=0.0),
     F("tonnes_per_mps2", "t/(m/s²)", "heave inertia (m − Z_ẇ)/g in tonnes", lo=0.0),
@@ -56,9 +58,9 @@ def load_params(p, vehicle: str = "suboff70", bandwidth_radps: float = 0.5,
     """Fill the observer's parameter record from ``heave_model_<vehicle>.json``."""
     f = Path(path) if path else DATA_DIR / f"heave_model_{vehicle}.json"
     m = json.loads(f.read_text())
-    if (m.get("schema") != 2 or len(m.get("c", ())) != N_REGRESSORS
+    if (m.get("schema") != 4 or len(m.get("c", ())) != N_REGRESSORS
             or not m.get("heave_inertia_kg", 0.0) > 0.0):
-        raise ParameterError(f"{f}: need schema 2, {N_REGRESSORS} coefficients c and a "
+        raise ParameterError(f"{f}: need schema 4, {N_REGRESSORS} coefficients c and a "
                              "positive heave_inertia_kg (re-run python -m "
                              "subeps.tools.heave_model)")
     p["c"][:] = [float(a) for a in m["c"]]
@@ -81,11 +83,11 @@ def reset(s) -> None:
 
 @kernel
 def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: float,
-           stern_rad: float, sail_rad: float) -> bool:
+           stern_rad: float, sail_rad: float, v: float, r: float, p_roll: float) -> bool:
     """One tick; False (and the estimate dropped) when an input is implausible."""
     cp = math.cos(pitch) * math.cos(roll)
     if not (cp > 0.5 and abs(stern_rad) < 1.0 and abs(sail_rad) < 1.0
-            and abs(u + w + q + cp) < math.inf):
+            and abs(u + w + q + cp + v + r + p_roll) < math.inf):
         s.rejected += 1
         reset(s)
         return False
@@ -103,7 +105,8 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
     db = min(max(sail_rad, -p.sail_stall_rad), p.sail_stall_rad)
     f = (c[0] * u * q + c[1] * u * wh + c[2] * wh * abs(wh)
          + (c[3] * ds + c[4] * db) * u * u + c[5] * q * abs(q)
-         + c[6] * wh * abs(q) + c[7] * q * abs(wh))
+         + c[6] * wh * abs(q) + c[7] * q * abs(wh) + c[8] * v * v + c[9] * r * r
+         + c[10] * v * r + c[11] * v * p_roll + c[12] * p_roll * r)
     e = w - wh
     om = p.bandwidth_radps
     s.w_hat = wh + dt * (f + s.d_hat + 3.0 * om * e)

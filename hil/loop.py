@@ -158,8 +158,10 @@ def transitions(log: np.ndarray) -> list[dict]:
     return out
 
 
-def run(sc: Scenario, out: Path | None = None, wire: str = "none") -> RunRecord:
-    """Fly ``sc`` in this process; with ``out``, also write the logs the processes write."""
+def run(sc: Scenario, out: Path | None = None, wire: str = "none", firmware=None) -> RunRecord:
+    """Fly ``sc`` in this process; with ``out``, also write the logs the processes write.
+    ``firmware``: a :class:`~subeps.firmware_py.firmware.Firmware` to fly instead of the
+    scenario's (an identification flight with some detector switched off, say)."""
     from subeps.firmware_py.firmware import LOG, Firmware
     from subeps.hil.plant import N_SURFACES, STALE_HOLD_S, Plant, truth_dtype
     from subeps.hil.records import write_run
@@ -168,7 +170,7 @@ def run(sc: Scenario, out: Path | None = None, wire: str = "none") -> RunRecord:
         raise ValueError(f"wire {wire!r}: expected one of {', '.join(WIRES)}")
     start = time.monotonic()
     plant = Plant(sc)
-    fw = Firmware(sc.vehicle, sc.rate_hz, eps=sc.eps)
+    fw = Firmware(sc.vehicle, sc.rate_hz, eps=sc.eps) if firmware is None else firmware
     n = sc.steps
     truth = np.zeros(n, dtype=truth_dtype(plant.v))
     t2 = truth.view(np.float64).reshape(n, -1)

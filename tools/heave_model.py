@@ -3,13 +3,16 @@
 The heave equation of the boat (Gertler–Hagen, body axes, z down) divided by the heave inertia
 m − Z_ẇ gives ẇ = φᵀc + ΔW·g/(m − Z_ẇ) with the regressors
 
-    φ = (u·q, u·w, w|w|, u²·δs*, u²·δb*, q|q|, w|q|, q|w|),
+    φ = (u·q, u·w, w|w|, u²·δs*, u²·δb*, q|q|, w|q|, q|w|, v², r², v·r, v·p, p·r),
 
-δ* the plane angle clipped at its stall angle (lift stops growing there) and the last two the
-cross terms of Feldman's crossflow strip integral ∫(w − xq)|w − xq| dx. A neutral boat has
+δ* the plane angle clipped at its stall angle (lift stops growing there), w|q| and q|w| the
+cross terms of Feldman's crossflow strip integral ∫(w − xq)|w − xq| dx, v², r², v·r the heave
+force of a turn (Gertler–Hagen Z_vv, Z_rr, Z_vr) and v·p, p·r the rigid-body coupling and
+Z_pr of a heeled one. A neutral boat has
 ΔW = 0; the coefficients c are fitted by least squares to the plant's exact ẇ
 (``Vehicle.derivative`` at the recorded state and applied inputs) while the firmware flies the
-plant through the one closed-loop runner (:mod:`subeps.hil.loop`, EPS off, sensor noise on):
+plant through the one closed-loop runner (:mod:`subeps.hil.loop`, EPS off, sensor noise on,
+its flooding detectors off):
 depth, speed and heading changes and pitch orders up to ±30° with the pull-outs after them, at
 3–20 kn, deeper than :data:`MIN_DEPTH_M`. What the firmware's observer
 (``firmware_py/heave.py``) cannot explain with φᵀc it reads as heaviness ΔW: the residual, in
@@ -35,18 +38,18 @@ from subeps.sim.vehicle import load_vehicle
 
 OUT_DIR = Path(__file__).resolve().parents[1] / "firmware_py" / "data"
 REGRESSORS = ("u*q", "u*w", "w*|w|", "u^2*stern_plane*", "u^2*sail_plane*", "q*|q|",
-              "w*|q|", "q*|w|")
+              "w*|q|", "q*|w|", "v^2", "r^2", "v*r", "v*p", "p*r")
 SPEEDS_KN = (3.0, 5.0, 8.0, 12.0, 16.0, 20.0)
 RATE_HZ = 20.0
 MIN_DEPTH_M = 20.0   # near the surface the hull emerges: the flood detector does not judge there
 
 
-def regressors(u, w, q, stern_rad, sail_rad, stern_stall, sail_stall) -> np.ndarray:
+def regressors(u, w, q, stern_rad, sail_rad, stern_stall, sail_stall, v, r, p) -> np.ndarray:
     """φ (rows of REGRESSORS) for arrays of the states (SI, plane angles positive = dive)."""
     ds = np.clip(stern_rad, -stern_stall, stern_stall)
     db = np.clip(sail_rad, -sail_stall, sail_stall)
     return np.stack([u * q, u * w, w * np.abs(w), u * u * ds, u * u * db, q * np.abs(q),
-                     w * np.abs(q), q * np.abs(w)], axis=1)
+                     w * np.abs(q), q * np.abs(w), v * v, r * r, v * r, v * p, p * r], axis=1)
 
 
 def flights(vehicle: str) -> list[Scenario]:
@@ -59,12 +62,26 @@ def flights(vehicle: str) -> list[Scenario]:
                             orders=(Order(5.0, depth_m=160.0),
                                     Order(150.0, depth_m=80.0, speed_kn=0.7 * kn),
                                     Order(300.0, speed_kn=kn, heading_deg=90.0)), **base))
+        out.append(Scenario(name=f"turns_{kn:g}kn", duration_s=300.0, depth_m=120.0,
+                            orders=(Order(5.0, heading_deg=180.0), Order(100.0, heading_deg=10.0),
+                                    Order(200.0, heading_deg=200.0, depth_m=160.0)), **base))
         out.append(Scenario(name=f"pitch_orders_{kn:g}kn", duration_s=360.0, depth_m=150.0,
                             orders=(Order(5.0, pitch_deg=-15.0), Order(35.0, depth_m=150.0),
                                     Order(110.0, pitch_deg=30.0), Order(140.0, depth_m=130.0),
                                     Order(220.0, pitch_deg=-30.0), Order(245.0, depth_m=150.0)),
                             **base))
     return out
+
+
+def _observing_firmware(sc: Scenario):
+    """The scenario's firmware with its flooding detectors switched off: a false alarm would
+    start an emergency blow and end the flight's use for the fit (the model has no MBT air)."""
+    from subeps.firmware_py.firmware import Firmware
+
+    fw = Firmware(sc.vehicle, sc.rate_hz, eps=sc.eps)
+    fw.p["flood"]["persist_s"] = np.inf
+    fw.p["sinking"]["persist_s"] = np.inf
+    return fw
 
 
 def identify(vehicle: str = "suboff70") -> dict:
@@ -74,7 +91,7 @@ def identify(vehicle: str = "suboff70") -> dict:
     sail_stall = v.values["sail_plane"]["stall_rad"]
     A, y, steep = [], [], []
     for sc in flights(vehicle):
-        rec = run(sc)
+        rec = run(sc, firmware=_observing_firmware(sc))
         normal = np.flatnonzero(rec.log["mode"] != 0)
         tr = rec.truth[: normal[0] if normal.size else len(rec.truth)]   # up to any casualty
         tr = tr[tr["z_m"] > MIN_DEPTH_M]                # submerged (the detector's range)
@@ -83,7 +100,8 @@ def identify(vehicle: str = "suboff70") -> dict:
         wdot = np.array([v.derivative(r[1:1 + ns], r[1 + ns:1 + ns + ni])[si["w_mps"]]
                          for r in flat])
         A.append(regressors(tr["u_mps"], tr["w_mps"], tr["q_radps"], tr["stern_plane_rad"],
-                            tr["sail_plane_rad"], stern_stall, sail_stall))
+                            tr["sail_plane_rad"], stern_stall, sail_stall, tr["v_mps"],
+                            tr["r_radps"], tr["p_radps"]))
         y.append(wdot)
         steep.append(np.abs(tr["theta_rad"]) > np.radians(12.0))
     A, y, steep = np.vstack(A), np.concatenate(y), np.concatenate(steep)
@@ -93,7 +111,7 @@ def identify(vehicle: str = "suboff70") -> dict:
     rho, g, L = env["rho_kgpm3"], env["g_mps2"], geo["L_ref_m"]
     heave_inertia = rho * geo["displacement_m3"] - hydro["Z_wdot"] * 0.5 * rho * L ** 3
     t_per = heave_inertia / g / 1000.0
-    return {"schema": 2, "vehicle": v.name, "vehicle_sha256": v.sha256,
+    return {"schema": 4, "vehicle": v.name, "vehicle_sha256": v.sha256,
             "autopilot_sha256": hashlib.sha256(
                 (OUT_DIR / f"autopilot_{v.name}.toml").read_bytes()).hexdigest(),
             "command": "python -m subeps.tools.heave_model --vehicle " + v.name,

@@ -33,12 +33,13 @@ def test_a_gap_in_the_plane_feedback_is_not_flooding():
     fw = Firmware("suboff70", 20, eps=False)
     p, s = fw.p["heave"], heave.STATE.new()[0]
     for _ in range(400):
-        heave.update(s, p, 0.05, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        heave.update(s, p, 0.05, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     for _ in range(400):
-        assert not heave.update(s, p, 0.05, 5.0, 0.1, 0.0, 0.0, 0.0, math.nan, 0.0)
+        assert not heave.update(s, p, 0.05, 5.0, 0.1, 0.0, 0.0, 0.0, math.nan, 0.0, 0.0, 0.0,
+                                 0.0)
     peak = 0.0
     for _ in range(400):
-        heave.update(s, p, 0.05, 5.0, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0)
+        heave.update(s, p, 0.05, 5.0, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         if s["age_s"] > 10.0:                      # the detector's settling time
             peak = max(peak, float(s["heaviness_t"]))
     assert s["rejected"] == 400 and peak < 8.0, peak
@@ -89,7 +90,8 @@ def test_heaviness_tracks_the_inflow():
         r = sens.measure(k, x).values
         heave.update(s, p, 0.05, r[ch["speed_mps"]], r[ch["w_mps"]], r[ch["pitch_rad"]],
                      r[ch["roll_rad"]], r[ch["q_radps"]], r[ch["stern_plane_rad"]],
-                     r[ch["sail_plane_rad"]])
+                     r[ch["sail_plane_rad"]], r[ch["v_mps"]], r[ch["r_radps"]],
+                     r[ch["p_radps"]])
         prev = x[si["flood_water_m3_mid"]]
         v.step_inplace(x, u, 0.05, 1)
     water_t = x[si["flood_water_m3_mid"]] * RHO_T
