@@ -312,9 +312,9 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     s.since_start_s += dt
     vs = s.validator
     nav.update(s.nav, p.nav, dt, z, validate.usable(vs, SNS.depth_m), th, phi, u,
-               h[SNS.q_radps], h[SNS.v_mps], h[SNS.w_mps],
+               h[SNS.q_radps], r, h[SNS.v_mps], h[SNS.w_mps],
                validate.usable(vs, SNS.v_mps) and validate.usable(vs, SNS.w_mps))
-    zd = s.nav.depth_rate_mps
+    zd = s.nav.depth_rate_smooth_mps
     q = s.nav.q_radps
     th_f = s.nav.theta_rad                   # the loops fly the filtered pitch and depth
     z_f = s.nav.z_m

@@ -7,8 +7,8 @@ heave model identified by ``tools/heave_model.py``,
     d = ΔW·g/(m − Z_ẇ),
 
 (δ* the plane angle clipped at its stall angle; the last five the heave force and the
-rigid-body coupling of a heeled turn, v the INS/DVL sway velocity, 0 without one) leaves d, the specific force of a weight ΔW the
-hydrodynamics do not explain. A flooding
+rigid-body coupling of a heeled turn, v the INS/DVL sway velocity, 0 without one) leaves d,
+the specific force of a weight ΔW the hydrodynamics do not explain. A flooding
 compartment makes ΔW grow at the inflow rate, so d is modelled as a ramp (ḋ = r, ṙ = 0) and
 estimated by a third-order Luenberger observer on w,
 

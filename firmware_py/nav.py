@@ -14,14 +14,16 @@ filter on x = (z, c, b) estimates it from
 
 with c and b random walks (``heave_accel_mps2``, ``dvl_bias_drift``). Without the DVL the
 filter runs on depth alone (b is then unobservable and is left where it is). Outputs: the depth
-ẑ and the depth rate ż = −u·sinθ + ĉ, smooth enough for the loops (``heave_accel_mps2`` is
-small), and for the heaviness observer, which needs the heave velocity without the filter's lag,
-w = the INS/DVL heave velocity less the estimated bias where it is usable, else
-(ĉ − v̂·cosθ·sinφ)/(cosθ·cosφ).
+ẑ, the depth rate ż = −u·sinθ + ĉ — for the loops smoothed once more by a critically damped
+second-order filter (``depth_rate_filter_s``), so that the depth gauge's noise does not reach
+the planes — and, for the heaviness observer, which needs the heave velocity without the
+smoothing's lag, w = the INS/DVL heave velocity less the estimated bias where it is usable,
+else ĉ/(cosθ·cosφ).
 
 Pitch for the loops: the INS pitch θ_m and pitch rate q_m are blended by a complementary filter,
-θ̂ ← θ̂ + dt·q_m + (dt/τ_θ)(θ_m − θ̂) (``pitch_filter_s`` = τ_θ): the gyro carries the fast
-motion, the pitch the slow, so the white noise of neither reaches the planes as chatter. The
+θ̂ ← θ̂ + dt·θ̇_m + (dt/τ_θ)(θ_m − θ̂) (``pitch_filter_s`` = τ_θ), θ̇_m = q·cosφ − r·sinφ (the
+Euler rate: in a heeled turn the yaw rate tilts into pitch): the gyros carry the fast motion,
+the pitch the slow, so the white noise of neither reaches the planes as chatter. The
 pitch rate itself is smoothed by a critically damped second-order filter (``rate_filter_s``).
 
 Compiled; a non-finite input skips that update and counts it.
@@ -42,6 +44,8 @@ PARAMS = Record("nav_params", (
     F("rate_filter_s", "s", "time constant of the pitch-rate filter", lo=0.0),
     F("pitch_filter_s", "s", "complementary filter: time constant of the pitch correction",
       lo=1e-3),
+    F("depth_rate_filter_s", "s", "smoothing of the loops' depth rate (two first-order stages)",
+      lo=0.0),
 ))
 
 STATE = Record("nav_state", (
@@ -50,6 +54,8 @@ STATE = Record("nav_state", (
     F("bias_mps", "m/s", "INS/DVL vertical velocity bias b̂"),
     F("P", "", "covariance of (z, c, b)", shape=(3, 3)),
     F("depth_rate_mps", "m/s", "depth rate estimate ż"),
+    F("depth_rate1_mps", "m/s", "first stage of the loops' depth-rate smoothing"),
+    F("depth_rate_smooth_mps", "m/s", "the loops' depth rate"),
     F("w_mps", "m/s", "heave velocity estimate ŵ", init=math.nan),
     F("q_radps", "rad/s", "filtered pitch rate"),
     F("q1_radps", "rad/s", "first stage of the pitch-rate filter"),
@@ -72,7 +78,7 @@ def reset(s, p, z: float, q: float) -> None:
     s.P[0, 0] = p.depth_noise_m ** 2
     s.P[1, 1] = 0.25            # (0.5 m/s)²: the heave velocity at start is not known
     s.P[2, 2] = p.dvl_bias_init_mps ** 2
-    s.depth_rate_mps = 0.0
+    s.depth_rate_mps = s.depth_rate1_mps = s.depth_rate_smooth_mps = 0.0
     s.q_radps = s.q1_radps = q if q == q else 0.0
     s.theta_rad = math.nan
     s.started = True
@@ -104,7 +110,7 @@ def _update(s, h0: float, h1: float, h2: float, y: float, r: float) -> None:
 
 @kernel
 def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float, u: float,
-           q_meas: float, v_dvl: float, w_dvl: float, dvl_ok: bool) -> None:
+           q_meas: float, r_meas: float, v_dvl: float, w_dvl: float, dvl_ok: bool) -> None:
     """One tick: predict with the log speed and attitude, then take the depth gauge and (if
     usable) the INS/DVL velocity."""
     if not (abs(th + phi + u + dt) < math.inf and dt > 0.0):
@@ -117,7 +123,8 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
         s.q1_radps += a * (q_meas - s.q1_radps)
         s.q_radps += a * (s.q1_radps - s.q_radps)
         if s.theta_rad == s.theta_rad:
-            s.theta_rad += dt * q_meas + dt / p.pitch_filter_s * (th - s.theta_rad)
+            rate = q_meas * math.cos(phi) - (r_meas * math.sin(phi) if r_meas == r_meas else 0.0)
+            s.theta_rad += dt * rate + dt / p.pitch_filter_s * (th - s.theta_rad)
         else:
             s.theta_rad = th
     else:
@@ -149,3 +156,6 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
     else:
         s.w_mps = s.c_mps / cc if cc > 0.1 else math.nan
     s.depth_rate_mps = -u * st + s.c_mps
+    a = dt / (p.depth_rate_filter_s + dt)
+    s.depth_rate1_mps += a * (s.depth_rate_mps - s.depth_rate1_mps)
+    s.depth_rate_smooth_mps += a * (s.depth_rate1_mps - s.depth_rate_smooth_mps)
