@@ -2,12 +2,14 @@
 
 * :func:`jam_update` — one per control surface: the surface's position feedback against a model
   of its servo (first-order lag with rate and position limits, as the plant's servos). Feedback
-  that departs from the model by more than ``threshold_rad`` for ``persist_s`` is a jam; held
-  beyond ``min_angle_rad`` it is a casualty (``direction`` +1 dive / −1 rise, the sign of the
-  angle); a jammed surface is ``stuck`` (left out of the autopilot) from the moment it is found,
-  and a casualty as soon as it is held beyond that angle (nearer the middle: no recovery). A
-  surface at zero against its command is what the plant does with stale commands (actuator
-  frames lost), not a jam: it stays inside ``min_angle_rad``.
+  that departs from the model by more than ``threshold_rad`` for ``persist_s``, or by more than
+  ``fast_threshold_rad`` for ``fast_persist_s`` (a runaway is seen sooner the further it goes),
+  while held beyond ``min_angle_rad``, is a jam: a casualty (``detected``). Once the feedback has
+  stopped moving (within ``settle_band_rad`` for ``settle_s``) the jam is ``settled``
+  and its ``direction`` (+1 dive / −1 rise) is the sign of the angle it stopped at: a runaway
+  may pass the middle on its way to the other side. A surface at zero against its command is
+  what the plant does with stale commands (actuator frames lost), not a jam: it stays inside
+  ``min_angle_rad``.
 * :func:`flood_update` — the heaviness observer (:mod:`subeps.firmware_py.heave`) reads more
   than ``heaviness_t`` and growing by more than ``rate_tps`` for ``persist_s``, deeper than
   ``min_depth_m``, once the observer has settled. A disagreeing control surface suspends it
@@ -21,6 +23,8 @@
 
 from __future__ import annotations
 
+import math
+
 from subeps.firmware_py.record import F, Record, kernel
 
 JAM_PARAMS = Record("jam_detector_params", (
@@ -29,15 +33,22 @@ JAM_PARAMS = Record("jam_detector_params", (
     F("servo_max_rad", "rad", "servo position limit", lo=0.0),
     F("threshold_rad", "rad", "feedback − model beyond which the surface disagrees", lo=0.0),
     F("persist_s", "s", "disagreement lasting this long is a jam", lo=0.0),
+    F("fast_threshold_rad", "rad", "a larger disagreement ...", lo=0.0),
+    F("fast_persist_s", "s", "... lasting this long is a jam too", lo=0.0),
     F("min_angle_rad", "rad", "a jam held beyond this angle is a casualty", lo=0.0),
+    F("settle_band_rad", "rad", "a jammed surface staying within this band ...", lo=0.0),
+    F("settle_s", "s", "... for this long has stopped: its direction is named", lo=0.0),
 ))
 
 JAM_STATE = Record("jam_detector_state", (
     F("model_rad", "rad", "servo model position"),
     F("timer_s", "s", "time the feedback has disagreed"),
+    F("fast_timer_s", "s", "time it has disagreed by more than the fast threshold"),
     F("disagree", "", "feedback and model disagree this tick", "?"),
     F("detected", "", "jammed beyond min_angle_rad: a casualty", "?"),
-    F("stuck", "", "jammed (anywhere): left out of the autopilot", "?"),
+    F("settled", "", "the jammed surface has stopped: its direction is known", "?"),
+    F("anchor_rad", "rad", "where the jammed surface was when it last moved", init=math.nan),
+    F("still_s", "s", "time the jammed surface has not moved"),
     F("direction", "", "+1 jammed to dive, −1 to rise", "i8"),
     F("angle_rad", "rad", "feedback when the jam was detected"),
     F("answered", "", "its recovery has been started (not started again)", "?"),
@@ -91,6 +102,7 @@ def flood_rearm(f, k) -> None:
 def jam_reset(s, feedback_rad: float) -> None:
     s.model_rad = feedback_rad if abs(feedback_rad) < 10.0 else 0.0
     s.timer_s = 0.0
+    s.fast_timer_s = 0.0
     s.disagree = False
 
 
@@ -102,15 +114,22 @@ def jam_update(s, p, dt: float, cmd_rad: float, feedback_rad: float, feedback_ok
     rate = min(max(rate, -p.servo_rate_radps), p.servo_rate_radps)
     if rate == rate:
         s.model_rad += rate * dt
-    s.disagree = feedback_ok and abs(feedback_rad - s.model_rad) > p.threshold_rad
+    err = abs(feedback_rad - s.model_rad) if feedback_ok else 0.0
+    s.disagree = err > p.threshold_rad
     s.timer_s = s.timer_s + dt if s.disagree else 0.0
-    if s.timer_s >= p.persist_s and not s.detected:
-        # jammed: left out from now on; a casualty once held beyond min_angle_rad (a surface
-        # running away to its jam angle passes through the middle first)
-        s.stuck = True
-        s.angle_rad = feedback_rad
-        if abs(feedback_rad) > p.min_angle_rad:
-            s.detected = True
+    s.fast_timer_s = s.fast_timer_s + dt if err > p.fast_threshold_rad else 0.0
+    if ((s.timer_s >= p.persist_s or s.fast_timer_s >= p.fast_persist_s)
+            and not s.detected and abs(feedback_rad) > p.min_angle_rad):
+        s.detected = True
+    if s.detected and not s.settled and feedback_ok:
+        if not abs(feedback_rad - s.anchor_rad) <= p.settle_band_rad:
+            s.anchor_rad = feedback_rad
+            s.still_s = 0.0
+        else:
+            s.still_s += dt
+        if s.still_s >= p.settle_s and abs(feedback_rad) > p.min_angle_rad:
+            s.settled = True
+            s.angle_rad = feedback_rad
             s.direction = 1 if feedback_rad > 0.0 else -1
     return s.detected
 

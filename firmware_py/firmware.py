@@ -49,8 +49,10 @@ from subeps.firmware_py.signals import (
     CASUALTY_FLOODING,
     CASUALTY_NONE,
     CASUALTY_RUDDER_JAM,
+    CASUALTY_SAIL_JAM,
     CASUALTY_SAIL_JAM_DIVE,
     CASUALTY_SAIL_JAM_RISE,
+    CASUALTY_STERN_JAM,
     CASUALTY_STERN_JAM_DIVE,
     CASUALTY_STERN_JAM_RISE,
     CMD,
@@ -248,11 +250,11 @@ def _detect(s, p, now_s: float) -> None:
     """Start the recovery of a newly detected casualty (a jam first: it explains the rest)."""
     c = CASUALTY_NONE
     if s.stern_jam.detected and not s.stern_jam.answered:
-        c = CASUALTY_STERN_JAM_DIVE if s.stern_jam.direction > 0 else CASUALTY_STERN_JAM_RISE
+        c = CASUALTY_STERN_JAM
         s.stern_ok = False
         s.stern_jam.answered = True
     elif s.sail_jam.detected and not s.sail_jam.answered:
-        c = CASUALTY_SAIL_JAM_DIVE if s.sail_jam.direction > 0 else CASUALTY_SAIL_JAM_RISE
+        c = CASUALTY_SAIL_JAM
         s.sail_ok = False
         s.sail_jam.answered = True
     elif s.rudder_jam.detected and not s.rudder_jam.answered:
@@ -269,6 +271,20 @@ def _detect(s, p, now_s: float) -> None:
         s.detected_s = now_s
         s.hold_depth_m = s.validator.held[SNS.depth_m]
         recovery.start(s.recovery, c, now_s)
+
+
+@kernel
+def _name_jam(s) -> None:
+    """A jam answered before its direction was known: named once the plane has stopped."""
+    c = s.casualty
+    if c == CASUALTY_STERN_JAM and s.stern_jam.settled:
+        c = CASUALTY_STERN_JAM_DIVE if s.stern_jam.direction > 0 else CASUALTY_STERN_JAM_RISE
+    elif c == CASUALTY_SAIL_JAM and s.sail_jam.settled:
+        c = CASUALTY_SAIL_JAM_DIVE if s.sail_jam.direction > 0 else CASUALTY_SAIL_JAM_RISE
+    else:
+        return
+    s.casualty = c
+    recovery.name(s.recovery, c)
 
 
 @kernel
@@ -329,6 +345,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     c = s.casualty
     surface_jam = s.mode == MODE_RECOVERY and (c == CASUALTY_SAIL_JAM_DIVE
                                                or c == CASUALTY_SAIL_JAM_RISE
+                                               or c == CASUALTY_SAIL_JAM
                                                or c == CASUALTY_RUDDER_JAM)
     if surface_jam:
         depth_order = s.hold_depth_m
@@ -370,12 +387,6 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     disagree = s.stern_jam.disagree or s.sail_jam.disagree or s.rudder_jam.disagree
     if disagree:
         fs |= FS_ACTUATOR_DISAGREE
-    if s.stern_jam.stuck:
-        s.stern_ok = False
-    if s.sail_jam.stuck:
-        s.sail_ok = False
-    if s.rudder_jam.stuck:
-        s.rudder_ok = False
     hv = s.heave
     v_dvl = h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else 0.0
     heave.update(hv, p.heave, dt, u, s.nav.w_mps, th, phi, h[SNS.q_radps],   # the raw gyro:
@@ -400,6 +411,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     if s.mode == MODE_NORMAL:
         _detect(s, p, now_s)
     if s.mode == MODE_RECOVERY:
+        _name_jam(s)
         if recovery.update(s.recovery, p.recovery, dt, cmd, th, q, z, zd, u):
             s.mode = MODE_HOLD
             s.recovery.ended_s = now_s

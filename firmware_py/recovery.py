@@ -17,6 +17,9 @@ operator acknowledges; control then returns to the autopilot with the jammed sur
   full ahead; it ends at the surface (depth above ``surface_m``).
 * **Sail-plane jam, rudder jam** — the autopilot flies on with the surface left out at the
   reduced ``speed_mps`` holding the present depth and heading; it ends once the speed is down.
+* **A stern-plane jam whose direction is not known yet** (the plane still runs away) — what
+  both jam recoveries share: the crash stop, sail planes level, no blow; :func:`name` turns it
+  into the jam to dive's or to rise's procedure once the plane has stopped.
 
 Held safe state: shaft at ``hold_rpm``, planes and rudder at zero, vents shut; a group the
 procedure blew is kept blown (its blow valve opens again when its gauge reads more water than
@@ -34,8 +37,10 @@ from subeps.firmware_py.record import F, Record, kernel
 from subeps.firmware_py.signals import (
     CASUALTY_FLOODING,
     CASUALTY_RUDDER_JAM,
+    CASUALTY_SAIL_JAM,
     CASUALTY_SAIL_JAM_DIVE,
     CASUALTY_SAIL_JAM_RISE,
+    CASUALTY_STERN_JAM,
     CASUALTY_STERN_JAM_DIVE,
     CASUALTY_STERN_JAM_RISE,
     CMD,
@@ -114,6 +119,14 @@ def start(s, casualty: int, now_s: float) -> None:
 
 
 @kernel
+def name(s, casualty: int) -> None:
+    """The casualty is now known more exactly (a jam's direction): its procedure takes over at
+    once, the crash stop's progress kept."""
+    s.casualty = casualty
+    s.crew_timer_s = math.inf
+
+
+@kernel
 def _crash_stop(s, c, u: float, depth_rate: float) -> bool:
     """Crew instant of a crash stop: orders and the end condition (this instant)."""
     o = s.orders
@@ -172,6 +185,11 @@ def update(s, p, dt: float, cmd, th: float, q: float, z: float, depth_rate: floa
             end = _crash_stop(s, p.jam_dive, u, depth_rate)
         elif c == CASUALTY_STERN_JAM_RISE:
             end = _crash_stop(s, p.jam_rise, u, depth_rate)
+        elif c == CASUALTY_STERN_JAM:           # direction not yet known: the common part
+            _crash_stop(s, p.jam_dive, u, depth_rate)
+            s.orders[CMD.sail_plane_cmd_rad] = 0.0
+            s.orders[CMD.blow_fwd] = s.orders[CMD.blow_aft] = 0.0
+            end = False
         elif c == CASUALTY_FLOODING:
             end = _emergency_rise(s, p.flooding, th, q, z)
         else:
@@ -179,7 +197,8 @@ def update(s, p, dt: float, cmd, th: float, q: float, z: float, depth_rate: floa
         s.end_timer_s = s.end_timer_s + p.crew_period_s if end else 0.0
         if s.end_timer_s >= p.end_persist_s:
             s.done = True
-    if c == CASUALTY_SAIL_JAM_DIVE or c == CASUALTY_SAIL_JAM_RISE or c == CASUALTY_RUDDER_JAM:
+    if (c == CASUALTY_SAIL_JAM_DIVE or c == CASUALTY_SAIL_JAM_RISE or c == CASUALTY_SAIL_JAM
+            or c == CASUALTY_RUDDER_JAM):
         return s.done
     for i in range(8):
         cmd[i] = s.orders[i]

@@ -134,7 +134,11 @@ class Mode(IntEnum):
 
 
 class Casualty(IntEnum):
-    """The casualty the firmware has detected and answers (NONE in normal running)."""
+    """The casualty the firmware has detected and answers (NONE in normal running).
+
+    STERN_JAM and SAIL_JAM: the plane is found jammed while it still runs away; the firmware
+    answers with what both directions' recoveries share and names the direction once the plane
+    has stopped (a runaway can pass through the middle on its way to the other side)."""
 
     NONE = 0
     STERN_JAM_DIVE = 1
@@ -143,6 +147,8 @@ class Casualty(IntEnum):
     SAIL_JAM_RISE = 4
     RUDDER_JAM = 5
     FLOODING = 6
+    STERN_JAM = 7
+    SAIL_JAM = 8
 
 
 CONTROL_MODE = {Mode.NORMAL: ControlMode.AUTOPILOT, Mode.FAILSAFE: ControlMode.SAFE,
@@ -152,7 +158,8 @@ CONTROL_MODE = {Mode.NORMAL: ControlMode.AUTOPILOT, Mode.FAILSAFE: ControlMode.S
 # plain ints for compiled code (numba freezes module-level ints at compile time)
 MODE_NORMAL, MODE_FAILSAFE, MODE_RECOVERY, MODE_HOLD = (int(m) for m in Mode)
 (CASUALTY_NONE, CASUALTY_STERN_JAM_DIVE, CASUALTY_STERN_JAM_RISE, CASUALTY_SAIL_JAM_DIVE,
- CASUALTY_SAIL_JAM_RISE, CASUALTY_RUDDER_JAM, CASUALTY_FLOODING) = (int(c) for c in Casualty)
+ CASUALTY_SAIL_JAM_RISE, CASUALTY_RUDDER_JAM, CASUALTY_FLOODING, CASUALTY_STERN_JAM,
+ CASUALTY_SAIL_JAM) = (int(c) for c in Casualty)
 FS_SENSOR_STALE = int(Failsafe.SENSOR_STALE)
 FS_SENSOR_INVALID = int(Failsafe.SENSOR_INVALID)
 FS_INTERNAL_ERROR = int(Failsafe.INTERNAL_ERROR)

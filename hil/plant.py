@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from subeps.hil.icd.messages import ActuatorFrame, SensorFrame, SensorValid
-from subeps.hil.scenario import SENSOR_FAULTS, Scenario
+from subeps.hil.scenario import SENSOR_FAULTS, TIME_TOL_S, Scenario
 
 STALE_HOLD_S = 0.5
 CMD_NAMES = ("stern_plane_cmd_rad", "sail_plane_cmd_rad", "rudder_cmd_rad", "rpm_cmd",
@@ -98,7 +98,10 @@ class Plant:
 
     def first_step_at(self, t: float) -> int:
         """The first step whose time is at or after t (within 1e-9 s)."""
-        return max(0, int(math.ceil((t - 1e-9) * self.sc.rate_hz - 1e-9)))
+        k = max(0, int(math.floor(t * self.sc.rate_hz)) - 1)
+        while self.time_s(k) < t - TIME_TOL_S:
+            k += 1
+        return k
 
     def link_lost(self, t: float) -> bool:
         return any(f.kind == "link_loss" and f.active(t) for f in self.sc.faults)
@@ -106,7 +109,7 @@ class Plant:
     def apply_faults(self, t: float) -> None:
         """Jams and flooding start at their time and persist; sensor faults as at time t."""
         for i, f in enumerate(self.sc.faults):
-            if i in self._applied or t + 1e-9 < f.t_s:
+            if i in self._applied or t < f.t_s - TIME_TOL_S:
                 continue
             self._applied.add(i)
             if f.kind.endswith("_jam"):

@@ -47,6 +47,9 @@ SENSOR_FAULTS = {"sensor_dropout": "dropout", "sensor_bias": "bias", "sensor_stu
 """Scenario fault kind -> :class:`sim.sensors.SensorFault` kind."""
 COMPARTMENTS = ("fwd", "mid", "aft")
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
+TIME_TOL_S = 1e-9
+"""Times this close to an order's or a fault's edge are on it (the steps' floating-point
+times)."""
 
 _TOP = {"vehicle": str, "duration_s": float, "eps": bool, "link": str, "seed": int,
         "lockstep": bool, "rate_hz": float, "description": str, "initial": dict,
@@ -99,7 +102,9 @@ class Fault:
     """sensor_bias: the bias, in the channel's unit (m, rad, rad/s, m/s, rpm)."""
 
     def active(self, t: float) -> bool:
-        return self.t_s <= t < self.t_s + self.duration_s
+        """Active at time t: from t_s for duration_s, times within 1 ns of an edge taken as on
+        it (a step's time k·dt in floating point may fall a hair short of the edge)."""
+        return self.t_s - TIME_TOL_S <= t < self.t_s + self.duration_s - TIME_TOL_S
 
 
 @dataclass(frozen=True)

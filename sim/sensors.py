@@ -142,7 +142,9 @@ class SensorFault:
                              f"{', '.join(FAULT_KINDS)}")
 
     def active(self, t: float) -> bool:
-        return self.t_start_s <= t < self.t_start_s + self.duration_s
+        """Active at time t (within 1 ns of an edge counts as on it: floating-point step
+        times)."""
+        return self.t_start_s - 1e-9 <= t < self.t_start_s + self.duration_s - 1e-9
 
 
 @dataclass

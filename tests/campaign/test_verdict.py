@@ -165,8 +165,9 @@ def test_speed_and_pitch_orders_are_judged_too(env, vspec) -> None:
                  vspec)["failures"] == []
     v = judge(make_record(speed_kn=10.0, orders=sp), env, vspec)
     assert v["failures"] == ["restriction"] and v["restriction"]["orders"][0]["axis"] == "speed"
-    # 12 kn at 290 m lies beyond the SOE less the margins: not judged
-    v = judge(make_record(depth=290.0, speed_kn=10.0, orders=sp), env, vspec)
+    # 12 kn just below the SOE's deep boundary less the EPS margin: not judged
+    deep = float(env.z_hi(12.0)) + 1.0
+    v = judge(make_record(depth=deep, speed_kn=10.0, orders=sp), env, vspec)
     assert v["restriction"]["inside_orders"] == 0
     pitch = [Order(10.0, pitch_deg=10.0), Order(60.0, depth_m=100.0)]
     assert judge(make_record(pitch_deg=step(20.0, 0.0, 10.0), orders=pitch), env,

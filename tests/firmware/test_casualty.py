@@ -15,11 +15,11 @@ from subeps.firmware_py.signals import KNOT_MPS, Casualty, Mode
 
 
 def detection(rec, t_fault: float) -> tuple[str, float]:
-    """(casualty name, delay after the fault) of the firmware's first casualty."""
-    ev = [e for e in rec.events if "casualty" in e]
+    """(the casualty the firmware settles on, delay of its first alarm after the fault)."""
+    ev = [e for e in rec.events if "casualty" in e and e["casualty"] != "NONE"]
     if not ev:
         return "NONE", math.inf
-    return ev[0]["casualty"], ev[0]["t_s"] - t_fault
+    return ev[-1]["casualty"], ev[0]["t_s"] - t_fault
 
 
 @pytest.mark.parametrize("kind,angle,expect", [
@@ -28,12 +28,13 @@ def detection(rec, t_fault: float) -> tuple[str, float]:
     ("rudder_jam", 25.0, "RUDDER_JAM")])
 def test_each_jam_is_detected_as_itself_within_the_recovery_delay_the_soe_assumes(
         kind, angle, expect):
-    """The SOE assumes the recovery 2 s (detection) + 3 s (reaction) after the jam; the firmware
-    acts at detection. A jam to rise is a jam, not flooding (its climb is no heaviness)."""
+    """Detected within the SOE's 2 s detection delay and named by its direction once the plane
+    has stopped (the SOE assumes the recovery 5 s after the jam). A jam to rise is a jam, not
+    flooding (its climb is no heaviness)."""
     rec = fly(speed_kn=12, depth_m=120, duration_s=60.0, seed=3,
               faults=[{"t_s": 20.0, "kind": kind, "angle_deg": angle}])
     name, delay = detection(rec, 20.0)
-    assert name == expect and delay <= 5.0
+    assert name == expect and delay <= 2.0                # within the detection delay itself
     assert not any(e.get("casualty") == "FLOODING" for e in rec.events)
 
 

@@ -112,6 +112,17 @@ def casualty_of(sc, env, vspec: dict) -> dict | None:
     return None
 
 
+def _conclusion(casualty: np.ndarray, response: np.ndarray, k: int) -> int:
+    """The casualty the firmware settles on in the response starting at tick k: the last it
+    names before the response ends (a jam is named by its direction once the plane stops)."""
+    end = k
+    while end + 1 < response.size and response[end + 1]:
+        end += 1
+    named = casualty[k:end + 1]
+    named = named[named != 0]
+    return int(named[-1]) if named.size else int(casualty[k])
+
+
 def _num(x, nd: int = 3):
     """A JSON number (None for NaN / inf), rounded: the verdict's resolution."""
     x = float(x)
@@ -302,7 +313,7 @@ def judge(rec, env, vspec: dict) -> dict:
             k = int(late_starts[0])
         detected = k is not None
         delay = float(t[k] - t_c) if detected else math.nan
-        name = response_name(mode[k], casualty[k]) if detected else None
+        name = response_name(mode[k], _conclusion(casualty, response, k)) if detected else None
         kind = response_kind(name) if detected else None
         wrong = bool(detected and not already and kind != "other"
                      and (kind != cas["expect"] or (name in EXPECTED_CASUALTY.values()
