@@ -47,6 +47,8 @@ PARAMS = Record("autopilot_params", (
     F("speed_kp", "rpm/(m/s)", "speed loop proportional gain"),
     F("speed_ki", "rpm/m", "speed loop integral gain"),
     F("speed_accel_mps2", "m/s²", "acceleration of the speed reference", lo=1e-4),
+    F("speed_integrator_band_mps", "m/s", "the speed integrator only shrinks while the speed "
+      "is further than this from its reference", lo=0.0),
     F("rpm_max", "rpm", "shaft order limit", lo=0.0),
     F("plane_ref_speed_mps", "m/s", "speed at which the plane gains are nominal", lo=0.1),
     F("plane_gain_max", "1", "largest low-speed plane-gain factor (U_ref/U)²", lo=1.0),
@@ -76,6 +78,7 @@ STATE = Record("autopilot_state", (
     F("depth_ref_m", "m", "prefiltered depth reference"),
     F("speed_ref_mps", "m/s", "acceleration-limited speed reference"),
     F("pitch_cmd_rad", "rad", "the depth stage's pitch command"),
+    F("pitch_flown_rad", "rad", "the pitch command flown (after a pitch order and the EPS)"),
     F("stern_cmd_rad", "rad", "stern-plane command"),
     F("sail_cmd_rad", "rad", "sail-plane command"),
     F("rudder_cmd_rad", "rad", "rudder command"),
@@ -85,7 +88,8 @@ STATE = Record("autopilot_state", (
 _SCALARS = ("depth_ki", "pitch_cmd_max_rad", "pitch_kp", "pitch_ki", "pitch_kq", "sail_kzdot",
             "sail_pitch_share", "plane_filter_s", "stern_max_rad", "sail_max_rad", "heading_kp",
             "heading_kr",
-            "rudder_max_rad", "speed_kp", "speed_ki", "speed_accel_mps2", "rpm_max",
+            "rudder_max_rad", "speed_kp", "speed_ki", "speed_accel_mps2",
+            "speed_integrator_band_mps", "rpm_max",
             "plane_ref_speed_mps", "plane_gain_max", "depth_rate_limit_mps",
             "depth_rate_per_speed2", "depth_rate_min_mps", "depth_ref_moving_mps")
 
@@ -199,6 +203,7 @@ def follow(s, depth_m: float, depth_rate_mps: float) -> None:
 def pitch_command_used(s, p, used_rad: float) -> None:
     """The pitch command actually flown (after the EPS or a pitch order): the depth PID's
     integrator is tracked to it, as to its own saturation (back-calculation)."""
+    s.pitch_flown_rad = used_rad
     d = s.depth_pid
     if used_rad == used_rad and used_rad != s.pitch_cmd_rad:
         g = d.aw_rate * p.dt_s
@@ -237,9 +242,10 @@ def heading_stage(s, p, heading_order_rad: float, heading_rad: float, r_radps: f
 @kernel
 def speed_stage(s, p, speed_order_mps: float, speed_mps: float) -> float:
     """rpm = feed-forward(reference) + PI(reference − speed); the reference moves toward the
-    order at no more than ``speed_accel_mps2``, and while it moves the integrator may only
-    shrink (the boat lags a moving reference by its own time constant: integrating that lag
-    is what overshoots the order once the reference stops)."""
+    order at no more than ``speed_accel_mps2``. While it moves, or while the speed is more than
+    ``speed_integrator_band_mps`` off it (a hard turn's drag slows the boat), the integrator may
+    only shrink: the boat lags a moving reference or recovers from a disturbance by its own time
+    constant, and integrating that lag is what overshoots the order afterwards."""
     step = p.speed_accel_mps2 * p.dt_s
     moving = False
     if speed_order_mps == speed_order_mps:
@@ -248,5 +254,6 @@ def speed_stage(s, p, speed_order_mps: float, speed_mps: float) -> float:
         s.speed_ref_mps += clip(d, -step, step)
     ref = s.speed_ref_mps
     ff = lerp_table(p.rpm_ff_speed_mps, p.rpm_ff_rpm, p.n_rpm_ff, ref)
-    s.rpm_cmd = pid.update(s.speed_pid, p.speed_pid, ref, speed_mps, p.dt_s, ff, moving)
+    held = moving or not abs(ref - speed_mps) <= p.speed_integrator_band_mps
+    s.rpm_cmd = pid.update(s.speed_pid, p.speed_pid, ref, speed_mps, p.dt_s, ff, held)
     return s.rpm_cmd

@@ -64,6 +64,7 @@ _LIMITS = (
     F("pitch_cmd_range_rad", "rad", "pitch commands are confined to ±this", lo=1e-3, hi=1.5),
     F("pitch_order_depth_band_m", "m", "a pitch order fades out within this of a depth limit",
       lo=1e-3),
+    F("pitch_order_lead_s", "s", "... judged this far ahead at the present depth rate", lo=0.0),
     F("pitch_margin_rad", "rad", "pitch limit command inside the pitch limit by this", lo=0.0),
     F("depth_margin_m", "m", "deep limit above the SOE's deep boundary by this"),
     F("depth_shallow_margin_m", "m", "shallow limit below the SOE's shallow boundary by this"),
@@ -355,11 +356,14 @@ def limit_depth(s, p, order_m: float, z: float, u: float, dt: float) -> float:
 
 
 @kernel
-def guard_pitch_order(s, p, order_rad: float, z: float) -> float:
+def guard_pitch_order(s, p, order_rad: float, z: float, zd: float) -> float:
     """A pitch order replaces the depth loop, but the depth limits still hold: within
     ``pitch_order_depth_band_m`` of the deep (shallow) limit the bow-down (bow-up) part of
     the order fades out linearly, and beyond the limit the guard asks for the opposite
-    angle. The limits are the soft ones, or the hard ones with the override engaged."""
+    angle. The distance is the one ``pitch_order_lead_s`` ahead at the present depth rate: a
+    boat climbing fast toward the shallow limit keeps climbing while its pitch comes down
+    (at 17 kn and +20° it climbs 3 m/s). The limits are the soft ones, or the hard ones with the
+    override engaged."""
     if _engaged(s):
         z_lo = p.hard_depth_min_m
         z_hi = p.hard_depth_max_m
@@ -367,8 +371,9 @@ def guard_pitch_order(s, p, order_rad: float, z: float) -> float:
         z_lo, z_hi = _depth_band(s, p)
     pmax = p.pitch_max_rad
     band = p.pitch_order_depth_band_m
-    lo = clip(-pmax * (z_hi - z) / band, -pmax, pmax)
-    hi = clip(pmax * (z - z_lo) / band, -pmax, pmax)
+    lead = p.pitch_order_lead_s * zd if abs(zd) < math.inf else 0.0
+    lo = clip(-pmax * (z_hi - z - _max(lead, 0.0)) / band, -pmax, pmax)
+    hi = clip(pmax * (z - z_lo + _min(lead, 0.0)) / band, -pmax, pmax)
     if lo > hi:
         lo = hi = 0.5 * (lo + hi)
     if not abs(order_rad) < math.inf:

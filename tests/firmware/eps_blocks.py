@@ -245,8 +245,8 @@ class Eps:
     def limit_depth(self, order_m: float, z: float, u: float, dt: float) -> float:
         return _limit_depth_a(self.state, self.params, order_m, z, u, dt)
 
-    def guard_pitch_order(self, order_rad: float, z: float) -> float:
-        return _guard_a(self.state, self.params, order_rad, z)
+    def guard_pitch_order(self, order_rad: float, z: float, zd: float = 0.0) -> float:
+        return _guard_a(self.state, self.params, order_rad, z, zd)
 
     def limit_pitch(self, cmd_rad: float, th: float, u: float, dt: float) -> float:
         return _limit_pitch_a(self.state, self.params, cmd_rad, th, u, dt)
@@ -289,8 +289,8 @@ def _limit_depth_a(s, p, order, z, u, dt):
 
 
 @kernel
-def _guard_a(s, p, order, z):
-    return E.guard_pitch_order(s[0], p[0], order, z)
+def _guard_a(s, p, order, z, zd):
+    return E.guard_pitch_order(s[0], p[0], order, z, zd)
 
 
 @kernel
@@ -312,6 +312,6 @@ def _warm_up(params: np.ndarray) -> None:
     _measure_a(s, p, 0.0, 100.0, 0.0, 0.0, 0.0, 5.0, 0.05)
     _limit_speed_a(s, p, 5.0, 100.0, 5.0, 0.05)
     _limit_depth_a(s, p, 100.0, 100.0, 5.0, 0.05)
-    _guard_a(s, p, 0.0, 100.0)
+    _guard_a(s, p, 0.0, 100.0, 0.0)
     _limit_pitch_a(s, p, 0.0, 0.0, 5.0, 0.05)
     _override_tick_a(s, p, 0.0)

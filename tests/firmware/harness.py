@@ -20,9 +20,10 @@ def scenario(*, depth_m: float = 100.0, speed_kn: float = 10.0, heading_deg: flo
                     faults=fs)
 
 
-def fly(**kw) -> RunRecord:
-    """Run :func:`scenario` (same keywords) in process and return its record."""
-    rec = run(scenario(**kw))
+def fly(firmware=None, **kw) -> RunRecord:
+    """Run :func:`scenario` (same keywords) in process and return its record; ``firmware``: a
+    :class:`~subeps.firmware_py.firmware.Firmware` to fly instead of the scenario's."""
+    rec = run(scenario(**kw), firmware=firmware)
     assert not rec.plant_stats["error"], rec.plant_stats["error"]
     return rec
 

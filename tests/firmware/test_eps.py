@@ -1,7 +1,6 @@
 """The EPS on its records: what every status field means, the speed limits at depth, the
 pitch-order guard, the round robin, the override's hard limits, parameter loading, faults,
-determinism and allocations. (Against the plant: test_eps_closed_loop.py; against the EPS it
-replaced, on recorded inputs: test_eps_replay.py.)"""
+determinism and allocations. (Against the plant: test_eps_closed_loop.py.)"""
 
 from __future__ import annotations
 
@@ -31,7 +30,14 @@ KN15 = 15 * KNOT_MPS
 
 
 def z_max(u_mps: float) -> float:
-    return float(np.interp(u_mps / KNOT_MPS, TABLE["speed_kn"], TABLE["z_max_m"]))
+    """The table's deep boundary at u: a row's own value on a row, the shallower of the two
+    rows between them (the EPS does not interpolate a boundary that can fall steeply)."""
+    kn = u_mps / KNOT_MPS
+    sp, zm = np.array(TABLE["speed_kn"], float), np.array(TABLE["z_max_m"], float)
+    if kn <= sp[0] or kn >= sp[-1]:
+        return float(zm[0] if kn <= sp[0] else zm[-1])
+    k = int(np.searchsorted(sp, kn))
+    return float(zm[k] if abs(sp[k] - kn) < 1e-9 else min(zm[k - 1], zm[k]))
 
 
 def tick(e: Eps, k: int, z: float, u: float, *, speed: float, depth: float, pitch: float,
@@ -147,9 +153,11 @@ def test_speed_limits_at_depth():
     s, p = e.s, e.p
     m = p["depth_margin_m"]
     kn = np.array(TABLE["speed_kn"], float) * KNOT_MPS
-    # at 274 m (with the 15 m margin: boundary ≥ 289 m) only 8 and 10 kn are safe
+    # at 289 m less the depth margin only the 8 and 10 kn rows are safe: the run between them,
+    # less the speed margin at both ends (the rows beyond are not safe)
     lo, hi = E.speed_limits(s, p, 289.0 - m)
-    assert lo == kn[3] and hi == pytest.approx(kn[4] - p["speed_margin_mps"])
+    assert lo == pytest.approx(kn[3] + p["speed_margin_mps"])
+    assert hi == pytest.approx(kn[4] - p["speed_margin_mps"])
     # shallow: every row; the ends mean 0 and the speed range
     assert E.speed_limits(s, p, 50.0) == (0.0, p["speed_order_max_mps"])
     # nowhere safe: the speed of the deepest boundary (first of the 290 m rows), both ends
@@ -276,7 +284,7 @@ def test_kernels_allocate_nothing():
     calls = (lambda k: E.measure(s, p, k * DT, 150.0, 0.1, 0.01, 0.0, 6.0, DT),
              lambda k: E.limit_speed(s, p, 9.0, 150.0, 6.0, DT),
              lambda k: E.limit_depth(s, p, 400.0, 150.0, 6.0, DT),
-             lambda k: E.guard_pitch_order(s, p, -0.2, 150.0),
+             lambda k: E.guard_pitch_order(s, p, -0.2, 150.0, 0.0),
              lambda k: E.limit_pitch(s, p, -0.2, 0.01, 6.0, DT),
              lambda k: E.override_tick(s, p, k * DT))
     for k in range(3):
