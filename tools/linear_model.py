@@ -1,14 +1,16 @@
 """Identify the EPS linear approximation models from the plant with the autopilot closed.
 
-For each speed on a grid the firmware's autopilot flies the plant model (in one process) through
-small order steps, and least squares fits the closed-loop limit-parameter dynamics:
+For each speed on a grid the firmware (EPS off) flies the plant through the one closed-loop
+runner (:mod:`subeps.hil.loop`, sensor noise on) with small order steps, and least squares fits
+the closed-loop limit-parameter dynamics on the plant's truth:
 
     depth (rd 2):  z̈ = a₁ż + a₀z + b₀·z_order + c₀
     pitch (rd 2):  θ̈ = a₁θ̇ + a₀θ + b₀·θ_cmd + c₀
     speed (rd 1):  U̇ = a₀U + b₀·U_order + c₀
 
 with b₀ = −a₀ and c₀ = 0 (each loop settles on its order); what the fit leaves is Δ, the
-modelling error the network learns.
+modelling error the network learns. The orders are the ones each EPS channel limits: the depth
+order, the pitch command flown (a pitch order here) and the speed order, as logged.
 
 The table is written to ``firmware_py/data/eps_model_<vehicle>.json`` with the command that made
 it; the firmware schedules the coefficients on speed. ``python -m subeps.tools.linear_model``.
@@ -25,39 +27,44 @@ from pathlib import Path
 
 import numpy as np
 
-from subeps.firmware_py.autopilot import Autopilot, load_gains
-from subeps.sim.trim import KNOT, trim_level
-from subeps.sim.vehicle import load_vehicle
+from subeps.hil.loop import run
+from subeps.hil.scenario import Order, Scenario
 
 OUT_DIR = Path(__file__).resolve().parents[1] / "firmware_py" / "data"
 SPEEDS_KN = (4.0, 8.0, 12.0, 16.0, 20.0)
-DT = 0.05
+RATE_HZ = 20.0
+DT = 1.0 / RATE_HZ
+ROW = ("t_s", "z_m", "zdot_mps", "theta_rad", "q_radps", "u_mps", "depth_order_m",
+       "pitch_cmd_rad", "speed_order_mps", "pitch_order")
+"""Columns of :func:`flight_rows` (``pitch_order`` is 1 where a pitch order flies the boat)."""
 
 
-def _fly(v, kn: float, depth_orders, pitch_orders, speed_orders, duration: float):
-    """Autopilot on the plant; orders are step functions (t → value or None)."""
-    t = trim_level(v, kn, 150.0)
-    x, u = t.x.copy(), t.u.copy()
-    ap = Autopilot(load_gains(v.name), DT)
-    ap.reset(150.0, x[0])
-    rows = []
-    for k in range(int(duration / DT)):
-        tt = k * DT
-        zd = (-x[0] * math.sin(x[10]) + x[1] * math.cos(x[10]) * math.sin(x[9])
-              + x[2] * math.cos(x[10]) * math.cos(x[9]))
-        z_order = depth_orders(tt)
-        th_cmd = ap.depth_stage(z_order, x[8], zd, x[0])
-        p_order = pitch_orders(tt)
-        if p_order is not None:
-            th_cmd = p_order
-        ap.attitude_stage(th_cmd, x[10], x[4], zd, x[0])
-        ap.heading_stage(0.0, x[11], x[5], x[0])
-        s_order = speed_orders(tt)
-        ap.speed_stage(s_order, x[0])
-        u[:4] = ap.stern_cmd, ap.sail_cmd, ap.rudder_cmd, ap.rpm_cmd
-        rows.append((tt, x[8], zd, x[10], x[4], x[0], z_order, th_cmd, s_order))
-        v.step_inplace(x, u, DT, 1)
-    return np.array(rows)
+def scenario(vehicle: str, name: str, speed_kn: float, depth_m: float, duration_s: float,
+             orders: list[Order], seed: int) -> Scenario:
+    """An identification flight: EPS off, in process, at the firmware's rate."""
+    return Scenario(name=name, path="<identification>", vehicle=vehicle, eps=False,
+                    link="inproc", seed=seed, rate_hz=RATE_HZ, duration_s=duration_s,
+                    depth_m=depth_m, speed_kn=speed_kn,
+                    orders=tuple(sorted(orders, key=lambda o: o.t_s)))
+
+
+def flight_rows(sc: Scenario) -> np.ndarray:
+    """Fly ``sc``; one row per tick (columns :data:`ROW`) from the plant's truth and the
+    firmware's log, up to the first tick the firmware leaves normal mode (a casualty response
+    is not the closed loop being identified)."""
+    rec = run(sc)
+    if rec.plant_stats["error"]:
+        raise RuntimeError(f"{sc.name}: {rec.plant_stats['error']}")
+    tr, log = rec.truth, rec.log
+    off = np.flatnonzero(log["mode"] != 0)
+    n = int(off[0]) if off.size else len(tr)
+    tr, log = tr[:n], log[:n]
+    th, phi = tr["theta_rad"], tr["phi_rad"]
+    zd = (-tr["u_mps"] * np.sin(th) + tr["v_mps"] * np.cos(th) * np.sin(phi)
+          + tr["w_mps"] * np.cos(th) * np.cos(phi))
+    return np.column_stack([tr["t_s"], tr["z_m"], zd, th, tr["q_radps"], tr["u_mps"],
+                            log["order_depth_m"], log["pitch_cmd_rad"], log["order_speed_mps"],
+                            np.isfinite(log["order_pitch_rad"]).astype(np.float64)])
 
 
 def _fit(y, yd, rate, order, rd: int) -> dict:
@@ -74,33 +81,32 @@ def _fit(y, yd, rate, order, rd: int) -> dict:
 
 
 def identify(vehicle: str = "suboff70") -> dict:
+    from subeps.sim.vehicle import load_vehicle
+
     v = load_vehicle(vehicle)
     table: dict = {"speed_kn": [], "depth": [], "pitch": [], "speed": []}
-    for kn in SPEEDS_KN:
-        U = kn * KNOT
+    for i, kn in enumerate(SPEEDS_KN):
+        def fly(name, duration, orders, kn=kn, i=i):
+            return flight_rows(scenario(vehicle, f"{name}_{kn:g}kn", kn, 150.0, duration,
+                                        orders, seed=200 + 3 * i + len(name)))
         # depth: ±15 m steps
-        d = _fly(v, kn, lambda t: 150.0 + (15.0 if 20 < t < 160 else 0.0)
-                 - (15.0 if 160 <= t < 300 else 0.0), lambda t: None, lambda t, U=U: U, 360.0)
-        zdd = np.gradient(d[:, 2], DT)
-        depth = _fit(d[:, 1], d[:, 2], zdd, d[:, 6], 2)
-        # pitch: ±3° pitch-command steps
-        p = _fly(v, kn, lambda t: 150.0,
-                 lambda t: math.radians(3.0) if 10 < t < 40 else
-                 (math.radians(-3.0) if 40 <= t < 70 else 0.0), lambda t, U=U: U, 90.0)
-        thdd = np.gradient(p[:, 4], DT)
-        pitch = _fit(p[:, 3], p[:, 4], thdd, p[:, 7], 2)
+        d = fly("depth", 360.0, [Order(20.0, depth_m=165.0), Order(160.0, depth_m=135.0),
+                                 Order(300.0, depth_m=150.0)])
+        depth = _fit(d[:, 1], d[:, 2], np.gradient(d[:, 2], DT), d[:, 6], 2)
+        # pitch: ±3° pitch orders
+        p = fly("pitch", 90.0, [Order(10.0, pitch_deg=3.0), Order(40.0, pitch_deg=-3.0),
+                                Order(70.0, pitch_deg=0.0)])
+        keep = p[:, 9] == 1.0
+        pitch = _fit(p[keep, 3], p[keep, 4], np.gradient(p[:, 4], DT)[keep], p[keep, 7], 2)
         # speed: ±1 kn steps
-        s = _fly(v, kn, lambda t: 150.0, lambda t: None,
-                 lambda t, U=U: (U + (KNOT if 20 < t < 220 else 0.0)
-                                 - (KNOT if 220 <= t < 420 else 0.0)),
-                 480.0)
-        ud = np.gradient(s[:, 5], DT)
-        speed = _fit(s[:, 5], None, ud, s[:, 8], 1)
+        s = fly("speed", 480.0, [Order(20.0, speed_kn=kn + 1.0), Order(220.0, speed_kn=kn - 1.0),
+                                 Order(420.0, speed_kn=kn)])
+        speed = _fit(s[:, 5], None, np.gradient(s[:, 5], DT), s[:, 8], 1)
         table["speed_kn"].append(kn)
         table["depth"].append(depth)
         table["pitch"].append(pitch)
         table["speed"].append(speed)
-    return {"schema": 1, "vehicle": v.name, "vehicle_sha256": v.sha256,
+    return {"schema": 2, "vehicle": v.name, "vehicle_sha256": v.sha256,
             "autopilot_sha256": hashlib.sha256(
                 (OUT_DIR / f"autopilot_{v.name}.toml").read_bytes()).hexdigest(),
             "command": "python -m subeps.tools.linear_model --vehicle " + v.name,

@@ -1,9 +1,9 @@
 """Train the EPS networks offline from plant simulations and quantise them for the firmware.
 
-The firmware's autopilot flies the plant model (in one process, as ``tools/linear_model.py``
-does) through randomised manoeuvres — piecewise-constant depth orders, pitch-command overrides
-and speed orders at 4-20 kn, all drawn from one seed — and every tick records, per EPS channel,
-the network inputs (y, ẏ, u, U) and the measured derivative (ÿ by central differences of the
+The firmware (EPS off) flies the plant in the one closed-loop runner (as
+``tools/linear_model.py`` does, sensor noise on) through randomised manoeuvres —
+piecewise-constant depth orders, pitch orders and speed orders at 4-20 kn, all drawn from one
+seed — and every tick records, per EPS channel, the network inputs (y, ẏ, u, U) and the measured derivative (ÿ by central differences of the
 measured rate for depth and pitch, U̇ for speed). The modelling error is
 
     Δ = measured − linear model      (coefficients from ``eps_model_<vehicle>.json``,
@@ -47,18 +47,17 @@ import numpy as np
 from scipy.optimize import minimize
 
 from subeps.firmware_py.arith import lerp_table
-from subeps.firmware_py.autopilot import Autopilot, load_gains
 from subeps.firmware_py.network import Network
 from subeps.firmware_py.quantised import QuantisedNetwork
 from subeps.firmware_py.quantiser import Quantisation, quantise
 from subeps.firmware_py.record import kernel
 from subeps.firmware_py.weights import save_weights
-from subeps.sim.trim import KNOT, trim_level
-from subeps.sim.vehicle import load_vehicle
+from subeps.hil.scenario import Order
+from subeps.sim.trim import KNOT
+from subeps.tools.linear_model import DT, flight_rows, scenario
 
 OUT_DIR = Path(__file__).resolve().parents[1] / "firmware_py" / "data"
 CHANNELS = ("depth", "pitch", "speed")
-DT = 0.05
 HOLDOUT_OFFSET = 1000        # held-out runs use seed + HOLDOUT_OFFSET
 
 
@@ -144,38 +143,25 @@ def manoeuvre(rng: np.random.Generator, cfg: TrainConfig) -> dict:
             "pitch_run": pitch_run}
 
 
-def fly(v, run: dict) -> np.ndarray:
-    """Autopilot on the plant through one manoeuvre; rows t, z, ż, θ, q, U, z_o, θ_c, U_o, ovr."""
-    tr = trim_level(v, run["kn0"], run["z0"])
-    x, u = tr.x.copy(), tr.u.copy()
-    si, ii = v.state_index, v.input_index
-    iz, iu_, iv, iw = si["z_m"], si["u_mps"], si["v_mps"], si["w_mps"]
-    iphi, ith, iq = si["phi_rad"], si["theta_rad"], si["q_radps"]
-    ipsi, ir = si["psi_rad"], si["r_radps"]
-    cmd = [ii[k] for k in ("stern_plane_cmd_rad", "sail_plane_cmd_rad", "rudder_cmd_rad",
-                           "rpm_cmd")]
-    ap = Autopilot(load_gains(v.name), DT)
-    ap.reset(run["z0"], x[iu_])
-    n = len(run["depth"])
-    rows = np.empty((n, 10))
-    for k in range(n):
-        th, phi = x[ith], x[iphi]
-        zd = (-x[iu_] * math.sin(th) + x[iv] * math.cos(th) * math.sin(phi)
-              + x[iw] * math.cos(th) * math.cos(phi))
-        z_order = run["depth"][k]
-        th_cmd = ap.depth_stage(z_order, x[iz], zd, x[iu_])
-        override = math.isfinite(run["pitch"][k])
-        if override:
-            th_cmd = run["pitch"][k]
-        ap.attitude_stage(th_cmd, th, x[iq], zd, x[iu_])
-        ap.heading_stage(0.0, x[ipsi], x[ir], x[iu_])
-        ap.speed_stage(run["speed"][k], x[iu_])
-        u[cmd[0]], u[cmd[1]], u[cmd[2]], u[cmd[3]] = (ap.stern_cmd, ap.sail_cmd, ap.rudder_cmd,
-                                                      ap.rpm_cmd)
-        rows[k] = (k * DT, x[iz], zd, th, x[iq], x[iu_], z_order, th_cmd, run["speed"][k],
-                   1.0 if override else 0.0)
-        v.step_inplace(x, u, DT, 1)
-    return rows
+def orders_of(run: dict) -> list[Order]:
+    """The manoeuvre's order sequences as the operator's orders at their change points."""
+    out: dict[float, dict] = {}
+    for key, name, scale in (("depth", "depth_m", 1.0), ("speed", "speed_kn", 1.0 / KNOT),
+                             ("pitch", "pitch_deg", 180.0 / math.pi)):
+        a = run[key]
+        fin = np.isfinite(a)
+        change = np.flatnonzero((a[1:] != a[:-1]) & fin[1:]) + 1
+        for k in ([0] if fin[0] else []) + list(change):
+            out.setdefault(k * DT, {})[name] = float(a[k] * scale)
+    return [Order(t, **kw) for t, kw in sorted(out.items())]
+
+
+def fly(vehicle: str, run: dict, seed: int) -> np.ndarray:
+    """The firmware (EPS off) on the plant through one manoeuvre, in the one closed-loop runner;
+    rows as :data:`subeps.tools.linear_model.ROW`."""
+    sc = scenario(vehicle, "train_nn", run["kn0"], run["z0"], len(run["depth"]) * DT,
+                  orders_of(run), seed)
+    return flight_rows(sc)
 
 
 @kernel
@@ -222,12 +208,11 @@ def channel_data(rows: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
 
 def simulate(vehicle: str, seed: int, n_runs: int, cfg: TrainConfig) -> dict:
     """Fly ``n_runs`` manoeuvres from ``seed``; per channel (X, measured, Δ, run index)."""
-    v = load_vehicle(vehicle)
     model = json.loads((OUT_DIR / f"eps_model_{vehicle}.json").read_text())
     rng = np.random.default_rng(seed)
     parts: dict[str, list] = {c: [] for c in CHANNELS}
     for r in range(n_runs):
-        data = channel_data(fly(v, manoeuvre(rng, cfg)))
+        data = channel_data(fly(vehicle, manoeuvre(rng, cfg), seed * 1000 + r))
         for c in CHANNELS:
             X, meas = data[c]
             parts[c].append((X, meas, np.full(len(X), r)))
