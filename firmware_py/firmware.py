@@ -146,7 +146,8 @@ LOG = Record("firmware_log", (
     F("heave_est_mps", "m/s", "navigation heave-velocity estimate"),
     F("heaviness_t", "t", "heaviness observer ΔŴ"),
     F("heaviness_rate_tps", "t/s", "its rate"),
-    F("pitch_cmd_rad", "rad", "pitch command flown (after the EPS)"),
+    F("depth_stage_pitch_cmd_rad", "rad", "the depth stage's pitch command"),
+    F("pitch_cmd_rad", "rad", "pitch command flown (after a pitch order and the EPS)"),
     F("depth_ref_m", "m", "prefiltered depth reference"),
     F("speed_ref_mps", "m/s", "speed reference"),
     *(F("eps_" + sig.name, sig.unit, sig.doc, sig.dtype) for sig in EPS_STATUS.signals),
@@ -179,7 +180,8 @@ def log_row(S, row, t_s: float) -> None:
     row.heave_est_mps = s.nav.w_mps
     row.heaviness_t = s.heave.heaviness_t
     row.heaviness_rate_tps = s.heave.heaviness_rate_tps
-    row.pitch_cmd_rad = s.autopilot.pitch_cmd_rad
+    row.depth_stage_pitch_cmd_rad = s.autopilot.pitch_cmd_rad
+    row.pitch_cmd_rad = s.autopilot.pitch_flown_rad
     row.depth_ref_m = s.autopilot.depth_ref_m
     row.speed_ref_mps = s.autopilot.speed_ref_mps
     e = s.eps.status
@@ -366,7 +368,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     if finite(pitch_order):
         pitch_cmd = pitch_order
         if p.eps_enabled:
-            pitch_cmd = eps.guard_pitch_order(e, p.eps, pitch_cmd, z)
+            pitch_cmd = eps.guard_pitch_order(e, p.eps, pitch_cmd, z, zd)
     if p.eps_enabled:
         pitch_cmd = eps.limit_pitch(e, p.eps, pitch_cmd, th, u, dt)
     timing.mark(tp, timing.ST_EPS_PITCH)
@@ -389,11 +391,12 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         fs |= FS_ACTUATOR_DISAGREE
     hv = s.heave
     v_dvl = h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else 0.0
-    heave.update(hv, p.heave, dt, u, s.nav.w_mps, th, phi, h[SNS.q_radps],   # the raw gyro:
+    heave.update(hv, p.heave, dt, u, s.nav.w_mps, th, phi, s.nav.q_hull_radps,  # unsmoothed:
                  h[SNS.stern_plane_rad], h[SNS.sail_plane_rad], v_dvl, r,   # no filter lag
                  h[SNS.p_radps])
     detectors.flood_update(s.flood, p.flood, dt, hv.heaviness_t, hv.heaviness_rate_tps,
-                           hv.age_s, z, disagree or sj)
+                           hv.age_s, z, disagree or sj or hv.inconsistent
+                           or s.nav.attitude_inconsistent)
     full_rise = (ap.stern_cmd_rad <= -p.sinking.full_rise_share * p.autopilot.stern_max_rad
                  or ap.pitch_cmd_rad >= p.sinking.full_rise_share
                  * p.autopilot.pitch_cmd_max_rad)
@@ -477,9 +480,10 @@ def load_params(vehicle: str = "suboff70", rate_hz: float = 20.0, *, eps_enabled
     fill(detectors.SINK_PARAMS, p["sinking"], _table(raw, "sinking_backstop", str(f)), str(f),
          "sinking_backstop.")
     hv = _table(raw, "heave_observer", str(f))
-    if set(hv) != {"bandwidth_radps"}:
-        raise ParameterError(f"{f}: [heave_observer] needs exactly bandwidth_radps")
-    heave.load_params(p["heave"], vehicle, float(hv["bandwidth_radps"]),
+    keys = ("bandwidth_radps", "w_step_mps", "innovation_max_mps", "innovation_filter_s")
+    if set(hv) != set(keys):
+        raise ParameterError(f"{f}: [heave_observer] needs exactly {', '.join(keys)}")
+    heave.load_params(p["heave"], vehicle, *(float(hv[k]) for k in keys),
                       path=data_dir / f"heave_model_{vehicle}.json")
     rec = _table(raw, "recovery", str(f))
     subs = {k: rec.pop(k, None) for k in ("jam_dive", "jam_rise", "flooding", "surface_jam")}
@@ -627,7 +631,9 @@ class Firmware:
                 "heaviness_t": float(hv["heaviness_t"]),
                 "heaviness_rate_tps": float(hv["heaviness_rate_tps"]),
                 "heaviness_rejected": int(hv["rejected"]),
+                "heave_sensor_steps": int(hv["w_steps"]),
                 "nav_skipped": int(s["nav"]["skipped"]),
+                "gyro_steps": int(s["nav"]["gyro_steps"]),
                 "eps_override": (override.counters(s["eps"]["override"]) if self.eps_enabled
                                  else None),
                 "validator": validate.counts(s["validator"])}

@@ -1,6 +1,7 @@
 """Heaviness observer: the flooding detector's estimate of unexplained weight and its growth.
 
-The heave velocity w comes from the navigation estimate (:mod:`subeps.firmware_py.nav`). The
+The heave velocity w comes from the navigation (:mod:`subeps.firmware_py.nav`): the INS/DVL's
+own where it is usable, so that a pitch or depth-gauge fault does not reach the observer. The
 heave model identified by ``tools/heave_model.py``,
 
     ẇ = φᵀc + d,   φ = (u·q, u·w, w|w|, u²·δs*, u²·δb*, q|q|, w|q|, q|w|, v², r², v·r, v·p, p·r),
@@ -39,10 +40,17 @@ PARAMS = Record("heave_params", (
     F("sail_stall_rad", "rad", "sail-plane stall angle", lo=0.0),
     F("tonnes_per_mps2", "t/(m/s²)", "heave inertia (m − Z_ẇ)/g in tonnes", lo=0.0),
     F("bandwidth_radps", "rad/s", "observer triple pole ω", lo=1e-6),
+    F("w_step_mps", "m/s", "a change of the measured w in one tick beyond this is a sensor step",
+      lo=0.0),
+    F("innovation_max_mps", "m/s", "the observer's smoothed innovation beyond this: inconsistent",
+      lo=0.0),
+    F("innovation_filter_s", "s", "smoothing of the innovation", lo=0.0),
 ))
 
 STATE = Record("heave_state", (
     F("w_hat", "m/s", "observer heave velocity"),
+    F("w_last", "m/s", "the measured w of the last tick"),
+    F("w_offset_mps", "m/s", "the sensor steps carried over: measured w less the hull's"),
     F("d_hat", "m/s²", "unexplained specific force"),
     F("r_hat", "m/s³", "its rate"),
     F("started", "", "the observer runs", "?"),
@@ -50,11 +58,15 @@ STATE = Record("heave_state", (
     F("heaviness_t", "t", "ΔŴ"),
     F("heaviness_rate_tps", "t/s", "dΔŴ/dt"),
     F("rejected", "", "updates dropped for implausible inputs", "i8"),
+    F("w_steps", "", "sensor steps in w carried over", "i8"),
+    F("innovation_mps", "m/s", "smoothed innovation w − ŵ"),
+    F("inconsistent", "", "the measured w departs from what the model and ΔŴ explain", "?"),
 ))
 
 
 def load_params(p, vehicle: str = "suboff70", bandwidth_radps: float = 0.5,
-                path: str | Path | None = None) -> dict:
+                w_step_mps: float = math.inf, innovation_max_mps: float = math.inf,
+                innovation_filter_s: float = 0.5, path: str | Path | None = None) -> dict:
     """Fill the observer's parameter record from ``heave_model_<vehicle>.json``."""
     f = Path(path) if path else DATA_DIR / f"heave_model_{vehicle}.json"
     m = json.loads(f.read_text())
@@ -68,12 +80,17 @@ def load_params(p, vehicle: str = "suboff70", bandwidth_radps: float = 0.5,
     p["sail_stall_rad"] = float(m["sail_stall_rad"])
     p["tonnes_per_mps2"] = float(m["heave_inertia_kg"]) / float(m["g_mps2"]) / 1e3
     p["bandwidth_radps"] = bandwidth_radps
+    p["w_step_mps"] = w_step_mps
+    p["innovation_max_mps"] = innovation_max_mps
+    p["innovation_filter_s"] = innovation_filter_s
     return m
 
 
 @kernel
 def reset(s) -> None:
     s.started = False
+    s.innovation_mps = 0.0
+    s.inconsistent = False
     s.d_hat = 0.0
     s.r_hat = 0.0
     s.age_s = 0.0
@@ -93,23 +110,32 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
         return False
     if not s.started:
         s.w_hat = w
+        s.w_last = w
+        s.w_offset_mps = 0.0
         s.d_hat = 0.0
         s.r_hat = 0.0
         s.started = True
         s.age_s = 0.0
         return True
     s.age_s += dt
+    if abs(w - s.w_last) > p.w_step_mps:     # no force moves a 70 m hull that fast: a sensor
+        s.w_hat += w - s.w_last               # step (a bias, the source changing) is carried
+        s.w_offset_mps += w - s.w_last        # over, and the hull's w in the model is the
+        s.w_steps += 1                        # measured one less it
+    s.w_last = w
     c = p.c
-    wh = s.w_hat
+    wh = s.w_hat - s.w_offset_mps
     ds = min(max(stern_rad, -p.stern_stall_rad), p.stern_stall_rad)
     db = min(max(sail_rad, -p.sail_stall_rad), p.sail_stall_rad)
     f = (c[0] * u * q + c[1] * u * wh + c[2] * wh * abs(wh)
          + (c[3] * ds + c[4] * db) * u * u + c[5] * q * abs(q)
          + c[6] * wh * abs(q) + c[7] * q * abs(wh) + c[8] * v * v + c[9] * r * r
          + c[10] * v * r + c[11] * v * p_roll + c[12] * p_roll * r)
-    e = w - wh
+    e = w - s.w_hat
+    s.innovation_mps += dt / (p.innovation_filter_s + dt) * (e - s.innovation_mps)
+    s.inconsistent = abs(s.innovation_mps) > p.innovation_max_mps
     om = p.bandwidth_radps
-    s.w_hat = wh + dt * (f + s.d_hat + 3.0 * om * e)
+    s.w_hat += dt * (f + s.d_hat + 3.0 * om * e)
     s.d_hat += dt * (s.r_hat + 3.0 * om * om * e)
     s.r_hat += dt * om * om * om * e
     s.heaviness_t = s.d_hat * p.tonnes_per_mps2

@@ -17,7 +17,8 @@ filter runs on depth alone (b is then unobservable and is left where it is). Out
 ẑ, the depth rate ż = −u·sinθ + ĉ — for the loops smoothed once more by a critically damped
 second-order filter (``depth_rate_filter_s``), so that the depth gauge's noise does not reach
 the planes — and, for the heaviness observer, which needs the heave velocity without the
-smoothing's lag, w = the INS/DVL heave velocity less the estimated bias where it is usable,
+smoothing's lag, w = the INS/DVL heave velocity itself where it is usable (its bias makes an
+offset in the heaviness, not a rate; b̂ would carry a pitch or depth-gauge fault into it),
 else ĉ/(cosθ·cosφ).
 
 Pitch for the loops: the INS pitch θ_m and pitch rate q_m are blended by a complementary filter,
@@ -25,6 +26,18 @@ Pitch for the loops: the INS pitch θ_m and pitch rate q_m are blended by a comp
 Euler rate: in a heeled turn the yaw rate tilts into pitch): the gyros carry the fast motion,
 the pitch the slow, so the white noise of neither reaches the planes as chatter. The
 pitch rate itself is smoothed by a critically damped second-order filter (``rate_filter_s``).
+
+The gyro bias, for what rests on q unsmoothed (the heaviness observer's u·q force): a second
+complementary filter of the PI form (Mahony et al. 2008) beside the loops' one,
+
+    θ̂_b ← θ̂_b + dt·((q − b̂_q)·cosφ − r·sinφ) + (dt/τ_θ)(θ_m − θ̂_b),
+    b̂_q ← b̂_q − (dt/τ_b²)(θ_m − θ̂_b)                       (``gyro_bias_filter_s`` = τ_b),
+
+gives ``q_hull_radps`` = q − b̂_q. A change of q in one tick no moment could make
+(``gyro_step_radps``) is a gyro step, carried into b̂_q at once (the filter corrects it if it
+was noise); a smaller bias setting in shows as a pitch innovation θ_m − θ̂_b growing toward
+b·τ_θ, and while its smoothed value exceeds ``attitude_innovation_max_rad`` the gyro and the INS
+pitch disagree (``attitude_inconsistent``: the heaviness observer is not to be trusted).
 
 Compiled; a non-finite input skips that update and counts it.
 """
@@ -46,6 +59,12 @@ PARAMS = Record("nav_params", (
       lo=1e-3),
     F("depth_rate_filter_s", "s", "smoothing of the loops' depth rate (two first-order stages)",
       lo=0.0),
+    F("gyro_bias_filter_s", "s", "complementary filter: time constant of the gyro-bias estimate",
+      lo=1e-3),
+    F("gyro_step_radps", "rad/s", "a change of q in one tick beyond this is a gyro step", lo=0.0),
+    F("attitude_innovation_filter_s", "s", "smoothing of the pitch innovation θ_m − θ̂", lo=0.0),
+    F("attitude_innovation_max_rad", "rad", "the smoothed pitch innovation beyond this: the gyro "
+      "and the INS pitch disagree", lo=0.0),
 ))
 
 STATE = Record("nav_state", (
@@ -56,10 +75,19 @@ STATE = Record("nav_state", (
     F("depth_rate_mps", "m/s", "depth rate estimate ż"),
     F("depth_rate1_mps", "m/s", "first stage of the loops' depth-rate smoothing"),
     F("depth_rate_smooth_mps", "m/s", "the loops' depth rate"),
-    F("w_mps", "m/s", "heave velocity estimate ŵ", init=math.nan),
+    F("w_mps", "m/s", "heave velocity for the heaviness observer (INS/DVL, else ĉ/(cosθcosφ))",
+      init=math.nan),
     F("q_radps", "rad/s", "filtered pitch rate"),
     F("q1_radps", "rad/s", "first stage of the pitch-rate filter"),
     F("theta_rad", "rad", "complementary-filter pitch θ̂"),
+    F("theta_b_rad", "rad", "pitch of the gyro-bias filter", init=math.nan),
+    F("q_bias_radps", "rad/s", "pitch-gyro bias estimate b̂_q"),
+    F("q_last", "rad/s", "the gyro's q of the last tick"),
+    F("q_hull_radps", "rad/s", "the gyro's q less its bias estimate (unfiltered)"),
+    F("gyro_steps", "", "gyro steps carried into the bias estimate", "i8"),
+    F("attitude_innovation_rad", "rad", "smoothed pitch innovation θ_m − θ̂"),
+    F("attitude_inconsistent", "", "the gyro and the INS pitch disagree (a bias not yet taken "
+      "out, a pitch step)", "?"),
     F("started", "", "the filter has been initialised", "?"),
     F("dvl_updates", "", "DVL updates taken", "i8"),
     F("skipped", "", "updates skipped for a non-finite input", "i8"),
@@ -78,6 +106,9 @@ def reset(s, p, z: float, q: float) -> None:
     s.P[0, 0] = p.depth_noise_m ** 2
     s.P[1, 1] = 0.25            # (0.5 m/s)²: the heave velocity at start is not known
     s.P[2, 2] = p.dvl_bias_init_mps ** 2
+    s.q_last = q
+    s.q_bias_radps = 0.0
+    s.theta_b_rad = math.nan
     s.depth_rate_mps = s.depth_rate1_mps = s.depth_rate_smooth_mps = 0.0
     s.q_radps = s.q1_radps = q if q == q else 0.0
     s.theta_rad = math.nan
@@ -109,6 +140,27 @@ def _update(s, h0: float, h1: float, h2: float, y: float, r: float) -> None:
 
 
 @kernel
+def _gyro_bias(s, p, dt: float, q_meas: float, th: float, cphi: float, yaw_tilt: float) -> None:
+    """The gyro-bias estimate b̂_q and the gyro/INS-pitch consistency (a second complementary
+    filter, PI, beside the loops' one: the loops keep their tuned filter)."""
+    if s.q_last == s.q_last and abs(q_meas - s.q_last) > p.gyro_step_radps:
+        s.q_bias_radps += q_meas - s.q_last     # no moment pitches a 70 m hull that fast
+        s.gyro_steps += 1
+    s.q_last = q_meas
+    qh = q_meas - s.q_bias_radps
+    s.q_hull_radps = qh
+    if not s.theta_b_rad == s.theta_b_rad:
+        s.theta_b_rad = th
+        return
+    err = th - s.theta_b_rad
+    s.attitude_innovation_rad += (dt / (p.attitude_innovation_filter_s + dt)
+                                  * (err - s.attitude_innovation_rad))
+    s.attitude_inconsistent = abs(s.attitude_innovation_rad) > p.attitude_innovation_max_rad
+    s.theta_b_rad += dt * (qh * cphi - yaw_tilt) + dt / p.pitch_filter_s * err
+    s.q_bias_radps -= dt / (p.gyro_bias_filter_s * p.gyro_bias_filter_s) * err
+
+
+@kernel
 def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float, u: float,
            q_meas: float, r_meas: float, v_dvl: float, w_dvl: float, dvl_ok: bool) -> None:
     """One tick: predict with the log speed and attitude, then take the depth gauge and (if
@@ -122,13 +174,17 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
         a = dt / (p.rate_filter_s + dt)
         s.q1_radps += a * (q_meas - s.q1_radps)
         s.q_radps += a * (s.q1_radps - s.q_radps)
+        cphi, sphi = math.cos(phi), math.sin(phi)
+        yaw_tilt = r_meas * sphi if r_meas == r_meas else 0.0
         if s.theta_rad == s.theta_rad:
-            rate = q_meas * math.cos(phi) - (r_meas * math.sin(phi) if r_meas == r_meas else 0.0)
-            s.theta_rad += dt * rate + dt / p.pitch_filter_s * (th - s.theta_rad)
+            s.theta_rad += dt * (q_meas * cphi - yaw_tilt) + dt / p.pitch_filter_s * (
+                th - s.theta_rad)
         else:
             s.theta_rad = th
+        _gyro_bias(s, p, dt, q_meas, th, cphi, yaw_tilt)
     else:
         s.theta_rad = th
+        s.q_hull_radps = math.nan
     th = s.theta_rad                          # the kinematics use the filtered pitch too
     st, ct = math.sin(th), math.cos(th)
     sp, cp = math.sin(phi), math.cos(phi)
@@ -152,7 +208,7 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
         c_dvl = v_dvl * ct * sp + w_dvl * ct * cp
         _update(s, 0.0, 1.0, 1.0, c_dvl, p.dvl_noise_mps ** 2)
         s.dvl_updates += 1
-        s.w_mps = w_dvl - s.bias_mps / cc if cc > 0.1 else math.nan
+        s.w_mps = w_dvl
     else:
         s.w_mps = s.c_mps / cc if cc > 0.1 else math.nan
     s.depth_rate_mps = -u * st + s.c_mps

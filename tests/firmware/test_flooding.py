@@ -113,18 +113,25 @@ def test_hard_manoeuvres_with_noise_are_not_flooding(kn, seed):
     assert np.abs(rec.log["heaviness_t"][after(rec, 15.0)]).max() < 6.0
 
 
-@pytest.mark.parametrize("channel,value", [("sail_plane_rad", math.radians(3.0)),
-                                           ("w_mps", 0.05), ("pitch_rad", math.radians(1.0))])
+@pytest.mark.parametrize("channel,value", [
+    ("sail_plane_rad", math.radians(3.0)), ("pitch_rad", math.radians(3.0)),
+    ("depth_m", 2.5), ("q_radps", 0.009),
+    ("w_mps", 0.05), ("w_mps", 0.09), ("w_mps", 0.3), ("w_mps", -0.3)])
 def test_a_sensor_bias_is_an_offset_not_flooding(channel, value):
-    """A bias on the sail-plane feedback makes the model expect another plane force: a steady
-    offset of a few tonnes that does not grow. A DVL heave-velocity bias is estimated by the
-    navigation filter against the depth gauge; a pitch bias tilts the kinematic depth rate the
-    same way. None is flooding."""
+    """A bias that sets in at 16 kn is a step in a sensor, not a weight coming aboard. A bias on
+    the sail-plane feedback or the gyro makes the model expect another force: a steady offset
+    that does not grow. Pitch and depth-gauge biases do not reach the observer (it reads the
+    INS/DVL heave velocity). A DVL heave bias beyond the observer's step size is carried over
+    as a sensor step; a smaller one the observer cannot follow at once (its innovation is too
+    large to judge a weight on). None is flooding: no detection, and afterwards the estimate is
+    below the detection threshold and not growing."""
     rec = fly(speed_kn=16.0, depth_m=100.0, duration_s=200.0, seed=9,
               faults=[{"t_s": 30.0, "kind": "sensor_bias", "channel": channel,
                        "value": value, "duration_s": math.inf}])
     assert not [e for e in rec.events if "casualty" in e]
-    assert abs(rec.log["heaviness_rate_tps"][after(rec, 150.0)]).max() < 0.2
+    late = after(rec, 150.0)
+    assert np.abs(rec.log["heaviness_t"][late]).max() < 8.0
+    assert abs(rec.log["heaviness_rate_tps"][late].mean()) < 0.05
 
 
 def test_flooding_recovery_from_the_old_counter_example():
