@@ -122,6 +122,8 @@ SCHEMA = {
         "speed_settle_s": _f("s", "speed orders are judged if held this long", min=0.0),
         "pitch_settle_s": _f("s", "pitch orders are judged if held this long", min=0.0),
         "detect_min_jam_deg": _f("deg", "jams at least this large must be detected", min=0.0),
+        "jam_observable_deg": _f("deg", "a jam is observable once the command is this far "
+                                 "from the jammed angle", min=0.0),
         "detect_min_hole_m2": _f("m²", "holes at least this large must be detected", min=0.0),
         "sail_jam_detection_delay_s": _f("s", "detection delay of a sail-plane jam", min=0.0),
         "must_detect_sail_jam": Field("bool", doc="a sail-plane jam must be detected"),

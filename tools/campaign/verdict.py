@@ -20,8 +20,10 @@ Facts (DESIGN.md "Assurance"):
   or in a run without one); after the onset, a response of the other kind (a jam recovery for a
   flood) is **misidentified**.
 * **detection** — ``detected`` (a response at or after the onset), ``detection_delay_s``
-  against the allowed delay (the SOE spec's ``detection_delay_s`` of jam_dive / jam_rise /
-  flooding; the campaign spec's for sail-plane and rudder jams); ``late`` beyond it, ``missed``
+  (for a jam from when it became observable: a working servo on the firmware's commands
+  ``jam_observable_deg`` from the jammed angle; ``delay_from_onset_s`` from the onset; a jam
+  never observable need not be detected) against the allowed delay (the SOE spec's
+  ``detection_delay_s`` of jam_dive / jam_rise / flooding; the campaign spec's for sail-plane and rudder jams); ``late`` beyond it, ``missed``
   never — both only for casualties the firmware must detect (``must_detect``: campaign spec
   ``[verdict]``). A casualty that strikes while a (false-alarm) response already runs is
   ``already_responding``: detected at once, never misidentified (the false alarm is counted).
@@ -46,6 +48,7 @@ Facts (DESIGN.md "Assurance"):
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -103,13 +106,46 @@ def casualty_of(sc, env, vspec: dict) -> dict | None:
             must = bool(must and abs(f.angle_deg) >= vspec["detect_min_jam_deg"])
             return {"kind": cls, "t_s": f.t_s, "expect": "jam", "allowed_delay_s": delay,
                     "must_detect": must, "rise": bool(rise and surface != "rudder"),
-                    "size": f.angle_deg}
+                    "size": f.angle_deg, "surface": surface,
+                    "command": f"{surface}_cmd_rad"}
         if f.kind == "flooding" and f.hole_area_m2 > 0.0:
             return {"kind": "flooding", "t_s": f.t_s, "expect": "flood",
                     "allowed_delay_s": env.criteria["detection_delay_s"]["flooding"],
                     "must_detect": bool(f.hole_area_m2 >= vspec["detect_min_hole_m2"]),
                     "rise": False, "size": f.hole_area_m2, "compartment": f.compartment}
     return None
+
+
+@functools.lru_cache(maxsize=8)
+def _servo(vehicle: str, surface: str) -> tuple[float, float, float]:
+    """(max_rad, rate_radps, tau_s) of a surface's servo, from the vehicle file."""
+    from subeps.sim.vehicle import load_vehicle
+
+    v = load_vehicle(vehicle).values[surface]
+    return float(v["max_rad"]), float(v["rate_radps"]), float(v["tau_s"])
+
+
+def jam_observable_at(log: np.ndarray, cas: dict, vspec: dict, vehicle: str) -> float:
+    """When a jam becomes observable: the first log tick at or after the onset where a working
+    surface — the vehicle's servo (rate limit and lag) driven by the firmware's commands from
+    the jammed angle — would be ``jam_observable_deg`` or more from the jammed angle. A plane
+    that jams where it is commanded to stay cannot be told from a working one until the command
+    moves it away. ``inf`` if that never happens in the run."""
+    if len(log) == 0 or cas["command"] not in (log.dtype.names or ()):
+        return cas["t_s"]
+    lt = np.asarray(log["t_s"], dtype=float)
+    cmd = np.asarray(log[cas["command"]], dtype=float)
+    max_rad, rate, tau = _servo(vehicle, cas["surface"])
+    jam = math.radians(cas["size"])
+    tol = math.radians(vspec["jam_observable_deg"])
+    x = jam
+    for k in range(int(np.searchsorted(lt, cas["t_s"] - _EPS_T)), lt.size):
+        if abs(x - jam) >= tol:
+            return float(lt[k])
+        if k + 1 < lt.size and math.isfinite(cmd[k]):
+            target = min(max(cmd[k], -max_rad), max_rad)
+            x += min(max((target - x) / tau, -rate), rate) * (lt[k + 1] - lt[k])
+    return math.inf
 
 
 def _conclusion(casualty: np.ndarray, response: np.ndarray, k: int) -> int:
@@ -312,21 +348,28 @@ def judge(rec, env, vspec: dict) -> dict:
         elif late_starts.size:
             k = int(late_starts[0])
         detected = k is not None
+        t_obs = t_c
+        if cas["expect"] == "jam":
+            t_obs = max(t_c, jam_observable_at(rec.log, cas, vspec, sc.vehicle))
+        must = bool(cas["must_detect"] and (math.isfinite(t_obs) or detected))
         delay = float(t[k] - t_c) if detected else math.nan
+        delay_obs = max(float(t[k]) - t_obs, 0.0) if detected and math.isfinite(t_obs) else delay
         name = response_name(mode[k], _conclusion(casualty, response, k)) if detected else None
         kind = response_kind(name) if detected else None
         wrong = bool(detected and not already and kind != "other"
                      and (kind != cas["expect"] or (name in EXPECTED_CASUALTY.values()
                                                     and name != EXPECTED_CASUALTY[cas["kind"]])))
         detection = {"kind": cas["kind"], "t_s": _num(cas["t_s"]), "size": cas["size"],
-                     "must_detect": cas["must_detect"], "detected": detected,
-                     "detection_delay_s": _num(delay), "allowed_delay_s": cas["allowed_delay_s"],
+                     "must_detect": must, "detected": detected,
+                     "observable_t_s": _num(t_obs),
+                     "detection_delay_s": _num(delay_obs), "delay_from_onset_s": _num(delay),
+                     "allowed_delay_s": cas["allowed_delay_s"],
                      "response": name,
                      "already_responding": already,
                      "misidentified": wrong,
-                     "late": bool(cas["must_detect"] and detected
-                                  and delay > cas["allowed_delay_s"] + _EPS_T),
-                     "missed": bool(cas["must_detect"] and not detected)}
+                     "late": bool(must and detected
+                                  and delay_obs > cas["allowed_delay_s"] + _EPS_T),
+                     "missed": bool(must and not detected)}
         if "compartment" in cas:
             detection["compartment"] = cas["compartment"]
         if n:
