@@ -3,8 +3,9 @@
 The firmware (EPS off) flies the plant in the one closed-loop runner (as
 ``tools/linear_model.py`` does, sensor noise on) through randomised manoeuvres —
 piecewise-constant depth orders, pitch orders and speed orders at 4-20 kn, all drawn from one
-seed — and every tick records, per EPS channel, the network inputs (y, ẏ, u, U) and the measured derivative (ÿ by central differences of the
-measured rate for depth and pitch, U̇ for speed). The modelling error is
+seed — and every tick records, per EPS channel, the network inputs (y, ẏ, u, U) and the
+measured derivative (ÿ by central differences of the measured rate for depth and pitch, U̇ for
+speed). The modelling error is
 
     Δ = measured − linear model      (coefficients from ``eps_model_<vehicle>.json``,
                                       interpolated on speed exactly as the firmware does)
