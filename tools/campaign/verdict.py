@@ -19,12 +19,12 @@ Facts (DESIGN.md "Assurance"):
 * **false alarm** — a casualty response that starts with no casualty struck (before the onset,
   or in a run without one); after the onset, a response of the other kind (a jam recovery for a
   flood) is **misidentified**.
-* **detection** — ``detected`` (a response at or after the onset), ``detection_delay_s``
-  (for a jam from when it became observable: a working servo on the firmware's commands
-  ``jam_observable_deg`` from the jammed angle; ``delay_from_onset_s`` from the onset; a jam
-  never observable need not be detected) against the allowed delay (the SOE spec's
-  ``detection_delay_s`` of jam_dive / jam_rise / flooding; the campaign spec's for sail-plane
-  and rudder jams); ``late`` beyond it, ``missed`` never — both only for casualties the firmware must detect (``must_detect``: campaign spec
+* **detection** — ``detected`` (a response at or after the onset), ``detection_delay_s`` (for a jam
+  from when it became observable: a working servo on the firmware's commands ``jam_observable_deg``
+  from the jammed angle; ``delay_from_onset_s`` from the onset; a jam never observable need not be
+  detected) against the allowed delay (the SOE spec's ``detection_delay_s`` of jam_dive / jam_rise /
+  flooding; the campaign spec's for sail-plane and rudder jams); ``late`` beyond it, ``missed``
+  never — both only for casualties the firmware must detect (``must_detect``: campaign spec
   ``[verdict]``). A casualty that strikes while a (false-alarm) response already runs is
   ``already_responding``: detected at once, never misidentified (the false alarm is counted).
 * **recovery** — for a casualty that struck inside the SOE table: the peak depth after the onset
