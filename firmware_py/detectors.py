@@ -4,12 +4,14 @@
   of its servo (first-order lag with rate and position limits, as the plant's servos). Feedback
   that departs from the model by more than ``threshold_rad`` for ``persist_s``, or by more than
   ``fast_threshold_rad`` for ``fast_persist_s`` (a runaway is seen sooner the further it goes),
-  while held beyond ``min_angle_rad``, is a jam: a casualty (``detected``). Once the feedback has
+  while held beyond ``min_angle_rad``, is a jam: a casualty (``detected``); so is the fast
+  disagreement anywhere but between the model and zero (a runaway from one side to the other
+  is found as it passes the middle, not once it is 10° beyond). Once the feedback has
   stopped moving (within ``settle_band_rad`` for ``settle_s``) the jam is ``settled``
   and its ``direction`` (+1 dive / −1 rise) is the sign of the angle it stopped at: a runaway
   may pass the middle on its way to the other side. A surface at zero against its command is
-  what the plant does with stale commands (actuator frames lost), not a jam: it stays inside
-  ``min_angle_rad``.
+  what the plant does with stale commands (actuator frames lost), not a jam: it stays between
+  the model and zero, inside ``min_angle_rad``.
 * :func:`flood_update` — the heaviness observer (:mod:`subeps.firmware_py.heave`) reads more
   than ``heaviness_t`` and growing by more than ``rate_tps`` for ``persist_s``, deeper than
   ``min_depth_m``, once the observer has settled. A disagreeing control surface suspends it
@@ -118,8 +120,11 @@ def jam_update(s, p, dt: float, cmd_rad: float, feedback_rad: float, feedback_ok
     s.disagree = err > p.threshold_rad
     s.timer_s = s.timer_s + dt if s.disagree else 0.0
     s.fast_timer_s = s.fast_timer_s + dt if err > p.fast_threshold_rad else 0.0
-    if ((s.timer_s >= p.persist_s or s.fast_timer_s >= p.fast_persist_s)
-            and not s.detected and abs(feedback_rad) > p.min_angle_rad):
+    centring = feedback_rad * s.model_rad >= 0.0 and abs(feedback_rad) < abs(s.model_rad)
+    held_out = abs(feedback_rad) > p.min_angle_rad
+    if not s.detected and ((s.timer_s >= p.persist_s and held_out)
+                           or (s.fast_timer_s >= p.fast_persist_s
+                               and (held_out or not centring))):
         s.detected = True
     if s.detected and not s.settled and feedback_ok:
         if not abs(feedback_rad - s.anchor_rad) <= p.settle_band_rad:

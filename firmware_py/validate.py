@@ -8,6 +8,9 @@ own timestamp and the tick time. For a new frame each field is checked in turn:
 * ``JUMP``         changed from the last good value by more than ``noise + max_rate·Δt`` (Δt since
   that value; angles with a ``wrap`` period compared modulo it), so one corrupt frame is
   rejected while a genuine change is accepted once time has allowed for it;
+* ``STUCK``        exactly the same value as the frame before, frame after frame, for longer
+  than the field's ``stuck_s``: a live sensor's noise never repeats itself for long (a frozen
+  converter, a stuck transmitter), so the value is not taken, and the field goes stale;
 
 and the field's held value is updated only when it passes. Then, every tick:
 
@@ -43,7 +46,8 @@ STALE = 8
 FRAME_STALE = 16
 TIME_REGRESSION = 32
 MALFORMED = 64
-REASONS = ("nonfinite", "out_of_range", "jump", "stale")
+STUCK = 128
+REASONS = ("nonfinite", "out_of_range", "jump", "stale", "stuck")
 """Columns of ``field_counts``."""
 FRAME_COUNTS = ("frames", "valid_frames", "rejected_frames", "stale_events", "time_regressions",
                 "malformed")
@@ -56,6 +60,8 @@ PARAMS = Record("validator_params", (
     F("max_rate", "/s", "fastest true change per field", shape=(N_SENSOR,)),
     F("noise", "", "noise band per field", shape=(N_SENSOR,)),
     F("wrap", "", "period of an angle field (0: none)", shape=(N_SENSOR,)),
+    F("stuck_s", "s", "a value repeated exactly for longer than this is stuck (0: no check)",
+      shape=(N_SENSOR,)),
     F("required", "", "a stale field is the stale-sensor failsafe (0/1)", "u1",
       shape=(N_SENSOR,)),
 ))
@@ -65,6 +71,10 @@ STATE = Record("validator_state", (
       init=math.nan),
     F("held_time", "s", "frame time of the held value", shape=(N_SENSOR,), init=-math.inf),
     F("good", "", "the field has had a good value (0/1)", "u1", shape=(N_SENSOR,)),
+    F("last_raw", "", "the field's value in the previous frame", shape=(N_SENSOR,),
+      init=math.nan),
+    F("raw_since", "s", "frame time since which the value has not changed", shape=(N_SENSOR,),
+      init=math.inf),
     F("field_status", "", "reason bits per field", "i8", shape=(N_SENSOR,)),
     F("field_counts", "", "rejections per field and reason", "i8",
       shape=(N_SENSOR, len(REASONS))),
@@ -97,7 +107,7 @@ def load_params(p, path: str | Path | None = None) -> None:
         raise ParameterError(f"{path}: fields: unknown {unknown}, missing {missing} "
                              f"(the sensor vector is {', '.join(SENSOR.names)})")
     p["timeout_s"] = timeout
-    keys = {"unit", "min", "max", "max_rate", "noise", "wrap", "required", "source"}
+    keys = {"unit", "min", "max", "max_rate", "noise", "wrap", "required", "stuck_s", "source"}
     for i, name in enumerate(SENSOR.names):
         e = entries[name]
         bad = sorted(set(e) - keys)
@@ -106,16 +116,17 @@ def load_params(p, path: str | Path | None = None) -> None:
         try:
             lo, hi, rate, noise = (float(e[k]) for k in ("min", "max", "max_rate", "noise"))
             wrap, req, _ = float(e.get("wrap", 0.0)), bool(e["required"]), str(e["source"])
+            stuck = float(e.get("stuck_s", 0.0))
         except KeyError as exc:
             raise ParameterError(f"{path}: fields.{name}: missing {exc}") from exc
         if e.get("unit", SENSOR.unit(name)) != SENSOR.unit(name):
             raise ParameterError(f"{path}: fields.{name}.unit: {e['unit']!r}, the sensor "
                                  f"vector's unit is {SENSOR.unit(name)!r}")
-        if not (lo < hi and rate > 0.0 and noise >= 0.0 and wrap >= 0.0):
+        if not (lo < hi and rate > 0.0 and noise >= 0.0 and wrap >= 0.0 and stuck >= 0.0):
             raise ParameterError(f"{path}: fields.{name}: need min < max, max_rate > 0, "
-                                 "noise ≥ 0, wrap ≥ 0")
+                                 "noise ≥ 0, wrap ≥ 0, stuck_s ≥ 0")
         p["lo"][i], p["hi"][i], p["max_rate"][i], p["noise"][i] = lo, hi, rate, noise
-        p["wrap"][i], p["required"][i] = wrap, req
+        p["wrap"][i], p["required"][i], p["stuck_s"][i] = wrap, req, stuck
 
 
 @kernel
@@ -142,6 +153,9 @@ def validate(s, p, frame, t_frame: float, now: float) -> int:
             v = frame[i]
             bits = 0
             reason = 0
+            if v != s.last_raw[i]:
+                s.last_raw[i] = v
+                s.raw_since[i] = t_frame
             if not (v == v and abs(v) < math.inf):
                 bits = NONFINITE
             elif v < p.lo[i] or v > p.hi[i]:
@@ -155,6 +169,9 @@ def validate(s, p, frame, t_frame: float, now: float) -> int:
                 if abs(d) > p.noise[i] + p.max_rate[i] * (t_frame - s.held_time[i]):
                     bits = JUMP
                     reason = 2
+            if bits == 0 and p.stuck_s[i] > 0.0 and t_frame - s.raw_since[i] > p.stuck_s[i]:
+                bits = STUCK
+                reason = 4
             if bits == 0:
                 s.held[i] = v
                 s.held_time[i] = t_frame

@@ -29,6 +29,12 @@ GOOD_REC["hp_air_bar"] = 250.0
 GOOD = np.array(GOOD_REC.tolist())
 
 
+def good(k: int) -> np.ndarray:
+    """The good frame of tick k: GOOD with a live sensor's small, never-repeating noise (a
+    value repeated exactly for 0.5 s is a stuck sensor)."""
+    return GOOD + 1e-3 * np.sin(0.7 * k + 0.3 * np.arange(N_SENSOR))
+
+
 def within_limits(fw: Firmware) -> bool:
     c, ap = fw.cmd, fw.p["autopilot"]
     rise = fw.p["recovery"]["flooding"]
@@ -42,11 +48,11 @@ def within_limits(fw: Firmware) -> bool:
 def test_stale_frames_enter_and_leave_the_safe_state():
     fw = Firmware("suboff70", 20, eps=False)
     for k in range(40):                      # 2 s of good frames
-        fw.tick(k * 0.05, GOOD, k * 0.05)
+        fw.tick(k * 0.05, good(k), k * 0.05)
     assert fw.mode == MODE_NORMAL and fw.failsafe == 0
     frozen = 39 * 0.05
     for k in range(40, 80):                  # the link stops: same old frame for 2 s
-        fw.tick(k * 0.05, GOOD, frozen)
+        fw.tick(k * 0.05, good(39), frozen)
     assert fw.mode == MODE_FAILSAFE and fw.failsafe & FS_SENSOR_STALE
     c = fw.cmd
     assert c[CMD.stern_plane_cmd_rad] == c[CMD.sail_plane_cmd_rad] == c[CMD.rudder_cmd_rad] == 0
@@ -55,7 +61,7 @@ def test_stale_frames_enter_and_leave_the_safe_state():
     first_stale = next(k for k in range(40, 80) if (k * 0.05 - frozen) > 0.5)
     assert n["failsafe_entries"] == 1 and n["failsafe_ticks"] == 80 - first_stale
     for k in range(80, 120):                 # frames resume: control resumes, no new entry
-        fw.tick(k * 0.05, GOOD, k * 0.05)
+        fw.tick(k * 0.05, good(k), k * 0.05)
     assert fw.mode == MODE_NORMAL and fw.failsafe == 0
     assert fw.counters()["failsafe_entries"] == 1
     assert fw.counters()["validator"]["frame"]["stale_events"] >= 1
@@ -64,22 +70,22 @@ def test_stale_frames_enter_and_leave_the_safe_state():
 def test_nan_and_implausible_values_are_rejected_and_counted():
     fw = Firmware("suboff70", 20, eps=False)
     for k in range(20):
-        fw.tick(k * 0.05, GOOD, k * 0.05)
-    bad = GOOD.copy()
+        fw.tick(k * 0.05, good(k), k * 0.05)
+    bad = good(20)
     bad[SNS.depth_m] = math.nan
     fw.tick(1.0, bad, 1.0)
     assert fw.failsafe & FS_SENSOR_INVALID and fw.mode == MODE_NORMAL
-    jump = GOOD.copy()
+    jump = good(21)
     jump[SNS.depth_m] = 150.0                  # 50 m in one tick
     fw.tick(1.05, jump, 1.05)
-    pitch90 = GOOD.copy()
+    pitch90 = good(22)
     pitch90[SNS.pitch_rad] = math.pi / 2 + 0.1
     fw.tick(1.10, pitch90, 1.10)
     counts = fw.counters()["validator"]
     assert counts["depth_m"]["nonfinite"] == 1 and counts["depth_m"]["jump"] == 1
     assert counts["pitch_rad"]["out_of_range"] == 1
     assert within_limits(fw) and fw.counters()["internal_errors"] == 0
-    assert fw.s["validator"]["held"][SNS.depth_m] == 100.0   # the last good value
+    assert fw.s["validator"]["held"][SNS.depth_m] == good(22)[SNS.depth_m]   # the last good one
 
 
 def test_a_wrong_input_type_is_caught_counted_and_answered_with_the_safe_state():

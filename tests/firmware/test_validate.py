@@ -23,9 +23,14 @@ def frame(**kw) -> np.ndarray:
     return f
 
 
-def make(path=None):
+def make(path=None, stuck_check: bool = False):
+    """Validator records from the table; the tests of the other reasons feed one constant frame
+    over seconds, so the stuck check (a value repeated exactly, its own test) is off unless
+    asked for."""
     p, s = V.PARAMS.new(), V.STATE.new()
     V.load_params(p[0], path)
+    if not stuck_check:
+        p[0]["stuck_s"][:] = 0.0
     return s[0], p[0]
 
 
@@ -129,3 +134,27 @@ def test_ranges_are_data_with_sources(tmp_path):
                                   'min = -5.0\nmax = 15.0', 1))
     with pytest.raises(ParameterError, match="speed_mps.unit"):
         make(wrong)
+
+
+def test_a_value_repeated_exactly_is_a_stuck_sensor_and_goes_stale():
+    """A live sensor's noise never repeats itself for 0.5 s: a depth gauge frozen at one value
+    is not taken after 0.5 s and goes stale 0.5 s later (the stale-sensor failsafe), while the
+    others, changing, stay good; the ballast gauges, which rest on their stops, are not checked."""
+    s, p = make(stuck_check=True)
+    assert V.validate(s, p, GOOD_VEC.copy(), 0.0, 0.0) == 0
+    rng = np.random.default_rng(0)
+    status = []
+    for k in range(1, 31):                      # 1.5 s at 20 Hz
+        f = GOOD_VEC + 1e-3 * rng.standard_normal(GOOD_VEC.size)
+        f[SNS.depth_m] = 100.0                  # stuck
+        f[SNS.mbt_fwd_water_frac] = 1.0         # on its stop
+        status.append(V.validate(s, p, f, 0.05 * k, 0.05 * k))
+    fs = s["field_status"]
+    assert fs[SNS.depth_m] & V.STUCK and fs[SNS.depth_m] & V.STALE
+    assert status[9] == 0 and status[11] & V.STUCK     # 0.5 s of repeats, then stuck
+    assert status[-1] & V.STALE
+    assert fs[SNS.pitch_rad] == 0 and fs[SNS.mbt_fwd_water_frac] == 0
+    assert V.counts(s)["depth_m"]["stuck"] >= 1
+    f = GOOD_VEC + 1e-3 * rng.standard_normal(GOOD_VEC.size)   # it moves again: good again
+    V.validate(s, p, f, 1.6, 1.6)
+    assert s["field_status"][SNS.depth_m] == 0
