@@ -69,6 +69,7 @@ from subeps.firmware_py.nn import (
 )
 from subeps.firmware_py.override import ENGAGED, OverrideConfig, OverrideProcedure
 from subeps.firmware_py.schedule import SpeedSchedule
+from subeps.firmware_py.soe_table import load_soe_table as _load_soe
 
 DATA_DIR = Path(__file__).with_name("data")
 KNOT = 0.514444
@@ -86,15 +87,17 @@ ACTIVE_SPEED_HI, ACTIVE_SPEED_LO = 16, 32
 ACTIVE_OVERRIDE = 64
 
 
-def load_soe_table(vehicle: str = "suboff70", path: str | Path | None = None) -> dict:
-    """The SOE table built by ``subeps soe`` (speed_kn, z_max_m, z_min_m arrays)."""
-    p = Path(path) if path else DATA_DIR / "soe" / f"{vehicle}.json"
-    d = json.loads(p.read_text())
-    speed = [float(s) for s in d["speed_kn"]]
-    z_max = [(-1.0 if z is None else float(z)) for z in d["z_max_m"]]   # no safe depth: -1
-    z_min = [(0.0 if z is None else float(z)) for z in d["z_min_m"]]
-    return {"path": str(p), "speed_kn": speed, "z_max_m": z_max, "z_min_m": z_min,
-            "sha256_vehicle": d.get("vehicle_sha256")}
+def load_soe_table(vehicle: str = "suboff70", path: str | Path | None = None,
+                   boundary: str = "robust") -> dict:
+    """The SOE table built by ``subeps soe`` (speed_kn, z_max_m, z_min_m arrays; no safe depth:
+    z_max −1, z_min 0), through the one loader ``firmware_py.soe_table`` (robust boundary by
+    default), with its ``provenance``."""
+    t = _load_soe(vehicle, path, boundary)
+    return {"path": t.path, "speed_kn": list(t.speed_kn),
+            "z_max_m": [z if ok else -1.0 for z, ok in zip(t.z_max_m, t.safe, strict=True)],
+            "z_min_m": [z if ok else 0.0 for z, ok in zip(t.z_min_m, t.safe, strict=True)],
+            "sha256_vehicle": t.provenance.vehicle_sha256, "boundary": t.boundary,
+            "provenance": t.provenance}
 
 
 def load_config(vehicle: str = "suboff70", path: str | Path | None = None) -> dict:

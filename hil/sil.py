@@ -250,13 +250,18 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
 
 
 def soe_boundary(vehicle: str):
-    """(speed_kn, z_max, z_min, note) from the firmware's SOE table, else the limit depth."""
-    p = ROOT / "firmware_py" / "data" / "soe" / f"{vehicle}.json"
+    """(speed_kn, z_max, z_min, note) from the firmware's SOE table (its default, robust
+    boundary; no safe depth: z_max −1, z_min 0), else the limit depth."""
+    from subeps.firmware_py.soe_table import DATA_DIR as SOE_DIR
+    from subeps.firmware_py.soe_table import load_soe_table
+
+    p = SOE_DIR / f"{vehicle}.json"
     if p.exists():
-        d = json.loads(p.read_text())
-        zmax = [(-1.0 if z is None else float(z)) for z in d["z_max_m"]]
-        zmin = [(0.0 if z is None else float(z)) for z in d["z_min_m"]]
-        return np.array(d["speed_kn"], float), np.array(zmax), np.array(zmin), f"SOE {p.name}"
+        t = load_soe_table(vehicle, p)
+        zmax = [z if ok else -1.0 for z, ok in zip(t.z_max_m, t.safe, strict=True)]
+        zmin = [z if ok else 0.0 for z, ok in zip(t.z_min_m, t.safe, strict=True)]
+        return (np.array(t.speed_kn, float), np.array(zmax), np.array(zmin),
+                f"SOE {p.name} ({t.boundary}; {t.provenance.summary()})")
     from subeps.sim.vehicle import load_vehicle
 
     lim = load_vehicle(vehicle).values["limits"]["test_depth_m"]

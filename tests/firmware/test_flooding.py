@@ -148,7 +148,7 @@ def test_firmware_emergency_rise_is_the_procedure_the_soe_assumes(v):
 
     spec = load_spec()
     fl, cc = spec["flooding"], load_casualty_config("suboff70")
-    sc = resolve(spec, v).scenarios["flooding"]
+    sc = resolve(spec, v).scenarios["flooding_mid"]   # one emergency rise for every compartment
     b, hold = sc.blow_control, sc.pitch_hold
     assert b is not None and hold is not None
     assert (b.bow, b.stern) == (("fwd",), ("aft",))       # COMMAND_FIELDS blow/vent_fwd, _aft

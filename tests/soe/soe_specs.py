@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import copy
 
+from subeps.tools.soe.spec import SECTIONS
+
 
 def with_overrides(spec: dict, **overrides) -> dict:
     """A copy of ``spec`` with ``section__key=value`` overrides (e.g. search__tolerance_m=2)."""
@@ -15,18 +17,20 @@ def with_overrides(spec: dict, **overrides) -> dict:
     return s
 
 
-def coarse(spec: dict, *, only: str | None = None, speeds=(2.0, 20.0, 6.0),
-           **overrides) -> dict:
+def coarse(spec: dict, *, only=None, speeds=(2.0, 20.0, 6.0), **overrides) -> dict:
     """A coarse test spec: few speeds, 40 m grid, 2 m bisection, shorter runs.
 
-    ``only`` keeps one casualty enabled; ``speeds`` is (min, max, step) in kn.
+    ``only``: the casualty sections (a name or a tuple) kept enabled; ``speeds`` is
+    (min, max, step) in kn.
     """
     lo, hi, step = speeds
     s = with_overrides(spec, speeds__min_kn=lo, speeds__max_kn=hi, speeds__step_kn=step,
                        search__coarse_step_m=40.0, search__tolerance_m=2.0,
-                       jam_rise__coarse_step_m=15.0, jam_dive__duration_s=90.0,
-                       flooding__duration_s=240.0, jam_rise__duration_s=60.0)
+                       jam_dive__duration_s=90.0, flooding__duration_s=240.0,
+                       jam_rise__duration_s=120.0, sail_jam_dive__duration_s=120.0,
+                       sail_jam_rise__duration_s=120.0)
     if only is not None:
-        for c in ("jam_dive", "flooding", "jam_rise"):
-            s[c]["enabled"] = c == only
+        keep = (only,) if isinstance(only, str) else tuple(only)
+        for c in SECTIONS:
+            s[c]["enabled"] = c in keep
     return with_overrides(s, **overrides)

@@ -140,3 +140,78 @@ def test_blow_control_holds_the_up_angle_of_the_emergency_rise(vehicle):
     assert steered.as_dict()["blow_control"]["stern"] == ["aft"]
     with pytest.raises(ValueError, match="does not blow"):
         C.flooding(vehicle, "mid", 0.05, 15.0, blow=("fwd",), blow_control=bc)
+
+
+# --- the new crew law, surfaces and criteria ------------------------------------------------
+
+def test_depth_hold_law_is_the_documented_one():
+    """θ_t = clip(k_depth·(z − z_rec) + k_rate·ż, ±max); δ = k_θ·(θ − θ_t) + k_q·q."""
+    h = C.DepthHold(("stern_plane",), k_depth=math.radians(1.0), k_rate=math.radians(20.0),
+                    pitch_max_rad=math.radians(5.0))
+    theta = np.radians([0.0, 0.0, 0.0, 2.0])
+    q = np.array([0.0, 0.0, 0.0, 0.01])
+    z_err = np.array([0.0, 2.0, 50.0, -1.0])
+    zdot = np.array([0.0, 0.05, 0.0, -0.1])
+    target = np.radians([0.0, 2.0 + 1.0, 5.0, -1.0 - 2.0])     # bow up while deep or sinking
+    np.testing.assert_allclose(h.demand(theta, q, z_err, zdot),
+                               2.0 * (theta - target) + 10.0 * q, rtol=0, atol=1e-15)
+    with pytest.raises(ValueError, match="planes"):
+        C.DepthHold(("rudder",), 0.1, 0.1, 0.1)
+    assert h.as_dict()["k_depth_rad_per_m"] == pytest.approx(math.radians(1.0))
+
+
+def test_jams_of_every_surface_and_their_checks(vehicle):
+    hold = C.DepthHold(("stern_plane",), math.radians(1.0), math.radians(20.0),
+                       math.radians(5.0))
+    s = C.jam(vehicle, "sail_plane", 0.4363, 5.0, shaft="hold", depth_hold=hold, name="sj")
+    assert s.fault == {"sail_plane_jammed": 1.0, "sail_plane_jam_rad": 0.4363}
+    assert s.recovery == {} and "sail planes jam at 25.0° dive" in s.description
+    r = C.jam(vehicle, "rudder", 0.5236, 5.0, shaft="stop", depth_hold=hold)
+    assert r.recovery == {"rpm_cmd": 0.0} and "rudder jams 30.0° hard over" in r.description
+    with pytest.raises(ValueError, match="jammed"):
+        C.jam(vehicle, "stern_plane", 0.4, 5.0, depth_hold=hold)          # steers the jam
+    with pytest.raises(ValueError, match="orders the jammed"):
+        C.jam(vehicle, "sail_plane", 0.4, 5.0, sail_planes="full_rise")
+    with pytest.raises(ValueError, match="surface"):
+        C.jam(vehicle, "bow_thruster", 0.4, 5.0)
+
+
+def test_heel_is_tracked_and_the_rudder_recovery_limits_it(vehicle):
+    """A hard-over rudder at 20 kn heels the boat and, unchecked, takes it 30+ m down in the
+    turn; stopping the shaft with the stern planes holding the depth keeps both small, and
+    the batch's heel extrema match the recorded history."""
+    hold = C.DepthHold(("stern_plane",), math.radians(1.0), math.radians(20.0),
+                       math.radians(5.0))
+    free = C.jam(vehicle, "rudder", 0.5236, 5.0, shaft="hold", duration_s=120.0)
+    rec = C.jam(vehicle, "rudder", 0.5236, 5.0, shaft="stop", depth_hold=hold,
+                duration_s=120.0)
+    a = C.run(vehicle, free, [20.0], [150.0])
+    b = C.run(vehicle, rec, [20.0], [150.0])
+    assert a.heel_peak_rad[0] > math.radians(8.0) and a.z_max_m[0] > 150.0 + 25.0
+    assert b.heel_peak_rad[0] < a.heel_peak_rad[0] and b.z_max_m[0] < 150.0 + 6.0
+    tr = C.history(vehicle, rec, 20.0, 150.0, record_every=1)
+    assert np.abs(tr["phi_rad"]).max() == pytest.approx(b.heel_peak_rad[0], abs=1e-12)
+    out = C.run(vehicle, free, [20.0], [150.0], heel_stop_rad=math.radians(5.0))
+    assert C.END_NAMES[out.end[0]] == "heel" and out.t_end_s[0] < 120.0
+
+
+def test_histories_of_a_batch_are_the_single_histories(vehicle):
+    s = C.jam_dive(vehicle, JAM, 5.0, duration_s=60.0, stop_shaft_above_m=20.0)
+    stops = {"surface_m": 10.0, "z_stop_m": 300.0}
+    trs = C.histories(vehicle, s, [18.0, 6.0], [100.0, 40.0], record_every=13, **stops)
+    for tr, (u, z) in zip(trs, [(18.0, 100.0), (6.0, 40.0)], strict=True):
+        one = C.history(vehicle, s, u, z, record_every=13, **stops)
+        np.testing.assert_array_equal(tr.x, one.x)
+        np.testing.assert_array_equal(tr.u, one.u)
+        assert tr.meta["end"] == one.meta["end"]
+
+
+def test_a_crash_stop_ends_above_its_depth(vehicle):
+    """Backing on until the boat is above 20 m, then the shaft is stopped for good."""
+    s = C.jam_dive(vehicle, JAM, 5.0, stop_shaft_above_m=20.0, duration_s=120.0)
+    tr = C.history(vehicle, s, 10.0, 60.0, record_every=20, surface_m=5.0)
+    rpm = tr["rpm_cmd"]
+    after = tr.t > s.recovery_s
+    above = tr["z_m"] < 20.0
+    assert np.all(rpm[after & ~above & (tr.t < tr.t[above][0])] < 0.0)   # backing while deep
+    assert np.all(rpm[tr.t > tr.t[above][0]] == 0.0)                      # stopped after

@@ -4,6 +4,8 @@ Measures (after a warm-up that compiles the integrator):
 
 - the default SOE end to end in process (sweep, table, JSON/CSV/histories, plots): wall time,
   scenarios (casualty runs) per second and vehicle-steps per second of the sweep;
+- the robust SOE of ``--samples`` perturbed vehicles (default 20; 0 skips it) after the
+  nominal one: wall time, vehicle-steps, rounds;
 - growth with the number of speeds: the default spec on 2, 4 and 8 speeds spread over its
   range (time per speed should stay flat: the work is linear in the number of speeds);
 - growth with the number of depths: one batch of N start depths of the jam to dive at 12 kn,
@@ -44,10 +46,10 @@ def bench_soe(args: argparse.Namespace) -> dict:
     from subeps.sim.vehicle import load_vehicle
     from subeps.tools.soe.cli import build
     from subeps.tools.soe.spec import load_spec, resolve
-    from subeps.tools.soe.sweep import sweep
+    from subeps.tools.soe.sweep import InProcessExecutor, sweep
 
     vehicle_name = getattr(args, "vehicle", "suboff70")
-    repeats = max(1, min(int(getattr(args, "repeats", 1) or 1), 2))
+    repeats = max(1, min(int(getattr(args, "repeats", 1) or 1), 5))
     v = load_vehicle(vehicle_name)
     spec = load_spec(getattr(args, "spec", None))
     res = resolve(spec, v)
@@ -111,7 +113,25 @@ def bench_soe(args: argparse.Namespace) -> dict:
         [p["depths"] for p in by_depth], [p["wall_s"] for p in by_depth])}
     print("  depths : " + ", ".join(f"{p['depths']} → {p['wall_s']:.2f} s "
                                     f"({p['ms_per_start']:.0f} ms/start)" for p in by_depth))
-    results["targets"] = {"default_soe_wall_s": 60.0}
+    samples = int(getattr(args, "samples", 20) or 0)
+    if samples:
+        from subeps.tools.soe.robust import robust_sweep
+        from subeps.tools.soe.sweep import _NoBar, _robust_executor, _run_chunks
+
+        nominal = sweep(spec, v, progress=False, record_every=0)["results"]
+        with _robust_executor(InProcessExecutor()) as ex:
+            t0 = time.perf_counter()
+            rob = robust_sweep(spec, v, nominal, samples,
+                               lambda calls: _run_chunks(ex, calls, _NoBar(), None))
+            wall = time.perf_counter() - t0
+        results["robust"] = {"samples": samples, "wall_s": wall, "s_per_sample": wall / samples,
+                             "vehicle_steps": rob["n_steps"], "runs": rob["n_runs"],
+                             "rounds": rob["rounds"],
+                             "vehicle_steps_per_s": rob["n_steps"] / wall}
+        print(f"  robust : {samples} samples in {wall:.1f} s ({wall / samples:.2f} s/sample, "
+              f"{rob['n_runs']} runs, {rob['n_steps'] / 1e6:.1f} M vehicle-steps, "
+              f"{rob['rounds']} rounds)")
+    results["targets"] = {"default_soe_wall_s": 10.0, "robust_200_samples_wall_s": 600.0}
     return results
 
 
@@ -121,6 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--vehicle", default="suboff70")
     p.add_argument("--spec")
     p.add_argument("--repeats", type=int, default=1)
+    p.add_argument("--samples", type=int, default=20, help="robust SOE samples (0: skip)")
     p.add_argument("--out", default="bench/results/soe.json")
     args = p.parse_args(argv)
     results = bench_soe(args)

@@ -11,9 +11,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from subeps.sim.trim import KNOT  # noqa: E402
-from subeps.tools.soe.table import CASUALTY_TITLES  # noqa: E402
+from subeps.tools.soe.table import casualty_title  # noqa: E402
 
-COLORS = {"jam_dive": "tab:red", "flooding": "tab:blue", "jam_rise": "tab:green"}
+COLORS = {"jam_dive": "tab:red", "jam_rise": "tab:green", "sail_jam_dive": "tab:orange",
+          "sail_jam_rise": "tab:olive", "rudder_jam": "tab:purple", "flooding_fwd": "tab:blue",
+          "flooding_mid": "tab:cyan", "flooding_aft": "navy"}
+SHORT = {"jam_dive": "JD", "jam_rise": "JR", "sail_jam_dive": "SD", "sail_jam_rise": "SR",
+         "rudder_jam": "RJ", "flooding_fwd": "Ff", "flooding_mid": "Fm", "flooding_aft": "Fa"}
 
 
 def _arr(values) -> np.ndarray:
@@ -21,60 +25,79 @@ def _arr(values) -> np.ndarray:
 
 
 def _subtitle(table: dict) -> str:
-    sc = table["scenarios"]
-    parts = []
-    if "jam_dive" in sc:
-        d = sc["jam_dive"]
-        parts.append(f"jam {np.degrees(d['fault']['stern_plane_jam_rad']):.0f}° dive, "
-                     f"{d['delay_s']:g} s")
-    if "flooding" in sc:
-        f = sc["flooding"]
-        (hole, area), = f["fault"].items()
-        parts.append(f"flooding {area:g} m² {hole.rsplit('_', 1)[-1]}, {f['delay_s']:g} s")
-    if "jam_rise" in sc:
-        r = sc["jam_rise"]
-        parts.append(f"jam {abs(np.degrees(r['fault']['stern_plane_jam_rad'])):.0f}° rise, "
-                     f"{r['delay_s']:g} s")
-    parts.append(f"|pitch| ≤ {table['peak_pitch_deg']:g}°")
+    spec = table["spec"]
+    parts = [f"{len(table['casualties'])} casualties"]
+    fl = spec.get("flooding", {})
+    if fl.get("enabled"):
+        parts.append(f"flooding {fl['hole_area_m2']:g} m² every compartment")
+    parts.append(f"|pitch| ≤ {table['peak_pitch_deg']:g}°, |heel| ≤ {table['peak_heel_deg']:g}°")
+    rob = table["robust"]
+    if rob is not None:
+        parts.append(f"robust: {rob['share']:g} of {rob['samples']} samples with "
+                     f"{rob['confidence_achieved']:.2f} confidence (seed {rob['seed']})")
     return "; ".join(parts)
 
 
 def plot_diagram(table: dict, path: Path) -> Path:
-    """The SOE diagram: speed (kn) on x, depth (m, down) on y, boundaries and safe region."""
+    """The SOE diagram: speed (kn) on x, depth (m, down) on y; the nominal and robust
+    boundaries with the band between them, every casualty's edges, and at each speed the
+    casualty that limits the (robust) deep boundary."""
     U = np.array(table["speed_kn"], dtype=float)
-    zmax, zmin = _arr(table["z_max_m"]), _arr(table["z_min_m"])
+    nom, rob = table["nominal"], table["robust"]
+    zmax, zmin = _arr(nom["z_max_m"]), _arr(nom["z_min_m"])
     limit = table["limit_depth_m"]
-    fig, ax = plt.subplots(figsize=(11.5, 6.5), dpi=110, layout="constrained")
+    fig, ax = plt.subplots(figsize=(12.5, 7.0), dpi=110, layout="constrained")
     safe = np.isfinite(zmax) & np.isfinite(zmin)
-    ax.fill_between(U, np.where(safe, zmin, np.nan), np.where(safe, zmax, np.nan),
-                    where=safe, color="tab:olive", alpha=0.25, step=None,
-                    label="safe operating envelope")
-    ax.plot(U[safe], zmax[safe], color="k", lw=2.2, label="SOE deep boundary z_max")
-    ax.plot(U[safe], zmin[safe], color="k", lw=1.4, ls="--", label="SOE shallow boundary z_min")
+    if rob is not None:
+        rmax, rmin = _arr(rob["z_max_m"]), _arr(rob["z_min_m"])
+        rsafe = np.isfinite(rmax) & np.isfinite(rmin)
+        ax.fill_between(U, np.where(rsafe, rmin, np.nan), np.where(rsafe, rmax, np.nan),
+                        where=rsafe, color="tab:olive", alpha=0.25,
+                        label="robust safe operating envelope")
+        ax.fill_between(U, np.where(safe & rsafe, rmax, np.nan), np.where(safe, zmax, np.nan),
+                        where=safe, color="tab:orange", alpha=0.25, hatch="//",
+                        label="nominal only: the band the model uncertainty costs")
+        ax.plot(U[rsafe], rmax[rsafe], color="k", lw=2.4,
+                label=f"robust deep boundary ({rob['share']:g} share)")
+        ax.plot(U[rsafe], rmin[rsafe], color="k", lw=1.4, ls="--",
+                label="robust shallow boundary")
+        ax.plot(U[safe], zmax[safe], color="0.35", lw=1.4, label="nominal deep boundary")
+        lim_names, lim_z = rob["limiting_casualty"], rmax
+    else:
+        ax.fill_between(U, np.where(safe, zmin, np.nan), np.where(safe, zmax, np.nan),
+                        where=safe, color="tab:olive", alpha=0.25,
+                        label="safe operating envelope")
+        ax.plot(U[safe], zmax[safe], color="k", lw=2.2, label="SOE deep boundary z_max")
+        ax.plot(U[safe], zmin[safe], color="k", lw=1.4, ls="--",
+                label="SOE shallow boundary z_min")
+        lim_names, lim_z = nom["limiting_casualty"], zmax
     for name, c in table["casualties"].items():
-        col = COLORS.get(name, None)
-        title = CASUALTY_TITLES.get(name, name)
-        deep = _arr(c["z_max_m"])
-        shallow = _arr(c["z_min_m"])
-        if name == "jam_rise":
-            ax.plot(U, shallow, color=col, marker="^", ms=4, lw=1.3,
-                    label=f"{title}: broach boundary")
-            cut = np.where(np.array(c["z_max_open"], dtype=bool), np.nan, deep)
-            if np.isfinite(cut).any():
-                ax.plot(U, cut, color=col, marker="v", ms=4, lw=1.0, ls=":",
-                        label=f"{title}: pitch limit (deeper starts)")
-        else:
-            ax.plot(U, deep, color=col, marker="o", ms=4, lw=1.3, label=f"{title}: z_max")
-        none = ~np.isfinite(deep)
+        col = COLORS.get(name)
+        deep = np.where(np.array(c["z_max_open"], dtype=bool), np.nan, _arr(c["z_max_m"]))
+        shallow = np.where(np.array(c["z_min_open"], dtype=bool), np.nan, _arr(c["z_min_m"]))
+        title = casualty_title(name)
+        if np.isfinite(deep).any():
+            ax.plot(U, deep, color=col, marker="o", ms=3, lw=1.0, alpha=0.8,
+                    label=f"{SHORT.get(name, name)}: {title}")
+        if np.isfinite(shallow).any():
+            ax.plot(U, shallow, color=col, marker="^", ms=3, lw=1.0, ls=":", alpha=0.8,
+                    label=None if np.isfinite(deep).any() else f"{SHORT.get(name, name)}: "
+                                                               f"{title} (shallow)")
+        none = ~np.isfinite(_arr(c["z_max_m"]))
         if none.any():
             ax.plot(U[none], np.full(none.sum(), limit * 0.04), ls="none", marker="x",
                     color=col, ms=8, mew=2, label=f"{title}: unsafe at every depth")
+    for x, z, n in zip(U, lim_z, lim_names, strict=True):
+        if n is not None and np.isfinite(z):
+            ax.annotate(SHORT.get(n, n), (x, z), textcoords="offset points", xytext=(0, 6),
+                        ha="center", fontsize=7, color=COLORS.get(n, "k"), fontweight="bold")
     ax.axhline(limit, color="tab:red", ls="--", lw=1.2)
     ax.text(U[0], limit, f" limit depth {limit:g} m", va="bottom", ha="left", color="tab:red")
-    floor = table["spec"]["limits"]["floor_m"]
+    floor = table["floor_m"]
     ax.axhline(floor, color="0.4", ls=":", lw=1.0)
     ax.text(U[-1], floor, f"floor {floor:g} m ", va="bottom", ha="right", color="0.3")
-    for k, x in enumerate(U[~safe]):
+    bsafe = np.isfinite(_arr(table["z_max_m"]))
+    for k, x in enumerate(U[~bsafe]):
         ax.axvspan(x - 0.5 * _step(U), x + 0.5 * _step(U), color="0.5", alpha=0.15,
                    label="no safe depth" if k == 0 else None)
     vmax = table["speed_limits"]["max_kn"]
@@ -85,10 +108,11 @@ def plot_diagram(table: dict, path: Path) -> Path:
     ax.set_ylim(limit * 1.08, 0.0)
     ax.set_xlabel("speed U (kn)")
     ax.set_ylabel("depth z (m), positive down")
-    ax.set_title(f"SOE of {table['vehicle']['name']} — spec '{table['spec_name']}'\n"
-                 f"{_subtitle(table)}", fontsize=10)
+    ax.set_title(f"SOE of {table['vehicle']['name']} — spec '{table['spec_name']}' (labels: the "
+                 f"casualty that limits the {'robust ' if rob is not None else ''}deep "
+                 f"boundary)\n{_subtitle(table)}", fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, framealpha=0.9)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7.5, framealpha=0.9)
     fig.savefig(path)
     plt.close(fig)
     return path
@@ -99,13 +123,12 @@ def _step(U: np.ndarray) -> float:
 
 
 def plot_histories(raw: dict, table: dict, path: Path) -> Path:
-    """Depth, pitch and speed against time of the casualties' edge runs at every speed, one
-    column per (casualty, edge); bold lines are the limiting runs."""
-    order = [f"{c}:{e}" for c in ("jam_dive", "flooding", "jam_rise")
-             for e in (("shallow", "deep") if c == "jam_rise" else ("deep", "shallow"))]
+    """Depth, pitch and speed against time of the edge runs that bound the SOE (the limiting
+    casualty's edge at every speed), one column per (casualty, edge)."""
     present = {k for r in raw["results"] for k in r["histories"]}
+    order = [f"{c}:{e}" for c in table["casualties"] for e in ("deep", "shallow")]
     keys = [k for k in order if k in present] + sorted(present - set(order))
-    fig, axes = plt.subplots(3, max(1, len(keys)), figsize=(4.2 * max(1, len(keys)) + 1.5, 8.5),
+    fig, axes = plt.subplots(3, max(1, len(keys)), figsize=(3.0 * max(1, len(keys)) + 1.5, 8.5),
                              dpi=100, sharex="col", squeeze=False, layout="constrained")
     speeds = np.array(table["speed_kn"], dtype=float)
     cmap = plt.get_cmap("viridis")
@@ -124,10 +147,10 @@ def plot_histories(raw: dict, table: dict, path: Path) -> Path:
             axes[0, j].plot(t, a[:, cols.index("z_m")], **kw)
             axes[1, j].plot(t, np.degrees(a[:, cols.index("theta_rad")]), **kw)
             axes[2, j].plot(t, a[:, cols.index("u_mps")] / KNOT, **kw)
-        axes[0, j].set_title(f"{CASUALTY_TITLES.get(name, name)}: {edge} edge", fontsize=10)
+        axes[0, j].set_title(f"{casualty_title(name)}: {edge} edge", fontsize=10)
         axes[0, j].invert_yaxis()
-        line = (table["spec"]["criteria"]["broach_m"] if name == "jam_rise" and edge == "shallow"
-                else table["limit_depth_m"] if edge == "deep" and name != "jam_rise" else None)
+        line = (table["spec"]["criteria"]["broach_m"] if edge == "shallow"
+                else table["limit_depth_m"])
         if line is not None:
             axes[0, j].axhline(line, color="tab:red", ls="--", lw=1)
         for sgn in (1, -1):

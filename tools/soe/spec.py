@@ -2,13 +2,24 @@
 
 A spec file is TOML validated with :mod:`sim.schema` like the vehicle files: unknown, missing
 and mistyped keys are errors naming the file and the dotted key. ``default_spec.toml`` beside
-this module is the shipped default, every value with its reason. Lists of MBT groups are
-strings ("all", "none" or names separated by commas) and are checked against the vehicle when
-the spec is resolved (:func:`resolve`).
+this module is the shipped default, every value with its reason. Lists of MBT groups and of
+compartments are strings ("all", "none" or names separated by commas) and are checked against
+the vehicle when the spec is resolved (:func:`resolve`).
+
+Casualties (sections): the jams ``jam_dive``, ``jam_rise`` (stern planes), ``sail_jam_dive``,
+``sail_jam_rise`` (sail planes), ``rudder_jam``, each a surface running away to an angle with
+its recovery; and ``flooding``, one hole size and one emergency rise applied to every
+compartment it names (casualties ``flooding_<compartment>``). Every casualty is judged on the
+peak depth, the peak pitch and the peak heel over the whole depth range; a jam towards rise
+also on broaching, a flooding also on reaching the surface. ``[robust]`` declares the
+distributions of the uncertain model and scenario values for the robust SOE
+(:mod:`tools.soe.robust`).
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import tomllib
 from dataclasses import dataclass
@@ -21,7 +32,11 @@ from subeps.sim.schema import Field, SchemaError, validate_tree
 from subeps.sim.vehicle import Vehicle
 
 DEFAULT_SPEC = Path(__file__).with_name("default_spec.toml")
-SPEC_VERSION = 1
+SPEC_VERSION = 2
+
+JAMS = ("jam_dive", "jam_rise", "sail_jam_dive", "sail_jam_rise", "rudder_jam")
+SECTIONS = (*JAMS, "flooding")
+PLANE_LAWS = (*casualty.PLANE_ORDERS, "depth_hold")
 
 
 def _f(unit: str, doc: str, **kw) -> Field:
@@ -33,7 +48,8 @@ def _opt(kind: str, unit: str, doc: str, default=None, **kw) -> Field:
 
 
 _DELAYS = {
-    "detection_delay_s": _f("s", "from the casualty to its detection (alarm)", min=0.0),
+    "detection_delay_s": _f("s", "from the casualty to its detection (the firmware's "
+                            "required detection time)", min=0.0),
     "reaction_delay_s": _f("s", "from the detection to the recovery orders taking effect",
                            min=0.0),
 }
@@ -42,10 +58,46 @@ _RUN = {
     "enabled": _opt("bool", "", "include this casualty in the SOE", default=True),
     "check_pitch": _opt("bool", "", "apply criteria.peak_pitch_deg to this casualty",
                         default=True),
+    "check_heel": _opt("bool", "", "apply criteria.peak_heel_deg to this casualty",
+                       default=True),
+    "must_surface": _opt("bool", "", "a start is safe only if its run also reaches "
+                         "criteria.surface_m within duration_s", default=False),
+    "broach": _opt("bool", "", "rising above criteria.broach_m is unsafe (else it ends the "
+                   "run as recovered)", default=False),
 }
-
-_MUST_SURFACE = _opt("bool", "", "a start is safe only if its run also reaches "
-                     "criteria.surface_m within duration_s", default=False)
+_JAM = {
+    **_DELAYS, **_RUN,
+    "surface": Field("str", doc="the surface that jams", choices=casualty.SURFACES),
+    "jam_deg": _f("deg", "jam angle (planes: positive = dive; rudder: positive = its "
+                  "positive sense)", min=-89.0, max=89.0),
+    "shaft": Field("str", doc="shaft order of the recovery: crash_stop (full astern), stop, "
+                   "hold (the order before the casualty)", choices=("crash_stop", "stop",
+                                                                    "hold")),
+    "stop_shaft_below_kn": _opt("float", "kn", "a crash stop ends with the shaft stopped once "
+                                "the log speed is below this", min=-20.0),
+    "stop_shaft_above_m": _opt("float", "m", "... or once the boat is above this depth "
+                               "(whichever comes first; a crash stop needs one of the two)",
+                               min=0.0),
+    "stern_planes": _opt("str", "", "stern-plane order of the recovery", default="hold",
+                         choices=PLANE_LAWS),
+    "sail_planes": _opt("str", "", "sail-plane order of the recovery", default="hold",
+                        choices=PLANE_LAWS),
+    "blow": Field("str", doc="MBT groups blown: all, none or names (comma separated)"),
+}
+_PERTURBATION = {
+    "target": Field("str", doc="what the keys name: vehicle (vehicle file keys) or spec "
+                    "(spec keys; section 'casualties' = every casualty section)",
+                    choices=("vehicle", "spec")),
+    "keys": Field("str", doc="dotted keys (comma separated); each gets its own draw"),
+    "distribution": Field("str", doc="normal (relative sd) or uniform (relative bounds)",
+                          choices=("normal", "uniform")),
+    "rel_sd": _opt("float", "-", "normal: relative standard deviation", min=0.0, max=0.5),
+    "rel_low": _opt("float", "-", "uniform: lower bound of the relative change", min=-0.9,
+                    max=0.0),
+    "rel_high": _opt("float", "-", "uniform: upper bound of the relative change", min=0.0,
+                     max=2.0),
+    "source": Field("str", doc="where the spread comes from"),
+}
 
 SCHEMA = {
     "spec_version": Field("int", doc="version of the spec format", choices=(SPEC_VERSION,)),
@@ -57,8 +109,8 @@ SCHEMA = {
         "step_kn": _f("kn", "grid spacing", min=0.01),
     },
     "search": {
-        "z_min_m": _f("m", "shallowest start depth of the deep-boundary search", min=0.0),
-        "coarse_step_m": _f("m", "spacing of the coarse batch grid over start depth", min=0.1),
+        "coarse_step_m": _f("m", "spacing of the coarse batch grid over start depth, from "
+                            "limits.floor_m to the limit depth", min=0.1),
         "tolerance_m": _f("m", "final width of the bisection bracket (the SOE: ≤ 0.5 m)",
                           min=0.01, max=20.0),
         "points_per_round": Field("int", doc="start depths per batched bisection round "
@@ -69,14 +121,18 @@ SCHEMA = {
                               "vehicle's limits.test_depth_m)", min=1.0),
         "peak_pitch_deg": _f("deg", "the SOE is also violated if |pitch| passes this", min=1.0,
                              max=89.0),
-        "surface_m": _f("m", "a deep casualty's run ends when the boat rises above this depth "
-                        "(it has reached the surface: recovered)", min=0.0),
-        "broach_m": _f("m", "jam to rise: rising above this depth is a broach", min=0.0),
+        "peak_heel_deg": _f("deg", "the SOE is also violated if |heel| passes this", min=1.0,
+                            max=89.0),
+        "surface_m": _f("m", "a casualty's run ends when the boat rises above this depth "
+                        "(it has reached the surface: recovered, unless it broaches)", min=0.0),
+        "broach_m": _f("m", "rising above this depth is a broach (casualties with broach = "
+                       "true)", min=0.0),
     },
     "run": {
         "dt_s": _f("s", "RK4 step", min=1e-3, max=0.5),
         "onset_s": _f("s", "time of the casualty after the level start", min=0.0),
-        "crew_period_s": _f("s", "the crew (planesman, shaft order) acts this often", min=0.05),
+        "crew_period_s": _f("s", "the crew (planesmen, valves, shaft order) acts this often",
+                            min=0.05),
     },
     "limits": {
         "speed_min_kn": _f("kn", "lowest speed for depth control (operating limit)", min=0.0),
@@ -86,21 +142,26 @@ SCHEMA = {
                             min=0.0, max=89.0),
         "pitch_min_deg": _f("deg", "operating nose-down pitch limit (negative)", min=-89.0,
                             max=0.0),
-        "floor_m": _f("m", "shallowest operating depth (periscope-depth floor) of z_min", min=0.0),
+        "floor_m": _f("m", "shallowest operating depth (periscope-depth floor): z_min is never "
+                      "shallower, and the depth search starts there", min=0.0),
     },
-    "jam_dive": {
-        **_DELAYS, **_RUN, "must_surface": _MUST_SURFACE,
-        "jam_deg": _f("deg", "stern-plane jam angle, towards dive", min=0.0, max=89.0),
-        "crash_stop": Field("bool", doc="recovery orders full astern"),
-        "sail_planes": Field("str", doc="sail-plane order in the recovery",
-                             choices=casualty.PLANE_ORDERS),
-        "blow": Field("str", doc="MBT groups blown: all, none or names (comma separated)"),
-        "stop_shaft_below_kn": _opt("float", "kn", "stop the shaft once the way is off "
-                                    "(absent: keep backing)", min=0.0),
+    "planesman": {
+        "k_depth_deg_per_m": _f("deg/m", "depth_hold planes: pitch target per m below the "
+                                "depth at the recovery", min=0.0, max=20.0),
+        "k_rate_deg_per_mps": _f("deg/(m/s)", "depth_hold planes: pitch target per m/s of "
+                                 "depth rate (bow up while sinking)", min=0.0, max=200.0),
+        "pitch_max_deg": _f("deg", "depth_hold planes: largest pitch target", min=0.0,
+                            max=45.0),
+        "k_theta": _f("-", "plane order per rad of pitch error (PitchHold, DepthHold)",
+                      min=0.0),
+        "k_q": _f("s", "plane order per rad/s of pitch rate (PitchHold, DepthHold)",
+                  min=0.0),
     },
+    **{j: dict(_JAM) for j in JAMS},
     "flooding": {
-        **_DELAYS, **_RUN, "must_surface": _MUST_SURFACE,
-        "compartment": Field("str", doc="flooded compartment (vehicle compartment name)"),
+        **_DELAYS, **_RUN,
+        "compartments": Field("str", doc="flooded compartments, one casualty each: all or "
+                              "names (comma separated)"),
         "hole_area_m2": _f("m²", "hole area", min=0.0),
         "blow": Field("str", doc="MBT groups blown: all, none or names (comma separated)"),
         "planes": Field("str", doc="stern- and sail-plane order in the emergency rise",
@@ -126,23 +187,22 @@ SCHEMA = {
         "blow_lead_s": _opt("float", "s", "blow control: predicted pitch = pitch + lead × "
                             "pitch rate", default=0.0, min=0.0, max=120.0),
     },
-    "jam_rise": {
-        **_DELAYS, **_RUN,
-        "jam_deg": _f("deg", "stern-plane jam angle, towards rise", min=0.0, max=89.0),
-        "crash_stop": Field("bool", doc="recovery orders full astern"),
-        "sail_planes": Field("str", doc="sail-plane order in the recovery",
-                             choices=casualty.PLANE_ORDERS),
-        "blow": Field("str", doc="MBT groups blown: all, none or names (comma separated)"),
-        "stop_shaft_below_kn": _opt("float", "kn", "stop the shaft once the way is off "
-                                    "(absent: keep backing)", min=0.0),
-        "z_search_max_m": _f("m", "deepest start depth of the shallow-boundary search",
-                             min=1.0),
-        "coarse_step_m": _f("m", "spacing of the coarse grid of the shallow-boundary search",
-                            min=0.1),
+    "robust": {
+        "seed": Field("int", doc="seed of the perturbation draws", min=0),
+        "share": _f("-", "the robust boundary holds for at least this share of the perturbed "
+                    "vehicles", min=0.5, max=0.999),
+        "confidence": _f("-", "... with this confidence (distribution-free, order statistics)",
+                         min=0.5, max=0.999),
+        "truncate_sd": _f("-", "normal draws are clipped at this many standard deviations",
+                          min=0.5, max=5.0),
+        "check_margin_m": _f("m", "casualties whose nominal edge lies within this of the "
+                             "nominal boundary are run in the samples; farther ones are not",
+                             min=0.0),
+        "perturbation": Field("tables", doc="uncertain values and their distributions",
+                              item=_PERTURBATION),
     },
 }
 
-CASUALTIES = ("jam_dive", "flooding", "jam_rise")
 _BLOW_CONTROL = ("blow_bow_below_deg", "blow_stern_above_deg", "vent_stern_below_deg",
                  "vent_bow_above_deg")
 
@@ -156,24 +216,46 @@ def load_spec(path: str | Path | None = None) -> dict:
         raise SchemaError(f"{path}: no such spec file") from None
     except tomllib.TOMLDecodeError as e:
         raise SchemaError(f"{path}: not valid TOML: {e}") from None
+    if isinstance(raw.get("spec_version"), int) and raw["spec_version"] != SPEC_VERSION:
+        raise SchemaError(f"{path}: spec_version {raw['spec_version']} is not supported (this "
+                          f"subeps reads spec_version {SPEC_VERSION}: every casualty section, "
+                          "[planesman] and [robust]; see tools/soe/default_spec.toml)")
     values, _ = validate_tree(raw, SCHEMA, str(path))
-    _check_consistency(values, str(path))
+    check_consistency(values, str(path))
     return values
 
 
-def _check_consistency(v: dict, file: str) -> None:
+def spec_sha256(spec: dict) -> str:
+    """sha256 of the spec's values as canonical JSON (independent of the file's layout)."""
+    text = json.dumps(spec, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def check_consistency(v: dict, file: str) -> None:
+    """Cross-key rules of a spec (also for specs built in code)."""
     s = v["speeds"]
     if s["max_kn"] < s["min_kn"]:
         raise SchemaError(f"{file}: speeds.max_kn ({s['max_kn']}) < speeds.min_kn "
                           f"({s['min_kn']})")
-    for c in CASUALTIES:
+    for c in SECTIONS:
         d = v[c]
         if v["run"]["onset_s"] + d["detection_delay_s"] + d["reaction_delay_s"] > d["duration_s"]:
             raise SchemaError(f"{file}: {c}.duration_s ({d['duration_s']}) ends before the "
                               "recovery (run.onset_s + detection + reaction delay)")
-    if v["jam_rise"]["z_search_max_m"] <= v["criteria"]["broach_m"]:
-        raise SchemaError(f"{file}: jam_rise.z_search_max_m must be deeper than "
-                          "criteria.broach_m")
+    for j in JAMS:
+        d = v[j]
+        ends = [k for k in ("stop_shaft_below_kn", "stop_shaft_above_m") if d[k] is not None]
+        if d["shaft"] == "crash_stop" and not ends:
+            raise SchemaError(f"{file}: {j}.shaft = 'crash_stop' needs {j}.stop_shaft_below_kn "
+                              f"or {j}.stop_shaft_above_m (a crash stop has an end)")
+        if d["shaft"] != "crash_stop" and ends:
+            raise SchemaError(f"{file}: {j}.{ends[0]} goes with shaft = 'crash_stop'")
+        key = {"stern_plane": "stern_planes", "sail_plane": "sail_planes"}.get(d["surface"])
+        if key and d[key] != "hold":
+            raise SchemaError(f"{file}: {j}.{key} orders the jammed {d['surface']} (must be "
+                              "'hold')")
+        if d["stern_planes"] == "depth_hold" and d["sail_planes"] == "depth_hold":
+            raise SchemaError(f"{file}: {j}: one set of planes holds the depth, not both")
     fl = v["flooding"]
     if fl["blow_control"]:
         missing = [k for k in _BLOW_CONTROL if fl[k] is None]
@@ -186,8 +268,16 @@ def _check_consistency(v: dict, file: str) -> None:
         if fl["vent_bow_above_deg"] < fl["blow_bow_below_deg"]:
             raise SchemaError(f"{file}: flooding.vent_bow_above_deg must not be below "
                               "flooding.blow_bow_below_deg (bow blow and vent both open)")
-    if not any(v[c]["enabled"] for c in ("jam_dive", "flooding")):
-        raise SchemaError(f"{file}: enable at least one of jam_dive, flooding")
+    if not any(v[c]["enabled"] for c in SECTIONS):
+        raise SchemaError(f"{file}: enable at least one casualty")
+    for i, p in enumerate(v["robust"]["perturbation"]):
+        where = f"{file}: robust.perturbation[{i}]"
+        if p["distribution"] == "normal" and p["rel_sd"] is None:
+            raise SchemaError(f"{where}: a normal distribution needs rel_sd")
+        if p["distribution"] == "uniform" and (p["rel_low"] is None or p["rel_high"] is None):
+            raise SchemaError(f"{where}: a uniform distribution needs rel_low and rel_high")
+        if not [k for k in p["keys"].split(",") if k.strip()]:
+            raise SchemaError(f"{where}.keys: no keys")
 
 
 def speed_grid(spec: dict) -> list[float]:
@@ -197,19 +287,34 @@ def speed_grid(spec: dict) -> list[float]:
     return [round(s["min_kn"] + i * s["step_kn"], 9) for i in range(n)]
 
 
-def _tanks(vehicle: Vehicle, text: str, where: str) -> tuple[str, ...]:
-    names = [t["name"] for t in vehicle.values["mbt"]]
+def _names(all_names: list[str], text: str, where: str, what: str, vehicle: Vehicle
+           ) -> tuple[str, ...]:
     t = text.strip().lower()
     if t == "all":
-        return tuple(names)
+        return tuple(all_names)
     if t in ("none", ""):
         return ()
     chosen = tuple(p.strip() for p in text.split(",") if p.strip())
-    bad = [p for p in chosen if p not in names]
+    bad = [p for p in chosen if p not in all_names]
     if bad:
-        raise SchemaError(f"{where}: unknown MBT group(s) {bad} for vehicle {vehicle.name}; "
-                          f"groups are {names} (or 'all' / 'none')")
+        raise SchemaError(f"{where}: unknown {what} {bad} for vehicle {vehicle.name}; "
+                          f"{what}s are {all_names} (or 'all' / 'none')")
     return chosen
+
+
+def _tanks(vehicle: Vehicle, text: str, where: str) -> tuple[str, ...]:
+    return _names([t["name"] for t in vehicle.values["mbt"]], text, where, "MBT group", vehicle)
+
+
+@dataclass(frozen=True)
+class Judge:
+    """How a casualty's runs are judged (criteria beyond the peak depth)."""
+
+    section: str
+    check_pitch: bool
+    check_heel: bool
+    must_surface: bool
+    broach: bool
 
 
 @dataclass(frozen=True)
@@ -220,17 +325,14 @@ class Resolved:
     limit_depth_m: float
     speed_max_kn: float
     peak_pitch_rad: float
+    peak_heel_rad: float
     scenarios: dict[str, casualty.Scenario]
+    judges: dict[str, Judge]
 
-    def deep_grid(self) -> np.ndarray:
-        """Coarse start depths of the deep-boundary search, shallow to the limit depth."""
-        s = self.spec["search"]
-        return _grid(s["z_min_m"], self.limit_depth_m, s["coarse_step_m"])
-
-    def rise_grid(self) -> np.ndarray:
-        jr = self.spec["jam_rise"]
-        lo = self.spec["criteria"]["broach_m"]
-        return _grid(lo, jr["z_search_max_m"], jr["coarse_step_m"])
+    def depth_grid(self) -> np.ndarray:
+        """Coarse start depths of every casualty's search: the floor to the limit depth."""
+        return _grid(self.spec["limits"]["floor_m"], self.limit_depth_m,
+                     self.spec["search"]["coarse_step_m"])
 
 
 def _grid(lo: float, hi: float, step: float) -> np.ndarray:
@@ -260,52 +362,85 @@ def _blow_control(vehicle: Vehicle, fl: dict, groups: tuple[str, ...],
         lead_s=fl["blow_lead_s"], bow=bow, stern=stern)
 
 
+def _jam_scenario(vehicle: Vehicle, spec: dict, name: str, common: dict, file: str
+                  ) -> casualty.Scenario:
+    d, pm = spec[name], spec["planesman"]
+    orders = {"stern_planes": d["stern_planes"], "sail_planes": d["sail_planes"]}
+    steered = tuple(p for p, key in (("stern_plane", "stern_planes"),
+                                     ("sail_plane", "sail_planes")) if orders[key] == "depth_hold")
+    hold = None
+    if steered:
+        hold = casualty.DepthHold(steered, math.radians(pm["k_depth_deg_per_m"]),
+                                  math.radians(pm["k_rate_deg_per_mps"]),
+                                  math.radians(pm["pitch_max_deg"]), pm["k_theta"], pm["k_q"])
+    stop = d["stop_shaft_below_kn"]
+    try:
+        return casualty.jam(
+            vehicle, d["surface"], math.radians(d["jam_deg"]),
+            d["detection_delay_s"] + d["reaction_delay_s"], shaft=d["shaft"],
+            stern_planes="hold" if orders["stern_planes"] == "depth_hold"
+            else orders["stern_planes"],
+            sail_planes="hold" if orders["sail_planes"] == "depth_hold" else orders["sail_planes"],
+            blow=_tanks(vehicle, d["blow"], f"{file}: {name}.blow"), name=name,
+            duration_s=d["duration_s"], depth_hold=hold,
+            stop_shaft_below_mps=None if stop is None else stop * casualty.KNOT,
+            stop_shaft_above_m=d["stop_shaft_above_m"], **common)
+    except ValueError as e:
+        raise SchemaError(f"{file}: [{name}]: {e}") from None
+
+
+def compartments(spec: dict, vehicle: Vehicle, file: str = "spec") -> tuple[str, ...]:
+    """The compartments the spec floods, one casualty each."""
+    names = [c["name"] for c in vehicle.values["compartment"]]
+    return _names(names, spec["flooding"]["compartments"], f"{file}: flooding.compartments",
+                  "compartment", vehicle)
+
+
 def resolve(spec: dict, vehicle: Vehicle, file: str = "spec") -> Resolved:
     """Check the spec against the vehicle and build its casualty scenarios."""
     crit, run, lim = spec["criteria"], spec["run"], spec["limits"]
     limit = crit["limit_depth_m"]
     if limit is None:
         limit = float(vehicle.values["limits"]["test_depth_m"])
-    if spec["search"]["z_min_m"] >= limit:
-        raise SchemaError(f"{file}: search.z_min_m ({spec['search']['z_min_m']}) must be "
-                          f"shallower than the limit depth ({limit})")
-    if spec["search"]["z_min_m"] <= crit["surface_m"]:
-        raise SchemaError(f"{file}: search.z_min_m must be deeper than criteria.surface_m")
+    if lim["floor_m"] >= limit:
+        raise SchemaError(f"{file}: limits.floor_m ({lim['floor_m']}) must be shallower than "
+                          f"the limit depth ({limit})")
+    if lim["floor_m"] <= max(crit["surface_m"], crit["broach_m"]):
+        raise SchemaError(f"{file}: limits.floor_m must be deeper than criteria.surface_m and "
+                          "criteria.broach_m (the search starts at the floor)")
     vmax = lim["speed_max_kn"]
     if vmax is None:
         vmax = float(vehicle.values["limits"]["speed_max_kn"])
-    comps = [c["name"] for c in vehicle.values["compartment"]]
-    if spec["flooding"]["compartment"] not in comps:
-        raise SchemaError(f"{file}: flooding.compartment {spec['flooding']['compartment']!r} "
-                          f"is not a compartment of {vehicle.name}; compartments are {comps}")
     common = {"onset_s": run["onset_s"], "dt_s": run["dt_s"], "block_s": run["crew_period_s"]}
-    KN = casualty.KNOT
+    scen: dict[str, casualty.Scenario] = {}
+    judges: dict[str, Judge] = {}
 
-    def stop(d):
-        return None if d["stop_shaft_below_kn"] is None else d["stop_shaft_below_kn"] * KN
+    def judge(section: str) -> Judge:
+        d = spec[section]
+        return Judge(section, d["check_pitch"], d["check_heel"], d["must_surface"], d["broach"])
 
-    jd, fl, jr = spec["jam_dive"], spec["flooding"], spec["jam_rise"]
-    delay = {c: spec[c]["detection_delay_s"] + spec[c]["reaction_delay_s"] for c in CASUALTIES}
-    fl_blow = _tanks(vehicle, fl["blow"], f"{file}: flooding.blow")
-    scen = {
-        "jam_dive": casualty.jam_dive(
-            vehicle, math.radians(jd["jam_deg"]), delay["jam_dive"], crash_stop=jd["crash_stop"],
-            sail_planes=jd["sail_planes"], blow=_tanks(vehicle, jd["blow"], f"{file}: "
-                                                       "jam_dive.blow"),
-            duration_s=jd["duration_s"], stop_shaft_below_mps=stop(jd), **common),
-        "flooding": casualty.flooding(
-            vehicle, fl["compartment"], fl["hole_area_m2"], delay["flooding"],
-            blow=fl_blow, planes=fl["planes"],
-            ahead_rpm=fl["ahead_rpm_fraction"] * vehicle.values["shaft"]["rpm_max"],
-            pitch_hold=(None if fl["pitch_hold_deg"] is None
-                        else casualty.PitchHold(math.radians(fl["pitch_hold_deg"]))),
-            blow_control=_blow_control(vehicle, fl, fl_blow, file),
-            duration_s=fl["duration_s"], **common),
-        "jam_rise": casualty.jam_rise(
-            vehicle, math.radians(jr["jam_deg"]), delay["jam_rise"], crash_stop=jr["crash_stop"],
-            sail_planes=jr["sail_planes"], blow=_tanks(vehicle, jr["blow"], f"{file}: "
-                                                       "jam_rise.blow"),
-            duration_s=jr["duration_s"], stop_shaft_below_mps=stop(jr), **common),
-    }
-    scen = {k: s for k, s in scen.items() if spec[k]["enabled"]}
-    return Resolved(spec, float(limit), float(vmax), math.radians(crit["peak_pitch_deg"]), scen)
+    for name in JAMS:
+        if spec[name]["enabled"]:
+            scen[name] = _jam_scenario(vehicle, spec, name, common, file)
+            judges[name] = judge(name)
+    fl = spec["flooding"]
+    if fl["enabled"]:
+        fl_blow = _tanks(vehicle, fl["blow"], f"{file}: flooding.blow")
+        pm = spec["planesman"]
+        hold = (None if fl["pitch_hold_deg"] is None
+                else casualty.PitchHold(math.radians(fl["pitch_hold_deg"]), pm["k_theta"],
+                                        pm["k_q"]))
+        for comp in compartments(spec, vehicle, file):
+            name = f"flooding_{comp}"
+            scen[name] = casualty.flooding(
+                vehicle, comp, fl["hole_area_m2"],
+                fl["detection_delay_s"] + fl["reaction_delay_s"], blow=fl_blow,
+                planes=fl["planes"],
+                ahead_rpm=fl["ahead_rpm_fraction"] * vehicle.values["shaft"]["rpm_max"],
+                pitch_hold=hold, blow_control=_blow_control(vehicle, fl, fl_blow, file),
+                duration_s=fl["duration_s"], name=name, **common)
+            judges[name] = judge("flooding")
+    if not scen:
+        raise SchemaError(f"{file}: no casualty enabled (flooding.compartments is empty?)")
+    return Resolved(spec, float(limit), float(vmax), math.radians(crit["peak_pitch_deg"]),
+                    math.radians(crit["peak_heel_deg"]), scen, judges)

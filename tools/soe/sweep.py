@@ -1,17 +1,21 @@
-"""Run an SOE sweep: one chunk per speed, on any ``concurrent.futures.Executor``.
+"""Run an SOE sweep on any ``concurrent.futures.Executor``.
 
-Every chunk is :func:`tools.soe.boundary.compute_speed` for one speed of the grid: a pure
-function of (spec values, vehicle file, speed). In process (the default: one thread per CPU,
-since the compiled integrator releases the GIL; ``SUBEPS_THREADS`` caps them), on local
-processes (``workers``) or on a Dask distributed cluster (``scheduler``), the same chunks
-compute the same numbers, and the table is assembled in speed order whatever order the chunks
-finish in, so the tables are identical bit for bit. A tqdm progress bar counts finished speeds.
+The nominal sweep has one chunk per casualty: :func:`tools.soe.boundary.compute_casualty`, every
+speed in one batch. The robust sweep (``samples`` > 0) then runs rounds of one chunk per
+perturbed vehicle with work left: :func:`tools.soe.robust.probe_sample`. Chunks are pure
+functions of (spec values, vehicle file, casualty or sample index and its draws), so
+in process (the default: the casualties one after the other, each batch split over the
+integrator's threads; ``SUBEPS_THREADS`` caps them), on local processes (``workers``) or on a
+Dask distributed cluster (``scheduler``) the same chunks compute the same numbers, and the
+results are assembled in a fixed order whatever order the chunks finish in, so the tables are
+identical bit for bit. A tqdm progress bar counts finished chunks.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing
+import os
 import time
 from collections.abc import Callable
 from contextlib import contextmanager
@@ -19,7 +23,7 @@ from contextlib import contextmanager
 from tqdm import tqdm
 
 from subeps.sim.vehicle import Vehicle
-from subeps.tools.soe.boundary import compute_speed
+from subeps.tools.soe.boundary import combine, compute_casualty, compute_histories
 from subeps.tools.soe.spec import resolve, speed_grid
 
 
@@ -53,53 +57,123 @@ def executor_for(workers: int | None = None, scheduler: str | None = None):
         with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
             yield ex
     else:
-        with in_process_executor() as ex:
-            yield ex
+        yield InProcessExecutor()
 
 
-def in_process_executor() -> cf.Executor:
-    """Threads in this process, one per CPU (``SUBEPS_THREADS`` caps them, as for the batch
-    integrator); a plain in-thread executor on one CPU."""
+def _run_chunks(ex: cf.Executor, calls: list[tuple], bar, on_result) -> list:
+    """Submit every (fn, *args) call; return the results in call order."""
+    results: list = [None] * len(calls)
+    if isinstance(ex, InProcessExecutor):
+        for i, (fn, *args) in enumerate(calls):     # in order, so the bar moves
+            results[i] = fn(*args)
+            if on_result:
+                on_result(results[i])
+            bar.update(1)
+        return results
+    futures = {ex.submit(fn, *args): i for i, (fn, *args) in enumerate(calls)}
+    for fut in cf.as_completed(futures):
+        i = futures[fut]
+        results[i] = fut.result()
+        if on_result:
+            on_result(results[i])
+        bar.update(1)
+    return results
+
+
+def assemble(spec: dict, vehicle: Vehicle, chunks: list[dict]) -> list[dict]:
+    """Per-speed results (speed order) from the casualties' chunks: each casualty's band and
+    the combined boundaries."""
+    res = resolve(spec, vehicle)
+    results = []
+    for i, u in enumerate(speed_grid(spec)):
+        bands = {c["casualty"]: c["bands"][i] for c in chunks}
+        r = combine(res, u, bands)
+        r["casualties"] = bands
+        r["histories"] = {}
+        r["n_runs"] = sum(b.get("n_runs", 0) for b in bands.values())
+        results.append(r)
+    return results
+
+
+def limiting_edges(results: list[dict]) -> dict[str, list[tuple[float, float, str]]]:
+    """Per casualty, the edge runs that bound the SOE: the deep edge of the casualty that
+    limits z_max and the shallow edge of the one that limits z_min, at every speed."""
+    out: dict[str, list] = {}
+    for r in results:
+        for key, edge, name in (("z_bottom_m", "deep", r["limiting_casualty"]),
+                                ("z_top_m", "shallow", r["limiting_shallow"])):
+            b = r["casualties"].get(name) if name else None
+            if b is not None and b["exists"]:
+                out.setdefault(name, []).append((r["speed_kn"], b[key], edge))
+    return out
+
+
+@contextmanager
+def _robust_executor(ex: cf.Executor):
+    """The robust phase's executor: the sweep's, except in process, where the samples' small
+    batches run on one spawned process per CPU (one integrator thread each; threads in one
+    process would serialise on the Python parts)."""
     from subeps.sim.integrate import _THREADS
 
-    return cf.ThreadPoolExecutor(_THREADS, "subeps-soe") if _THREADS > 1 else InProcessExecutor()
+    if not isinstance(ex, InProcessExecutor) or _THREADS < 2:
+        yield ex
+        return
+    old = os.environ.get("SUBEPS_THREADS")
+    os.environ["SUBEPS_THREADS"] = "1"          # inherited by the spawned workers
+    try:
+        pool = cf.ProcessPoolExecutor(_THREADS, mp_context=multiprocessing.get_context("spawn"))
+    finally:
+        if old is None:
+            os.environ.pop("SUBEPS_THREADS")
+        else:
+            os.environ["SUBEPS_THREADS"] = old
+    with pool:
+        yield pool
+
+
+class _NoBar:
+    def update(self, n):
+        pass
 
 
 def sweep(spec: dict, vehicle: Vehicle, executor: cf.Executor | None = None,
-          progress: bool = True, on_result: Callable[[dict], None] | None = None) -> dict:
-    """Compute every speed of the spec's grid; return the raw sweep (see :mod:`tools.soe.table`).
+          progress: bool = True, on_result: Callable[[dict], None] | None = None,
+          samples: int = 0, record_every: int = 20) -> dict:
+    """Compute the spec's SOE; return the raw sweep (see :mod:`tools.soe.table`).
 
-    ``executor`` defaults to :func:`in_process_executor`. Returns {"speeds": [...],
-    "results": [per-speed result in speed order], "wall_s", "n_runs", "n_steps"}.
+    ``executor`` defaults to :class:`InProcessExecutor`. Returns {"speeds": [...], "results":
+    [per-speed result in speed order], "robust": robust sweep or None, "wall_s",
+    "nominal_wall_s", "n_runs", "n_steps"}.
     """
-    resolve(spec, vehicle)                 # fail here, not in a worker, on a bad spec
+    res = resolve(spec, vehicle)           # fail here, not in a worker, on a bad spec
     speeds = speed_grid(spec)
+    names = list(res.scenarios)
     t0 = time.perf_counter()
-    results: list[dict | None] = [None] * len(speeds)
+    ex = InProcessExecutor() if executor is None else executor
     args = (spec, str(vehicle.path), vehicle.sha256)
-    with tqdm(total=len(speeds), desc=f"SOE {vehicle.name}", unit="speed",
+    with tqdm(total=len(names), desc=f"SOE {vehicle.name}", unit="casualty",
               disable=not progress, leave=False) as bar:
-        own = executor is None
-        ex = in_process_executor() if own else executor
-        try:
-            if isinstance(ex, InProcessExecutor):
-                for i, s in enumerate(speeds):          # in order, so the bar moves
-                    results[i] = compute_speed(*args, s)
-                    if on_result:
-                        on_result(results[i])
-                    bar.update(1)
-            else:
-                futures = {ex.submit(compute_speed, *args, s): i for i, s in enumerate(speeds)}
-                for fut in cf.as_completed(futures):
-                    i = futures[fut]
-                    results[i] = fut.result()
-                    if on_result:
-                        on_result(results[i])
-                    bar.update(1)
-        finally:
-            if own:
-                ex.shutdown()
+        chunks = _run_chunks(ex, [(compute_casualty, *args, n) for n in names], bar, on_result)
+        results = assemble(spec, vehicle, chunks)
+        if record_every:
+            todo = limiting_edges(results)
+            hist = _run_chunks(ex, [(compute_histories, *args, n, e, record_every)
+                                    for n, e in todo.items()], _NoBar(), None)
+            for h in (h for hs in hist for h in hs):
+                r = results[speeds.index(h["speed_kn"])]
+                h["limiting"] = True
+                r["histories"][f"{h['casualty']}:{h['edge']}"] = h
+        nominal_wall = time.perf_counter() - t0
+        robust = None
+    if samples > 0:
+        from subeps.tools.soe.robust import robust_sweep
+
+        with tqdm(desc=f"robust SOE {vehicle.name} ({samples} samples)", unit="probe",
+                  disable=not progress, leave=False) as rbar, _robust_executor(ex) as rex:
+            robust = robust_sweep(spec, vehicle, results, samples,
+                                  lambda calls: _run_chunks(rex, calls, rbar, None))
     wall = time.perf_counter() - t0
-    return {"speeds": speeds, "results": results, "wall_s": wall,
-            "n_runs": sum(r["n_runs"] for r in results),
-            "n_steps": sum(r["n_steps"] for r in results)}
+    n_runs = sum(c["n_runs"] for c in chunks)
+    n_steps = sum(c["n_steps"] for c in chunks)
+    return {"speeds": speeds, "results": results, "robust": robust, "wall_s": wall,
+            "nominal_wall_s": nominal_wall, "n_runs": n_runs, "n_steps": n_steps}

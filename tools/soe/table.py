@@ -3,37 +3,63 @@
 JSON layout (``schema = "subeps.soe"``, ``schema_version`` = :data:`SCHEMA_VERSION`): plain
 per-speed arrays, index i for ``speed_kn[i]``; depths in m (positive down), angles in deg.
 
-- ``speed_kn[]``; ``z_max_m[]`` the combined deep boundary and ``z_min_m[]`` the shallow one
-  (``null`` where no depth is safe, with ``reason[]``); ``limiting_casualty[]`` (which casualty
-  sets z_max; ``null`` when every casualty is recoverable from the limit depth) and
-  ``limiting_shallow[]`` (``floor`` or a casualty); ``pitch_max_deg[]`` / ``pitch_min_deg[]``
-  the operating pitch limits; ``speed_limits`` {min_kn, max_kn}.
-- ``casualties.<name>``: per-speed arrays of that casualty's safe band (``z_max_m`` deep edge,
-  ``z_min_m`` shallow edge, null where it has none), the cause beyond each edge, the peak depth
-  and pitch of the edge run, and non-monotone grid points.
-- ``vehicle`` {name, sha256, file} (also flat: ``vehicle_name``, ``vehicle_sha256``),
-  ``spec`` (the values), ``scenarios`` (the casualties as
-  run), ``limit_depth_m``, ``peak_pitch_deg``.
+- ``provenance``: vehicle name, file and sha256, spec name and sha256 (of its values), samples,
+  seed, share, confidence, schema version: what the firmware reports with its limits.
+- ``nominal``: the SOE of the vehicle file as it is: ``z_max_m[]`` the deep boundary and
+  ``z_min_m[]`` the shallow one (``null`` where no depth is safe, with ``reason[]``),
+  ``limiting_casualty[]`` (which casualty sets z_max; ``null`` when every casualty is
+  recoverable from the limit depth), ``limiting_cause[]`` (depth, pitch, heel, no_surface …),
+  ``limiting_shallow[]`` (``floor`` or a casualty), ``speed_limits``.
+- ``robust``: ``null`` (no samples) or the SOE that holds for ``share`` of ``samples``
+  perturbed vehicles with ``confidence_achieved`` (order statistic ``order_statistic``):
+  ``z_max_m[]``, ``z_min_m[]``, ``limiting_casualty[]`` and ``limiting_cause[]`` (of the
+  samples that fail just outside it), ``limiting_shallow[]``, ``speed_limits``,
+  ``share_unsafe_at_nominal_z_max[]`` / ``_z_min[]`` (the share of the samples for which the
+  nominal boundary fails), and the perturbations drawn.
+- ``boundary``: "robust" when there is one, else "nominal"; the top-level ``z_max_m``,
+  ``z_min_m``, ``limiting_casualty`` are that boundary's.
+- ``casualties.<name>``: per-speed arrays of that casualty's nominal safe band (``z_max_m``
+  deep edge, ``z_min_m`` shallow edge, null where it has none), the cause beyond each edge, the
+  peak depth, pitch and heel of the edge run, and non-monotone grid points.
+- ``vehicle`` {name, sha256, file}, ``spec`` (the values), ``scenarios`` (the casualties as
+  run, with their crew laws), ``limit_depth_m``, ``peak_pitch_deg``, ``peak_heel_deg``.
 
-No timings or host names go into the table: it depends only on the spec and the vehicle file.
+No timings or host names go into the table: it depends only on the spec, the vehicle file,
+the number of samples and the seed. Reading tables (any version check) is
+:mod:`firmware_py.soe_table`.
 """
 
 from __future__ import annotations
 
 import csv
 import json
-import math
 from pathlib import Path
 
+from subeps.firmware_py.soe_table import SCHEMA, SCHEMA_VERSION, read_table_json
 from subeps.sim.vehicle import Vehicle
-from subeps.tools.soe.spec import SPEC_VERSION, resolve
+from subeps.tools.soe.spec import JAMS, SPEC_VERSION, resolve, spec_sha256
 
-SCHEMA_VERSION = 1
-CASUALTY_TITLES = {"jam_dive": "jam to dive", "flooding": "flooding", "jam_rise": "jam to rise"}
+CASUALTY_TITLES = {"jam_dive": "stern-plane jam to dive", "jam_rise": "stern-plane jam to rise",
+                   "sail_jam_dive": "sail-plane jam to dive",
+                   "sail_jam_rise": "sail-plane jam to rise", "rudder_jam": "rudder jam"}
 
 
-def _deg(rad):
-    return None if rad is None else math.degrees(rad)
+def casualty_title(name: str) -> str:
+    if name.startswith("flooding_"):
+        return f"flooding {name.split('_', 1)[1]}"
+    return CASUALTY_TITLES.get(name, name)
+
+
+def speed_limits(speeds: list[float], z_max: list, lim: dict, vmax: float) -> dict:
+    """SOE speed limit: the highest grid speed up to which every speed has a safe band."""
+    soe_max = None
+    for u, z in zip(speeds, z_max, strict=True):
+        if z is None:
+            break
+        soe_max = u
+    return {"min_kn": lim["speed_min_kn"],
+            "max_kn": None if soe_max is None else min(soe_max, vmax),
+            "soe_max_kn": soe_max, "vehicle_max_kn": vmax}
 
 
 def build_table(spec: dict, vehicle: Vehicle, raw: dict) -> dict:
@@ -42,33 +68,57 @@ def build_table(spec: dict, vehicle: Vehicle, raw: dict) -> dict:
     results = raw["results"]
     speeds = [r["speed_kn"] for r in results]
     lim = spec["limits"]
-    # SOE speed limit: the highest grid speed up to which every speed has a safe depth band.
-    soe_max = None
-    for r in results:
-        if not r["safe"]:
-            break
-        soe_max = r["speed_kn"]
-    speed_max = None if soe_max is None else min(soe_max, res.speed_max_kn)
-    table: dict = {
-        "schema": "subeps.soe",
-        "schema_version": SCHEMA_VERSION,
-        "vehicle": {"name": vehicle.name, "sha256": vehicle.sha256, "file": vehicle.path.name},
-        "vehicle_name": vehicle.name,
-        "vehicle_sha256": vehicle.sha256,
-        "spec_version": SPEC_VERSION,
-        "spec_name": spec["name"],
-        "limit_depth_m": res.limit_depth_m,
-        "peak_pitch_deg": spec["criteria"]["peak_pitch_deg"],
-        "speed_kn": speeds,
+    rob = raw.get("robust")
+    nominal = {
         "z_max_m": [r["z_max_m"] for r in results],
         "z_min_m": [r["z_min_m"] for r in results],
         "limiting_casualty": [r["limiting_casualty"] for r in results],
+        "limiting_cause": [r["limiting_cause"] for r in results],
         "limiting_shallow": [r["limiting_shallow"] for r in results],
         "reason": [r["reason"] for r in results],
+        "speed_limits": speed_limits(speeds, [r["z_max_m"] for r in results], lim,
+                                     res.speed_max_kn),
+    }
+    robust = None
+    if rob is not None:
+        robust = {k: rob[k] for k in ("samples", "seed", "share", "confidence",
+                                      "order_statistic", "confidence_achieved",
+                                      "confidence_met", "z_max_m", "z_min_m",
+                                      "limiting_casualty", "limiting_cause",
+                                      "limiting_shallow", "share_unsafe_at_nominal_z_max",
+                                      "share_unsafe_at_nominal_z_min", "n_runs", "n_steps",
+                                      "rounds")}
+        robust["speed_limits"] = speed_limits(speeds, rob["z_max_m"], lim, res.speed_max_kn)
+        robust["perturbations"] = spec["robust"]["perturbation"]
+    chosen = robust if robust is not None else nominal
+    provenance = {"vehicle_name": vehicle.name, "vehicle_file": vehicle.path.name,
+                  "vehicle_sha256": vehicle.sha256, "spec_name": spec["name"],
+                  "spec_sha256": spec_sha256(spec), "spec_version": SPEC_VERSION,
+                  "samples": 0 if rob is None else rob["samples"],
+                  "seed": None if rob is None else rob["seed"],
+                  "share": None if rob is None else rob["share"],
+                  "confidence": None if rob is None else rob["confidence"],
+                  "schema_version": SCHEMA_VERSION}
+    table: dict = {
+        "schema": SCHEMA,
+        "schema_version": SCHEMA_VERSION,
+        "provenance": provenance,
+        "vehicle": {"name": vehicle.name, "sha256": vehicle.sha256, "file": vehicle.path.name},
+        "spec_name": spec["name"],
+        "limit_depth_m": res.limit_depth_m,
+        "peak_pitch_deg": spec["criteria"]["peak_pitch_deg"],
+        "peak_heel_deg": spec["criteria"]["peak_heel_deg"],
+        "floor_m": lim["floor_m"],
+        "speed_kn": speeds,
+        "boundary": "robust" if robust is not None else "nominal",
+        "z_max_m": chosen["z_max_m"],
+        "z_min_m": chosen["z_min_m"],
+        "limiting_casualty": chosen["limiting_casualty"],
+        "speed_limits": chosen["speed_limits"],
         "pitch_max_deg": [lim["pitch_max_deg"] for _ in results],
         "pitch_min_deg": [lim["pitch_min_deg"] for _ in results],
-        "speed_limits": {"min_kn": lim["speed_min_kn"], "max_kn": speed_max,
-                         "soe_max_kn": soe_max, "vehicle_max_kn": res.speed_max_kn},
+        "nominal": nominal,
+        "robust": robust,
         "casualties": {},
         "scenarios": {k: s.as_dict() for k, s in res.scenarios.items()},
         "spec": spec,
@@ -82,27 +132,27 @@ def build_table(spec: dict, vehicle: Vehicle, raw: dict) -> dict:
             run = b.get(key)
             return None if run is None else run[field]
 
-        deep = name != "jam_rise"
+        kind = res.scenarios[name].kind
         table["casualties"][name] = {
-            "title": CASUALTY_TITLES[name],
+            "title": casualty_title(name),
+            "kind": kind,
+            "section": res.judges[name].section,
+            "surface": spec[name]["surface"] if name in JAMS else None,
+            "compartment": name.split("_", 1)[1] if kind == "flooding" else None,
             "z_max_m": [b["z_bottom_m"] if b["exists"] else None for b in bands],
             "z_max_open": [b["bottom_open"] for b in bands],
             "z_max_cause": [b["bottom_cause"] for b in bands],
             "z_min_m": [b["z_top_m"] if b["exists"] else None for b in bands],
             "z_min_open": [b["top_open"] for b in bands],
             "z_min_cause": [b["top_cause"] for b in bands],
-            "edge_z0_m": [edge(b, "bottom_run" if deep else "top_run", "z0_m") for b in bands],
-            "peak_depth_m": [edge(b, "bottom_run" if deep else "top_run", "peak_depth_m")
-                             for b in bands],
-            "min_depth_m": [edge(b, "bottom_run" if deep else "top_run", "min_depth_m")
-                            for b in bands],
-            "t_peak_depth_s": [edge(b, "bottom_run" if deep else "top_run", "t_peak_depth_s")
-                               for b in bands],
-            "pitch_min_deg": [edge(b, "bottom_run" if deep else "top_run", "pitch_min_deg")
-                              for b in bands],
-            "pitch_max_deg": [edge(b, "bottom_run" if deep else "top_run", "pitch_max_deg")
-                              for b in bands],
-            "run_end": [edge(b, "bottom_run" if deep else "top_run", "end") for b in bands],
+            "edge_z0_m": [edge(b, "bottom_run", "z0_m") for b in bands],
+            "peak_depth_m": [edge(b, "bottom_run", "peak_depth_m") for b in bands],
+            "min_depth_m": [edge(b, "top_run", "min_depth_m") for b in bands],
+            "t_peak_depth_s": [edge(b, "bottom_run", "t_peak_depth_s") for b in bands],
+            "pitch_min_deg": [edge(b, "bottom_run", "pitch_min_deg") for b in bands],
+            "pitch_max_deg": [edge(b, "bottom_run", "pitch_max_deg") for b in bands],
+            "heel_max_deg": [edge(b, "bottom_run", "heel_max_deg") for b in bands],
+            "run_end": [edge(b, "bottom_run", "end") for b in bands],
             "nonmonotone_safe_m": [b["nonmonotone_safe_m"] for b in bands],
             "reason": [b["reason"] for b in bands],
             "grid_m": bands[0]["grid_m"] if bands else [],
@@ -117,10 +167,11 @@ def table_json(table: dict) -> str:
     return json.dumps(table, indent=1, allow_nan=False) + "\n"
 
 
-CSV_COLUMNS = ("speed_kn", "z_max_m", "z_min_m", "limiting_casualty", "limiting_shallow",
-               "pitch_max_deg", "pitch_min_deg")
-CASUALTY_COLUMNS = ("z_max_m", "z_min_m", "peak_depth_m", "min_depth_m", "pitch_min_deg",
-                    "pitch_max_deg", "z_max_cause", "z_min_cause")
+CSV_COLUMNS = ("speed_kn", "z_max_m", "z_min_m", "limiting_casualty", "limiting_cause",
+               "limiting_shallow")
+ROBUST_COLUMNS = ("z_max_m", "z_min_m", "limiting_casualty")
+CASUALTY_COLUMNS = ("z_max_m", "z_min_m", "peak_depth_m", "pitch_min_deg", "pitch_max_deg",
+                    "heel_max_deg", "z_max_cause", "z_min_cause")
 
 
 def _cell(v):
@@ -132,23 +183,34 @@ def _cell(v):
 
 
 def write_csv(table: dict, path: Path) -> None:
-    """One row per speed; '#' header lines carry the schema, vehicle, sha256 and the spec."""
+    """One row per speed (nominal, robust, then each casualty); '#' header lines carry the
+    schema, the provenance and the spec."""
     cas = list(table["casualties"])
+    rob = table["robust"]
+    prov = table["provenance"]
     with open(path, "w", newline="") as f:
-        f.write(f"# schema={table['schema']} schema_version={table['schema_version']}\n")
-        f.write(f"# vehicle={table['vehicle']['name']} sha256={table['vehicle']['sha256']}\n")
+        f.write(f"# schema={table['schema']} schema_version={table['schema_version']} "
+                f"boundary={table['boundary']}\n")
+        f.write(f"# vehicle={prov['vehicle_name']} sha256={prov['vehicle_sha256']} "
+                f"spec={prov['spec_name']} spec_sha256={prov['spec_sha256']} "
+                f"samples={prov['samples']} seed={prov['seed']} share={prov['share']} "
+                f"confidence={prov['confidence']}\n")
         f.write(f"# limit_depth_m={table['limit_depth_m']!r} "
                 f"peak_pitch_deg={table['peak_pitch_deg']!r} "
+                f"peak_heel_deg={table['peak_heel_deg']!r} "
                 f"speed_max_kn={table['speed_limits']['max_kn']!r}\n")
         f.write(f"# spec={json.dumps(table['spec'], separators=(',', ':'))}\n")
         w = csv.writer(f)
-        w.writerow([*CSV_COLUMNS, *(f"{c}_{k}" for c in cas for k in CASUALTY_COLUMNS),
-                    "reason"])
-        for i in range(len(table["speed_kn"])):
-            row = [_cell(table[k][i]) for k in CSV_COLUMNS]
+        w.writerow([*(f"nominal_{k}" if k != "speed_kn" else k for k in CSV_COLUMNS),
+                    *(f"robust_{k}" for k in ROBUST_COLUMNS),
+                    *(f"{c}_{k}" for c in cas for k in CASUALTY_COLUMNS), "reason"])
+        nom = table["nominal"]
+        for i, u in enumerate(table["speed_kn"]):
+            row = [_cell(u)] + [_cell(nom[k][i]) for k in CSV_COLUMNS[1:]]
+            row += [_cell(None if rob is None else rob[k][i]) for k in ROBUST_COLUMNS]
             for c in cas:
                 row += [_cell(table["casualties"][c][k][i]) for k in CASUALTY_COLUMNS]
-            row.append(table["reason"][i])
+            row.append(nom["reason"][i])
             w.writerow(row)
 
 
@@ -157,8 +219,8 @@ def history_name(speed_kn: float, casualty: str, edge: str) -> str:
 
 
 def write_histories(raw: dict, folder: Path) -> list[Path]:
-    """Each casualty's edge runs at each speed as CSV time histories (all states and inputs);
-    the header line says whether the run is the limiting one at its speed."""
+    """The edge runs that bound the SOE at each speed as CSV time histories (all states and
+    inputs)."""
     folder.mkdir(parents=True, exist_ok=True)
     paths = []
     for r in raw["results"]:
@@ -189,8 +251,5 @@ def write_outputs(table: dict, raw: dict, out: Path, stem: str) -> dict[str, Pat
 
 
 def load_table(path: str | Path) -> dict:
-    """Read a table and check its schema version."""
-    t = json.loads(Path(path).read_text())
-    if t.get("schema") != "subeps.soe" or t.get("schema_version") != SCHEMA_VERSION:
-        raise ValueError(f"{path}: not a subeps.soe table of schema_version {SCHEMA_VERSION}")
-    return t
+    """Read a table as a dict, with the firmware loader's checks (schema, version, keys)."""
+    return read_table_json(path)
