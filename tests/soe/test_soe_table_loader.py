@@ -16,8 +16,6 @@ import pytest
 from subeps.firmware_py import soe_table
 from subeps.firmware_py.soe_table import SoeTableError, load_soe_table
 
-ROOT = Path(__file__).resolve().parents[2]
-
 
 def _table() -> dict:
     n = 3
@@ -73,11 +71,12 @@ def dataclass_frozen_error():
 
 
 def test_old_and_malformed_tables_are_refused_naming_file_and_key(tmp_path):
-    old = subprocess.run(["git", "-C", str(ROOT), "show",
-                          "14bddcc:firmware_py/data/soe/suboff70.json"],
-                         capture_output=True, text=True, check=True).stdout
+    # the layout of a schema-1 table (one boundary, three casualties, no provenance)
+    old = {"schema": "subeps.soe", "schema_version": 1, "vehicle_sha256": "ab" * 32,
+           "speed_kn": [2.0, 3.0], "z_max_m": [276.0, 282.4], "z_min_m": [18.0, 18.0],
+           "limiting_casualty": ["flooding", "flooding"], "casualties": {}}
     p = tmp_path / "old.json"
-    p.write_text(old)
+    p.write_text(json.dumps(old))
     with pytest.raises(SoeTableError, match=r"old\.json: key 'schema_version': 1 is not "
                                             r"supported.*rebuild the table with `subeps soe`"):
         load_soe_table(path=p)

@@ -46,7 +46,7 @@ def bench_soe(args: argparse.Namespace) -> dict:
     from subeps.sim.vehicle import load_vehicle
     from subeps.tools.soe.cli import build
     from subeps.tools.soe.spec import load_spec, resolve
-    from subeps.tools.soe.sweep import InProcessExecutor, sweep
+    from subeps.tools.soe.sweep import in_process_executor, sweep
 
     vehicle_name = getattr(args, "vehicle", "suboff70")
     repeats = max(1, min(int(getattr(args, "repeats", 1) or 1), 5))
@@ -119,7 +119,7 @@ def bench_soe(args: argparse.Namespace) -> dict:
         from subeps.tools.soe.sweep import _NoBar, _robust_executor, _run_chunks
 
         nominal = sweep(spec, v, progress=False, record_every=0)["results"]
-        with _robust_executor(InProcessExecutor()) as ex:
+        with _robust_executor(in_process_executor()) as ex:
             t0 = time.perf_counter()
             rob = robust_sweep(spec, v, nominal, samples,
                                lambda calls: _run_chunks(ex, calls, _NoBar(), None))

@@ -8,7 +8,8 @@ in process (the default: the casualties one after the other, each batch split ov
 integrator's threads; ``SUBEPS_THREADS`` caps them), on local processes (``workers``) or on a
 Dask distributed cluster (``scheduler``) the same chunks compute the same numbers, and the
 results are assembled in a fixed order whatever order the chunks finish in, so the tables are
-identical bit for bit. A tqdm progress bar counts finished chunks.
+identical bit for bit. In process the casualties run on one thread per CPU and the samples on
+one process per CPU. A tqdm progress bar counts finished chunks.
 """
 
 from __future__ import annotations
@@ -57,7 +58,20 @@ def executor_for(workers: int | None = None, scheduler: str | None = None):
         with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
             yield ex
     else:
-        yield InProcessExecutor()
+        ex = in_process_executor()
+        try:
+            yield ex
+        finally:
+            ex.shutdown()
+
+
+def in_process_executor() -> cf.Executor:
+    """Threads in this process, one per CPU (``SUBEPS_THREADS`` caps them, as for the batch
+    integrator): two casualties' batches in flight keep both cores busy while one of them is in
+    its Python crew step or down to a few rows; a plain in-thread executor on one CPU."""
+    from subeps.sim.integrate import _THREADS
+
+    return cf.ThreadPoolExecutor(_THREADS, "subeps-soe") if _THREADS > 1 else InProcessExecutor()
 
 
 def _run_chunks(ex: cf.Executor, calls: list[tuple], bar, on_result) -> list:
@@ -110,12 +124,12 @@ def limiting_edges(results: list[dict]) -> dict[str, list[tuple[float, float, st
 
 @contextmanager
 def _robust_executor(ex: cf.Executor):
-    """The robust phase's executor: the sweep's, except in process, where the samples' small
-    batches run on one spawned process per CPU (one integrator thread each; threads in one
-    process would serialise on the Python parts)."""
+    """The robust phase's executor: the sweep's, except for the default in-process threads,
+    where the samples' small batches run on one spawned process per CPU instead (one
+    integrator thread each; threads in one process would serialise on the Python parts)."""
     from subeps.sim.integrate import _THREADS
 
-    if not isinstance(ex, InProcessExecutor) or _THREADS < 2:
+    if not isinstance(ex, cf.ThreadPoolExecutor) or _THREADS < 2:
         yield ex
         return
     old = os.environ.get("SUBEPS_THREADS")
@@ -141,7 +155,7 @@ def sweep(spec: dict, vehicle: Vehicle, executor: cf.Executor | None = None,
           samples: int = 0, record_every: int = 20) -> dict:
     """Compute the spec's SOE; return the raw sweep (see :mod:`tools.soe.table`).
 
-    ``executor`` defaults to :class:`InProcessExecutor`. Returns {"speeds": [...], "results":
+    ``executor`` defaults to :func:`in_process_executor`. Returns {"speeds": [...], "results":
     [per-speed result in speed order], "robust": robust sweep or None, "wall_s",
     "nominal_wall_s", "n_runs", "n_steps"}.
     """
@@ -149,11 +163,15 @@ def sweep(spec: dict, vehicle: Vehicle, executor: cf.Executor | None = None,
     speeds = speed_grid(spec)
     names = list(res.scenarios)
     t0 = time.perf_counter()
-    ex = InProcessExecutor() if executor is None else executor
+    own = executor is None
+    ex = in_process_executor() if own else executor
     args = (spec, str(vehicle.path), vehicle.sha256)
+    # the floodings (the longest chunks) first, so that two workers finish together
+    order = sorted(names, key=lambda n: (not n.startswith("flooding"), n != "jam_dive"))
     with tqdm(total=len(names), desc=f"SOE {vehicle.name}", unit="casualty",
               disable=not progress, leave=False) as bar:
-        chunks = _run_chunks(ex, [(compute_casualty, *args, n) for n in names], bar, on_result)
+        done = _run_chunks(ex, [(compute_casualty, *args, n) for n in order], bar, on_result)
+        chunks = [done[order.index(n)] for n in names]
         results = assemble(spec, vehicle, chunks)
         if record_every:
             todo = limiting_edges(results)
@@ -172,6 +190,8 @@ def sweep(spec: dict, vehicle: Vehicle, executor: cf.Executor | None = None,
                   disable=not progress, leave=False) as rbar, _robust_executor(ex) as rex:
             robust = robust_sweep(spec, vehicle, results, samples,
                                   lambda calls: _run_chunks(rex, calls, rbar, None))
+    if own:
+        ex.shutdown()
     wall = time.perf_counter() - t0
     n_runs = sum(c["n_runs"] for c in chunks)
     n_steps = sum(c["n_steps"] for c in chunks)
