@@ -163,8 +163,8 @@ def plot_histories(raw: dict, table: dict, path: Path) -> Path:
             axes[i, j].grid(alpha=0.3)
     sm = plt.cm.ScalarMappable(cmap=cmap, norm=norm)
     fig.colorbar(sm, ax=axes, label="start speed (kn)", shrink=0.6)
-    fig.suptitle(f"{table['vehicle']['name']}: runs from the edges of each casualty's safe band "
-                 "(bold: the run that limits the SOE at that speed)", fontsize=11)
+    fig.suptitle(f"{table['vehicle']['name']}: the nominal edge runs that bound the SOE (the "
+                 "limiting casualty's run at each speed)", fontsize=11)
     fig.savefig(path)
     plt.close(fig)
     return path
