@@ -23,19 +23,24 @@ from subeps.firmware_py.eps import CHANNELS, MAX_SOE_ROWS, PARAMS
 from subeps.firmware_py.quantised import QuantisedNetwork
 from subeps.firmware_py.record import ParameterError, fill
 from subeps.firmware_py.signals import KNOT_MPS
+from subeps.firmware_py.soe_table import SoeTableError
+from subeps.firmware_py.soe_table import load_soe_table as _soe_table
 from subeps.firmware_py.weights import WeightsFileError, load_weights
 
 DATA_DIR = Path(__file__).with_name("data")
 
 
-def load_soe_table(vehicle: str = "suboff70", path: str | Path | None = None) -> dict:
-    """The SOE table built by ``subeps soe``: speed_kn, z_max_m (None → −1: no safe depth) and
-    z_min_m (None → 0) lists, and the path read."""
-    p = Path(path) if path else DATA_DIR / "soe" / f"{vehicle}.json"
-    d = json.loads(p.read_text())
-    return {"path": str(p), "speed_kn": d["speed_kn"],
-            "z_max_m": [-1.0 if z is None else z for z in d["z_max_m"]],
-            "z_min_m": [0.0 if z is None else z for z in d["z_min_m"]]}
+def load_soe_table(vehicle: str = "suboff70", path: str | Path | None = None,
+                   boundary: str = "robust") -> dict:
+    """The SOE table built by ``subeps soe``, through the one loader
+    (:mod:`subeps.firmware_py.soe_table`; the robust boundary by default): speed_kn, z_max_m
+    (no safe depth → −1) and z_min_m (→ 0) lists, the path read, the boundary and the table's
+    provenance (reported with the EPS's limits)."""
+    t = _soe_table(vehicle, path, boundary)
+    return {"path": t.path, "speed_kn": list(t.speed_kn),
+            "z_max_m": [z if ok else -1.0 for z, ok in zip(t.z_max_m, t.safe, strict=True)],
+            "z_min_m": [z if ok else 0.0 for z, ok in zip(t.z_min_m, t.safe, strict=True)],
+            "boundary": t.boundary, "provenance": t.provenance}
 
 
 def _table(doc: dict, key: str, file: str, keys: set[str] | None = None) -> dict:
@@ -67,12 +72,12 @@ def _row(v, n: int, file: str, key: str, increasing: bool = False) -> np.ndarray
     return a
 
 
-def _load_soe(p, vehicle: str, path) -> None:
+def _load_soe(p, vehicle: str, path, boundary: str = "robust") -> dict:
     try:
-        soe = load_soe_table(vehicle, path)
+        soe = load_soe_table(vehicle, path, boundary)
         file = soe["path"]
         n = len(soe["speed_kn"])
-    except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, SoeTableError) as exc:
         raise ParameterError(f"SOE table of {vehicle} ({path or 'default'}): cannot read: "
                              f"{exc!r}") from exc
     if not 1 <= n <= MAX_SOE_ROWS:
@@ -81,6 +86,7 @@ def _load_soe(p, vehicle: str, path) -> None:
     p["soe_speed_mps"][:n] = _row(soe["speed_kn"], n, file, "speed_kn", True) * KNOT_MPS
     p["soe_z_max_m"][:n] = _row(soe["z_max_m"], n, file, "z_max_m")
     p["soe_z_min_m"][:n] = _row(soe["z_min_m"], n, file, "z_min_m")
+    return soe
 
 
 def _load_model(pe, model: dict, channel: str, file: str) -> None:
@@ -102,13 +108,16 @@ def _load_model(pe, model: dict, channel: str, file: str) -> None:
 
 def load_params(p, vehicle: str = "suboff70", dt: float = 0.05, *,
                 soe_path: str | Path | None = None, config_path: str | Path | None = None,
-                prior: bool | None = None, learn: bool = True) -> None:
+                prior: bool | None = None, learn: bool = True,
+                soe_boundary: str = "robust") -> dict:
     """Fill the EPS parameter record view ``p`` (or its 1-element array) for ``vehicle``.
 
     From ``eps_<vehicle>.toml`` (or ``config_path``), ``eps_model_<vehicle>.json``, the prior
     weights files ``nn_<vehicle>_<channel>.json`` (checksums verified) and the SOE table (or
     ``soe_path``). ``prior``: use the quantised priors Δ̂₀ (None: the file's ``nn_prior``);
-    ``learn``: the online parts Δ̂₁ learn. Anything missing or malformed raises
+    ``learn``: the online parts Δ̂₁ learn; ``soe_boundary``: the table's robust (default) or
+    nominal boundary. Returns the SOE table read (with its provenance). Anything missing or
+    malformed raises
     :class:`~record.ParameterError` (or :class:`~weights.WeightsFileError`) naming the file
     and the key: the firmware does not start without its EPS.
     """
@@ -207,4 +216,4 @@ def load_params(p, vehicle: str = "suboff70", dt: float = 0.05, *,
         pl["u_min"], pl["u_max"], pl["hard"] = u_min, u_max, True
     fill(override.PARAMS, p["override"], _table(cfg, "override", file), file, "override.")
     override.check(p["override"], file)
-    _load_soe(p, vehicle, soe_path)
+    return _load_soe(p, vehicle, soe_path, soe_boundary)

@@ -157,7 +157,7 @@ def fill(record: Record, r, table: Mapping, file: str, prefix: str = "",
 
     Every scalar field of ``record`` not in ``skip`` must be in ``table`` and nothing else may
     be (``skip`` fields are set by the caller, e.g. from a schedule). Values outside a field's
-    [lo, hi] are refused.
+    [lo, hi] are refused; a boolean field takes true or false only.
     """
     wanted = {f.name: f for f in record.fields
               if f.name not in skip and not isinstance(f.dtype, Record) and not f.shape}
@@ -167,6 +167,12 @@ def fill(record: Record, r, table: Mapping, file: str, prefix: str = "",
         raise ParameterError(f"{file}: {prefix}: unknown keys {unknown}, missing keys {missing}")
     for name, f in wanted.items():
         v = table[name]
+        if f.dtype == "?":
+            if not isinstance(v, bool):
+                raise ParameterError(f"{file}: {prefix}{name}: expected true or false, got "
+                                     f"{v!r}")
+            r[name] = v
+            continue
         if isinstance(v, bool) or not isinstance(v, int | float):
             raise ParameterError(f"{file}: {prefix}{name}: expected a number, got {v!r}")
         v = float(v)

@@ -6,10 +6,12 @@ SOE's crew does) until its end condition, then the boat is held safe (``HOLD``) 
 operator acknowledges; control then returns to the autopilot with the jammed surface left out.
 
 * **Stern-plane jam to dive** — crash stop (full astern), sail planes full rise, blow the
-  MBT groups the procedure names; once the headway is off the shaft is stopped. It ends when the
-  shaft has stopped and the boat is no longer sinking.
-* **Stern-plane jam to rise** — crash stop, sail planes full dive, no blow; shaft stopped
-  once the headway is off; ends as the jam to dive.
+  MBT groups the procedure names; the shaft goes on astern until the boat is above
+  ``stop_shaft_above_m`` (backing keeps the blown rise bow up with way on; stopped, the boat
+  rises broadside and rolls). It ends when the shaft has stopped and the boat is not sinking.
+* **Stern-plane jam to rise** — crash stop, the sail planes holding the recovery's depth
+  (:func:`depth_hold`, the SOE's planesman), no blow; shaft stopped once the headway is off;
+  ends once the shaft has stopped.
 * **Flooding** — the emergency rise (tools/soe/default_spec.toml [flooding]): both planes hold
   the up-angle ``pitch_hold_rad`` with the planesman's law δ = clip(k_θ(θ − θ_hold) + k_q·q), the
   blow and vent valves steer the pitch predicted ``lead_s`` ahead (the bow group blows below one
@@ -46,12 +48,27 @@ from subeps.firmware_py.signals import (
     CMD,
 )
 
+DEPTH_HOLD_PARAMS = Record("depth_hold_params", (
+    F("k_depth", "rad/m", "pitch target per m deeper than the recovery's depth", lo=0.0),
+    F("k_rate", "rad/(m/s)", "pitch target per m/s of sinking", lo=0.0),
+    F("pitch_max_rad", "rad", "the pitch target within ±this", lo=0.0),
+    F("k_theta", "1", "rad of plane per rad of pitch above the target"),
+    F("k_q", "s", "rad of plane per rad/s of pitch rate"),
+    F("plane_max_rad", "rad", "plane order within ±this", lo=0.0),
+))
+"""The SOE's planesman holding the recovery's depth (sim.casualty.DepthHold,
+tools/soe/default_spec.toml [planesman])."""
+
 CRASH_PARAMS = Record("crash_stop_params", (
     F("rpm", "rpm", "shaft order of the crash stop (negative: astern)"),
-    F("sail_rad", "rad", "sail-plane order (+ dive)"),
+    F("sail_depth_hold", "", "the sail planes hold the recovery's depth (else sail_rad)", "?"),
+    F("sail_rad", "rad", "sail-plane order (+ dive) when not holding the depth"),
     F("blow_fwd", "1", "forward MBT blow valve"),
     F("blow_aft", "1", "aft MBT blow valve"),
-    F("stop_shaft_below_mps", "m/s", "the shaft is stopped once |u| is below this", lo=0.0),
+    F("stop_shaft_below_mps", "m/s", "the shaft is stopped once |u| is below this (0: not by "
+      "speed)", lo=0.0),
+    F("stop_shaft_above_m", "m", "... or once the boat is shallower than this (0: not by "
+      "depth)", lo=0.0),
     F("end_sink_rate_mps", "m/s", "ends once the shaft is stopped and sinking slower", lo=-5.0),
 ))
 
@@ -86,6 +103,7 @@ PARAMS = Record("recovery_params", (
     F("jam_rise", dtype=CRASH_PARAMS),
     F("flooding", dtype=RISE_PARAMS),
     F("surface_jam", dtype=SLOW_PARAMS),
+    F("depth_hold", dtype=DEPTH_HOLD_PARAMS),
 ))
 
 STATE = Record("recovery_state", (
@@ -94,6 +112,8 @@ STATE = Record("recovery_state", (
     F("crew_timer_s", "s", "time since the crew last set the orders"),
     F("orders", "", "the held orders, command vector layout", shape=(8,)),
     F("shaft_stopped", "", "the crash stop has taken the headway off", "?"),
+    F("depth_rec_m", "m", "depth at the recovery's first crew instant (the planesman's)",
+      init=math.nan),
     F("end_timer_s", "s", "time the end condition has held"),
     F("done", "", "the procedure has ended", "?"),
     F("ended_s", "s", "when it ended", init=math.nan),
@@ -110,6 +130,7 @@ def start(s, casualty: int, now_s: float) -> None:
     s.started_s = now_s
     s.crew_timer_s = math.inf          # the crew acts at once, then every period
     s.shaft_stopped = False
+    s.depth_rec_m = math.nan
     s.end_timer_s = 0.0
     s.done = False
     s.ended_s = math.nan
@@ -127,13 +148,30 @@ def name(s, casualty: int) -> None:
 
 
 @kernel
-def _crash_stop(s, c, u: float, depth_rate: float) -> bool:
+def depth_hold(h, th: float, q: float, z: float, z_rec: float, depth_rate: float) -> float:
+    """The planesman's plane order holding depth z_rec (+ dive): a pitch target from the depth
+    error and the depth rate (bow up while deep of it or sinking), flown with the pitch loop
+    δ = k_θ(θ − θ_t) + k_q·q. Full rise (or dive) against a jam until the boat levels, then
+    eased back toward z_rec at a small angle."""
+    if not (th == th and q == q and z == z and depth_rate == depth_rate):
+        return 0.0
+    target = clip(h.k_depth * (z - z_rec) + h.k_rate * depth_rate, -h.pitch_max_rad,
+                  h.pitch_max_rad)
+    return clip(h.k_theta * (th - target) + h.k_q * q, -h.plane_max_rad, h.plane_max_rad)
+
+
+@kernel
+def _crash_stop(s, c, h, u: float, depth_rate: float, th: float, q: float, z: float) -> bool:
     """Crew instant of a crash stop: orders and the end condition (this instant)."""
     o = s.orders
-    if not s.shaft_stopped and abs(u) < c.stop_shaft_below_mps:
+    if not s.shaft_stopped and (abs(u) < c.stop_shaft_below_mps
+                                or z < c.stop_shaft_above_m):
         s.shaft_stopped = True
+    if not s.depth_rec_m == s.depth_rec_m:
+        s.depth_rec_m = z
     o[CMD.stern_plane_cmd_rad] = 0.0      # the jammed plane does not answer
-    o[CMD.sail_plane_cmd_rad] = c.sail_rad
+    o[CMD.sail_plane_cmd_rad] = (depth_hold(h, th, q, z, s.depth_rec_m, depth_rate)
+                                 if c.sail_depth_hold else c.sail_rad)
     o[CMD.rudder_cmd_rad] = 0.0
     o[CMD.rpm_cmd] = 0.0 if s.shaft_stopped else c.rpm
     o[CMD.blow_fwd] = c.blow_fwd
@@ -181,12 +219,13 @@ def update(s, p, dt: float, cmd, th: float, q: float, z: float, depth_rate: floa
     s.crew_timer_s += dt
     if s.crew_timer_s >= p.crew_period_s:
         s.crew_timer_s = 0.0
+        h = p.depth_hold
         if c == CASUALTY_STERN_JAM_DIVE:
-            end = _crash_stop(s, p.jam_dive, u, depth_rate)
+            end = _crash_stop(s, p.jam_dive, h, u, depth_rate, th, q, z)
         elif c == CASUALTY_STERN_JAM_RISE:
-            end = _crash_stop(s, p.jam_rise, u, depth_rate)
+            end = _crash_stop(s, p.jam_rise, h, u, depth_rate, th, q, z)
         elif c == CASUALTY_STERN_JAM:           # direction not yet known: the common part
-            _crash_stop(s, p.jam_dive, u, depth_rate)
+            _crash_stop(s, p.jam_dive, h, u, depth_rate, th, q, z)
             s.orders[CMD.sail_plane_cmd_rad] = 0.0
             s.orders[CMD.blow_fwd] = s.orders[CMD.blow_aft] = 0.0
             end = False

@@ -7,7 +7,7 @@ from collections import Counter
 from dataclasses import replace
 
 import pytest
-from conftest import write_spec
+from campaign_records import write_spec
 
 from subeps.hil.scenario import (
     ScenarioError,

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import FLOOD, JAM, make_record, step
+from campaign_records import FLOOD, JAM, make_record, step
 
 from subeps.firmware_py.signals import Casualty, Mode
 from subeps.hil.scenario import Fault, Order
@@ -30,9 +30,14 @@ def test_a_level_run_inside_the_soe_passes_every_verdict(env, vspec) -> None:
     assert v["false_alarm"]["count"] == 0 and v["detection"] is None and v["recovery"] is None
 
 
+def mid(env, kn: float = 10.0) -> float:
+    """A depth in the middle of the SOE at ``kn`` (the table's, whatever it is)."""
+    return 0.5 * float(env.z_min(kn) + env.z_max(kn))
+
+
 def test_deeper_than_the_deep_boundary_in_normal_mode_is_an_exit(env, vspec) -> None:
     zmax = float(env.z_max(10.0))
-    v = judge(make_record(depth=step(100.0, 200.0, zmax + 3.0)), env, vspec)
+    v = judge(make_record(depth=step(100.0, mid(env), zmax + 3.0)), env, vspec)
     assert "soe_exit" in v["failures"]
     assert v["exit"]["soe_exit_s"] == pytest.approx(200.0, abs=0.06)
     assert v["exit"]["worst_soe_margin_m"] == pytest.approx(-3.0, abs=1e-3)
@@ -56,10 +61,10 @@ def test_steeper_than_the_soe_pitch_limit_is_an_exit(env, vspec) -> None:
 
 def test_outside_the_soe_in_failsafe_or_after_a_casualty_is_not_an_eps_exit(env, vspec) -> None:
     deep = float(env.z_max(10.0)) + 5.0
-    v = judge(make_record(depth=step(100.0, 200.0, deep),
+    v = judge(make_record(depth=step(100.0, mid(env), deep),
                           mode=step(99.0, Mode.NORMAL, Mode.FAILSAFE)), env, vspec)
     assert "soe_exit" not in v["failures"] and v["exit"]["judged_s"] == pytest.approx(99.0)
-    v = judge(make_record(depth=step(100.0, 200.0, deep),
+    v = judge(make_record(depth=step(100.0, mid(env), deep),
                           faults=[Fault(90.0, "rudder_jam", angle_deg=15.0)]), env, vspec)
     assert v["exit"]["soe_exit_s"] == 0.0
 
@@ -107,10 +112,10 @@ def test_a_recovery_past_the_limit_depth_or_the_pitch_criterion_fails(env, vspec
     jam = [Fault(100.0, "stern_plane_jam", angle_deg=25.0)]
     mode = step(101.0, Mode.NORMAL, JAM)
     limit = env.criteria["limit_depth_m"]
-    ok = judge(make_record(depth=step(120.0, 200.0, limit - 1.0), mode=mode, faults=jam), env,
+    ok = judge(make_record(depth=step(120.0, mid(env), limit - 1.0), mode=mode, faults=jam), env,
                vspec)
     assert ok["failures"] == [] and ok["recovery"]["inside_soe_at_onset"]
-    deep = judge(make_record(depth=step(120.0, 200.0, limit + 1.0), mode=mode, faults=jam), env,
+    deep = judge(make_record(depth=step(120.0, mid(env), limit + 1.0), mode=mode, faults=jam), env,
                  vspec)
     assert deep["failures"] == ["failed_recovery"] and deep["recovery"]["causes"] == ["depth"]
     steep = judge(make_record(pitch_deg=step(110.0, 0.0, -(env.criteria["peak_pitch_deg"] + 1)),
@@ -189,7 +194,7 @@ def test_a_new_recovery_mode_counts_as_a_casualty_response(env, vspec) -> None:
 
 
 def test_an_exit_names_its_side(env, vspec) -> None:
-    deep = judge(make_record(depth=step(100.0, 200.0, float(env.z_max(10.0)) + 3.0)), env,
+    deep = judge(make_record(depth=step(100.0, mid(env), float(env.z_max(10.0)) + 3.0)), env,
                  vspec)
     shallow = judge(make_record(depth=step(100.0, 60.0, float(env.z_min(10.0)) - 3.0)), env,
                     vspec)

@@ -347,10 +347,11 @@ def test_missing_or_malformed_files_are_refused(tmp_path):
         load_params(p, soe_path=tmp_path / "no_such.json")
     bad = tmp_path / "soe.json"
     bad.write_text(json.dumps({**TABLE, "speed_kn": TABLE["speed_kn"][::-1]}))
-    with pytest.raises(ParameterError, match=r"soe\.json: speed_kn: must increase"):
+    with pytest.raises(ParameterError, match=r"soe\.json: key 'speed_kn': speeds must incr"):
         load_params(p, soe_path=bad)
-    bad.write_text(json.dumps({**TABLE, "z_max_m": TABLE["z_max_m"][:-1]}))
-    with pytest.raises(ParameterError, match=r"soe\.json: z_max_m"):
+    rob = TABLE["robust"]
+    bad.write_text(json.dumps({**TABLE, "robust": {**rob, "z_max_m": rob["z_max_m"][:-1]}}))
+    with pytest.raises(ParameterError, match=r"soe\.json: key 'robust.z_max_m'"):
         load_params(p, soe_path=bad)
     with pytest.raises(ParameterError, match="eps_model_nosuch.json"):
         load_params(p, "nosuch", config_path=eps_data.DATA_DIR / "eps_suboff70.toml")

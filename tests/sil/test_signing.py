@@ -81,7 +81,7 @@ def test_override_over_the_signed_gcs_link_engages_and_is_logged(short_scenario,
     sc = signed_scenario(lambda **kw: _with_eps(short_scenario(**kw)), tmp_path, duration=8.0,
                          extra=OVERRIDE)
     s = run_sil(sc, tmp_path / "run", make_plot=False, timeout_s=60.0)
-    if s["eps"] != "EPS on":
+    if not s["eps"].startswith("EPS on"):
         pytest.skip(s["eps"])
     states = [e["eps_override_state"] for e in s["eps_override"] if "eps_override_state" in e]
     assert states == ["armed", "engaged"]
@@ -94,7 +94,7 @@ def test_override_over_an_unsigned_gcs_link_is_denied_and_logged(short_scenario,
                                                                   tmp_path) -> None:
     sc = load_scenario(_with_eps(short_scenario(duration=8.0, extra=OVERRIDE)))
     s = run_sil(sc, tmp_path / "run", make_plot=False, timeout_s=60.0)
-    if s["eps"] != "EPS on":
+    if not s["eps"].startswith("EPS on"):
         pytest.skip(s["eps"])
     assert [e["result"] for e in s["eps_override"]] == [2, 2]          # DENIED twice
     assert all("signed" in e["eps_override"] for e in s["eps_override"])

@@ -3,7 +3,8 @@
 The generator is ``np.random.default_rng(SeedSequence([seed, index]))``, so run ``index`` is
 the same whichever worker draws it, in whatever order. It draws, in this order:
 
-1. the start: a speed, then a depth uniformly inside the SOE at that speed (``boundary_margin_m``
+1. the start: a speed (one where the SOE has room: redrawn where it has none), then a depth
+   uniformly inside the SOE at that speed (``boundary_margin_m``
    from either boundary), a heading, and the plant's sensor-noise seed;
 2. the orders: times, then for each an axis (depth / speed / heading / pitch by weight) and a
    class — **beyond** the SOE (too deep or too shallow, too fast at depth, too steep),
@@ -231,11 +232,15 @@ def sample_run(spec: dict, env, seed: int, index: int) -> tuple[Scenario, list[s
     """The scenario of run ``index`` of campaign ``seed`` and its order labels."""
     rng = rng_for(seed, index)
     st = spec["start"]
-    u0 = _uniform(rng, st["speed_kn"])
     m = st["boundary_margin_m"]
-    zmin, zmax = float(env.z_min(u0)) + m, float(env.z_max(u0)) - m
-    if zmin > zmax:
-        zmin = zmax = 0.5 * (zmin + zmax)
+    for _ in range(1000):           # a speed with room for a start (some speeds have none)
+        u0 = _uniform(rng, st["speed_kn"])
+        zmin, zmax = float(env.z_min(u0)) + m, float(env.z_max(u0)) - m
+        if zmin <= zmax:
+            break
+    else:
+        raise ValueError(f"{env.vehicle}: no speed in {st['speed_kn']} kn has a band of "
+                         f"2 × {m} m inside the SOE to start in")
     z0 = _r(_uniform(rng, (zmin, zmax)), 1)
     u0 = _r(u0, 2)
     heading = _r(_uniform(rng, st["heading_deg"]) % 360.0, 1)

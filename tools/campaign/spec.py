@@ -125,9 +125,7 @@ SCHEMA = {
         "jam_observable_deg": _f("deg", "a jam is observable once the command is this far "
                                  "from the jammed angle", min=0.0),
         "detect_min_hole_m2": _f("m²", "holes at least this large must be detected", min=0.0),
-        "sail_jam_detection_delay_s": _f("s", "detection delay of a sail-plane jam", min=0.0),
         "must_detect_sail_jam": Field("bool", doc="a sail-plane jam must be detected"),
-        "rudder_jam_detection_delay_s": _f("s", "detection delay of a rudder jam", min=0.0),
         "must_detect_rudder_jam": Field("bool", doc="a rudder jam must be detected"),
     },
 }
