@@ -171,7 +171,8 @@ def load_params(p, vehicle: str = "suboff70", dt: float = 0.05, *,
     ranges = {"depth": (0.0, float(p["depth_order_max_m"])),
               "pitch": (-float(p["pitch_cmd_range_rad"]), float(p["pitch_cmd_range_rad"])),
               "speed": (0.0, float(p["speed_order_max_mps"]))}
-    channel_keys = {"gain_y", "gain_rate", "rate_weight", "online_limit", "prior_limit",
+    channel_keys = {"gain_y", "gain_rate", "rate_weight", "online_limit", "online_trim_limit",
+                    "prior_limit",
                     "tolerance", "input_offset", "input_scale", "limiter"}
     for ch in CHANNELS:
         t = _table(cfg, ch, file, channel_keys)
@@ -182,7 +183,8 @@ def load_params(p, vehicle: str = "suboff70", dt: float = 0.05, *,
         pe["learn"] = bool(learn)
         _load_model(pe, model, ch, str(model_file))
         pm = pe["model"]
-        fill(model_error.PARAMS, pm, {k: t[k] for k in ("prior_limit", "online_limit")},
+        fill(model_error.PARAMS, pm, {k: t[k] for k in ("prior_limit", "online_limit",
+                                                        "online_trim_limit")},
              file, f"{ch}.", skip=("has_prior", "has_online"))
         pe["delta_limit"] = pm["prior_limit"] + pm["online_limit"]
         u_min, u_max = ranges[ch]

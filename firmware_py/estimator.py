@@ -86,6 +86,7 @@ def coefficients(s, p, speed: float) -> None:
     s.b0 = lerp_table(p.speed_mps, p.b0, n, speed)
     s.c0 = lerp_table(p.speed_mps, p.c0, n, speed)
     s.a1 = lerp_table(p.speed_mps, p.a1, n, speed) if p.relative_degree == 2 else 0.0
+    model_error.set_speed(s.model, p.model, s.a0)
 
 
 @kernel

@@ -1,4 +1,5 @@
-"""The EPS's model error of one channel: Δ̂ = clip(Δ̂₀, ±prior_limit) + clip(Δ̂₁, ±online_limit).
+"""The EPS's model error of one channel: Δ̂ = clip(Δ̂₀, ±prior_limit) + clip(Δ̂₁, ±bound), the
+online part's bound min(online_limit, online_trim_limit·|a₀|) at the present speed.
 
 The issue asks for a network that learns Δ online *and* for a quantised network in the
 firmware; the update law needs float weights, so the two roles are split (design choice):
@@ -32,6 +33,7 @@ PARAMS = Record("model_error_params", (
     F("prior_limit", "ÿ", "bound on |Δ̂₀| (units of ẏ for relative degree 1, else ÿ)",
       lo=0.0),
     F("online_limit", "ÿ", "bound on |Δ̂₁|", lo=0.0),
+    F("online_trim_limit", "y", "... and on the trim shift |Δ̂₁/a₀| it may make", lo=0.0),
     F("prior", "", "the quantised prior network", quantised.PARAMS),
     F("online", "", "the online network", network.PARAMS),
 ), "The two parts of the model error of one channel.")
@@ -42,6 +44,8 @@ STATE = Record("model_error_state", (
     F("x0", "", "the trim point (y, 0, y, U) of the last prior evaluation", shape=(4,)),
     F("delta_prior", "ÿ", "Δ̂₀ of the last forward/step (clipped)"),
     F("delta_online", "ÿ", "Δ̂₁ of the last forward/step (clipped)"),
+    F("online_bound", "ÿ", "the bound on |Δ̂₁| at the present speed (set by the estimator)",
+      init=math.inf),
 ), "Work values of the model error of one channel.")
 
 
@@ -54,9 +58,20 @@ def clip_delta(d: float, lim: float) -> float:
 
 
 @kernel
+def set_speed(s, p, a0: float) -> None:
+    """The bound on |Δ̂₁| at the present speed: ``online_limit``, or less where the linear
+    model's stiffness a₀ is small (low speed), so that Δ̂₁ shifts a trim by at most
+    ``online_trim_limit`` (Δ̂₁ learns from noisy measurements; at 4 kn the depth channel's
+    a₀ is 3·10⁻⁵ /s², where 0.005 m/s² would move the trim by 170 m)."""
+    s.online_bound = min(p.online_limit, p.online_trim_limit * abs(a0))
+
+
+@kernel
 def reset(s, p) -> None:
-    """The online part back to its initial weights."""
+    """The online part back to its initial weights (bounded by ``online_limit`` until the
+    estimator sets the speed's bound)."""
     network.reset(s.online, p.online)
+    s.online_bound = p.online_limit
 
 
 @kernel
@@ -73,7 +88,7 @@ def prior(s, p, x) -> float:
 
 @kernel
 def _total(s, p, x, d1: float, keep: bool) -> float:
-    d1 = clip_delta(d1, p.online_limit)
+    d1 = clip_delta(d1, s.online_bound)
     d0 = 0.0
     if p.has_prior:
         d0 = clip_delta(prior(s, p, x), p.prior_limit)

@@ -65,6 +65,7 @@ def test_a_run_is_determined_by_seed_and_index(spec, env) -> None:
 def test_samples_draw_the_spec_shares_and_fit_the_vehicle(spec, env, tmp_path) -> None:
     classes, casualties, n = Counter(), 0, 400
     kinds = Counter()
+    stern = []
     for i in range(n):
         sc, labels = sample_run(spec, env, 1, i)
         check_against_vehicle(sc)
@@ -77,12 +78,19 @@ def test_samples_draw_the_spec_shares_and_fit_the_vehicle(spec, env, tmp_path) -
         kinds.update(f.kind for f in sc.faults)
         if cas and cas[0].kind == "flooding":
             assert cas[0].hole_area_m2 <= env.criteria["hole_area_m2"]
+        if cas and cas[0].kind == "stern_plane_jam":
+            stern.append(cas[0].angle_deg)
     total = sum(classes.values())
     assert abs(classes["beyond"] / total - spec["orders"]["beyond_share"]) < 0.05
     assert abs(classes["inside"] / total - spec["orders"]["inside_share"]) < 0.05
     assert abs(casualties / n - spec["casualty"]["share"]) < 0.07
     assert {"sensor_bias", "sensor_dropout", "sensor_stuck", "link_loss", "flooding",
             "stern_plane_jam", "sail_plane_jam", "rudder_jam"} <= set(kinds)
+    # stern-plane jams both ways (a rise jam is negative), up to the SOE spec's angles
+    lo = spec["casualty"]["jam_deg_min"]
+    assert min(stern) >= env.criteria["rise_jam_deg"] and max(stern) <= env.criteria["jam_deg"]
+    assert sum(a <= -lo for a in stern) > 0.3 * len(stern)
+    assert sum(a >= lo for a in stern) > 0.3 * len(stern)
     # every sample survives its own scenario file
     sc, _ = sample_run(spec, env, 1, 5)
     again = write_scenario(sc, tmp_path / "s.toml")

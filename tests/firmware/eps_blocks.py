@@ -66,7 +66,7 @@ def make_estimator(net: dict | None = None, *, relative_degree: int = 2, gain_y:
                                                  max_iterations=max_iterations,
                                                  min_relaxation=0.05, patience=3), "test")
     pm = pe["model"]
-    pm["prior_limit"] = pm["online_limit"] = math.inf
+    pm["prior_limit"] = pm["online_limit"] = pm["online_trim_limit"] = math.inf
     if net is not None:
         network.configure(pm["online"], 4, net.get("n_hidden", 8),
                           **{k: v for k, v in net.items() if k != "n_hidden"})

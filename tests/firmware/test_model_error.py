@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from subeps.firmware_py import estimator
 from subeps.firmware_py import model_error as me
 from subeps.firmware_py.eps import PARAMS, STATE
 from subeps.firmware_py.eps_data import DATA_DIR, load_params
@@ -60,6 +61,7 @@ def test_model_error_is_its_parts(prior):
         pm = pe["model"]
         q = load_weights(DATA_DIR / f"nn_suboff70_{ch}.json") if prior else None
         lim0, lim1 = float(pm["prior_limit"]), float(pm["online_limit"])
+        se["model"]["online_bound"] = lim1          # the bound at a speed where a₀ is stiff
         lo, hi = float(pe["solver"]["u_min"]), float(pe["solver"]["u_max"])
         # give the online part some weights, so that both parts are non-zero
         se["model"]["online"]["W"][:7] = rng.normal(0.0, 0.01, 7)
@@ -85,6 +87,33 @@ def test_model_error_is_its_parts(prior):
             assert se["model"]["delta_prior"] == d0
         if prior:
             assert abs(float(se["model"]["delta_prior"])) > 0.0
+
+
+@kernel
+def _coefficients(s, p, speed):
+    estimator.coefficients(s, p, speed)
+
+
+def test_the_online_part_shifts_a_trim_by_at_most_its_trim_limit():
+    """At low speed the linear model is soft (a₀ small): Δ̂₁ is bounded there so that the trim
+    it moves, Δ̂₁/a₀, stays within ``online_trim_limit``; at speed ``online_limit`` holds."""
+    p, s = PARAMS.new()[0], STATE.new()[0]
+    load_params(p, "suboff70", 0.05)
+    for ch in ("depth", "pitch", "speed"):
+        pe, se = p[ch], s[ch]
+        pm = pe["model"]
+        for kn in (4.0, 8.0, 12.0, 20.0):
+            _coefficients(se, pe, kn * 0.514444)
+            bound = float(se["model"]["online_bound"])
+            a0 = abs(float(se["a0"]))
+            assert bound <= float(pm["online_limit"])
+            assert bound / a0 <= float(pm["online_trim_limit"]) * (1 + 1e-12)
+            assert bound == min(float(pm["online_limit"]), float(pm["online_trim_limit"]) * a0)
+        _coefficients(se, pe, 4.0 * 0.514444)
+        se["model"]["online"]["W"][:7] = 10.0                    # a wild online part
+        x = np.array([float(pe["solver"]["u_min"]), 0.0, float(pe["solver"]["u_min"]), 2.0])
+        d = _predict(se, pe, x) - (me.prior(se["model"], pm, x) if pm["has_prior"] else 0.0)
+        assert abs(d) <= float(se["model"]["online_bound"]) + 1e-12
 
 
 def test_prior_is_zero_at_a_trim_and_clipped():

@@ -185,8 +185,8 @@ def _casualty(rng, spec: dict, env) -> Fault | None:
         return Fault(t, "flooding", hole_area_m2=_r(area, 4), compartment=comp)
     surface = {"stern_dive": "stern_plane", "stern_rise": "stern_plane", "sail": "sail_plane",
                "rudder": "rudder"}[kind]
-    top = min(crit["rise_jam_deg"] if kind == "stern_rise" else crit["jam_deg"],
-              env.surface_max_deg[surface])
+    top = min(abs(crit["rise_jam_deg"] if kind == "stern_rise" else crit["jam_deg"]),
+              env.surface_max_deg[surface])         # the spec signs its angles (+ dive)
     mag = _uniform(rng, (min(c["jam_deg_min"], top), top))
     sign = {"stern_dive": 1.0, "stern_rise": -1.0}.get(kind, 1.0 if rng.random() < 0.5 else -1.0)
     return Fault(t, f"{surface}_jam", angle_deg=_r(sign * mag, 1))
