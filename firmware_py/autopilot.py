@@ -17,6 +17,7 @@ planes); rudder positive turns the boat to port (negative yaw rate).
 
 from __future__ import annotations
 
+import math
 import tomllib
 from pathlib import Path
 
@@ -35,6 +36,8 @@ PARAMS = Record("autopilot_params", (
     F("pitch_kp", "rad/rad", "stern plane per rad of pitch error (negative)"),
     F("pitch_ki", "rad/(rad·s)", "stern plane integral gain (negative)"),
     F("pitch_kq", "rad/(rad/s)", "stern plane per rad/s of pitch rate (positive: up → dive)"),
+    F("pitch_ref_rate_radps", "rad/s", "the pitch reference follows the command at most this fast",
+      lo=1e-6),
     F("sail_kzdot", "rad/(m/s)", "sail plane per m/s of depth-rate error"),
     F("sail_pitch_share", "1", "sail planes' share of a pitch command when the stern "
       "planes are out", lo=0.0),
@@ -79,13 +82,16 @@ STATE = Record("autopilot_state", (
     F("speed_ref_mps", "m/s", "acceleration-limited speed reference"),
     F("pitch_cmd_rad", "rad", "the depth stage's pitch command"),
     F("pitch_flown_rad", "rad", "the pitch command flown (after a pitch order and the EPS)"),
+    F("pitch_ref_rad", "rad", "the rate-limited pitch reference of the pitch loop",
+      init=math.nan),
     F("stern_cmd_rad", "rad", "stern-plane command"),
     F("sail_cmd_rad", "rad", "sail-plane command"),
     F("rudder_cmd_rad", "rad", "rudder command"),
     F("rpm_cmd", "rpm", "shaft order"),
 ))
 
-_SCALARS = ("depth_ki", "pitch_cmd_max_rad", "pitch_kp", "pitch_ki", "pitch_kq", "sail_kzdot",
+_SCALARS = ("depth_ki", "pitch_cmd_max_rad", "pitch_kp", "pitch_ki", "pitch_kq",
+            "pitch_ref_rate_radps", "sail_kzdot",
             "sail_pitch_share", "plane_filter_s", "stern_max_rad", "sail_max_rad", "heading_kp",
             "heading_kr",
             "rudder_max_rad", "speed_kp", "speed_ki", "speed_accel_mps2",
@@ -154,6 +160,7 @@ def reset(s, p, depth_m: float, speed_mps: float) -> None:
     pid.reset(s.speed_pid, p.speed_pid, 0.0)
     s.depth_ref_m = depth_m
     s.speed_ref_mps = speed_mps if speed_mps == speed_mps else 0.0
+    s.pitch_ref_rad = math.nan              # taken from the measured pitch on the first tick
 
 
 @kernel
@@ -215,11 +222,21 @@ def attitude_stage(s, p, pitch_cmd_rad: float, pitch_rad: float, q_radps: float,
                    depth_rate_mps: float, speed_mps: float, stern_ok: bool,
                    sail_ok: bool) -> None:
     """The stern planes fly the pitch command, the sail planes damp the depth-rate error;
-    with the stern planes out, the sail planes fly the pitch."""
+    with the stern planes out, the sail planes fly the pitch. The pitch loop's reference follows
+    the command at no more than ``pitch_ref_rate_radps`` and its integrator may only shrink
+    while the reference moves: a 20° step of a pitch order flown at once overshot by 5°."""
     k = plane_gain(p, speed_mps)
     pid.set_gains(s.pitch_pid, p.pitch_pid, k * p.pitch_kp, k * p.pitch_ki, 0.0)
-    pitch = pid.update(s.pitch_pid, p.pitch_pid, pitch_cmd_rad, pitch_rad, p.dt_s,
-                       k * p.pitch_kq * q_radps)
+    if not s.pitch_ref_rad == s.pitch_ref_rad:
+        s.pitch_ref_rad = pitch_rad if pitch_rad == pitch_rad else 0.0
+    moving = False
+    if pitch_cmd_rad == pitch_cmd_rad:
+        step = p.pitch_ref_rate_radps * p.dt_s
+        d = pitch_cmd_rad - s.pitch_ref_rad
+        moving = abs(d) > step
+        s.pitch_ref_rad += clip(d, -step, step)
+    pitch = pid.update(s.pitch_pid, p.pitch_pid, s.pitch_ref_rad, pitch_rad, p.dt_s,
+                       k * p.pitch_kq * q_radps, moving)
     sail = p.sail_kzdot * k * (s.depth_filter.rate - depth_rate_mps)
     if not stern_ok:
         sail = p.sail_pitch_share * pitch
