@@ -1,17 +1,20 @@
 """Casualty detectors: small units with ``update()``, a ``detected`` flag and their own parameters.
 
-* :func:`jam_update` — one per control surface: the surface's position feedback against a model
-  of its servo (first-order lag with rate and position limits, as the plant's servos). Feedback
-  that departs from the model by more than ``threshold_rad`` for ``persist_s``, or by more than
+* :func:`jam_update` — one per control surface: the surface's position feedback against a model of
+  its servo (first-order lag with rate and position limits, as the plant's servos). Feedback that
+  departs from the model by more than ``threshold_rad`` for ``persist_s``, or by more than
   ``fast_threshold_rad`` for ``fast_persist_s`` (a runaway is seen sooner the further it goes),
   while held beyond ``min_angle_rad``, is a jam: a casualty (``detected``); so is the fast
-  disagreement anywhere but between the model and zero (a runaway from one side to the other
-  is found as it passes the middle, not once it is 10° beyond). Once the feedback has
-  stopped moving (within ``settle_band_rad`` for ``settle_s``) the jam is ``settled``
-  and its ``direction`` (+1 dive / −1 rise) is the sign of the angle it stopped at: a runaway
-  may pass the middle on its way to the other side. A surface at zero against its command is
-  what the plant does with stale commands (actuator frames lost), not a jam: it stays between
-  the model and zero, inside ``min_angle_rad``.
+  disagreement anywhere but between the model and zero (a runaway from one side to the other is
+  found as it passes the middle, not once it is 10° beyond); and so is, beyond ``min_angle_rad``, a
+  surface whose feedback has not moved (within ``settle_band_rad``) while its model moved
+  ``freeze_travel_rad``: a jam near the command, whose disagreement hovers at the threshold (the
+  disagreement timer is leaky for the same reason: it counts down, not to zero). Once the feedback
+  has stopped moving (within ``settle_band_rad`` for ``settle_s``) the jam is ``settled`` and its
+  ``direction`` (+1 dive / −1 rise) is the sign of the angle it stopped at: a runaway may pass the
+  middle on its way to the other side. A surface at zero against its command is what the plant does
+  with stale commands (actuator frames lost), not a jam: it stays between the model and zero, inside
+  ``min_angle_rad``.
 * :func:`flood_update` — the heaviness observer (:mod:`subeps.firmware_py.heave`) reads more
   than ``heaviness_t`` and growing by more than ``rate_tps`` for ``persist_s``, deeper than
   ``min_depth_m``, once the observer has settled. A disagreeing control surface suspends it
@@ -40,6 +43,8 @@ JAM_PARAMS = Record("jam_detector_params", (
     F("min_angle_rad", "rad", "a jam held beyond this angle is a casualty", lo=0.0),
     F("settle_band_rad", "rad", "a jammed surface staying within this band ...", lo=0.0),
     F("settle_s", "s", "... for this long has stopped: its direction is named", lo=0.0),
+    F("freeze_travel_rad", "rad", "the model moving this far while the feedback stays within "
+      "settle_band_rad is a jam", lo=0.0),
 ))
 
 JAM_STATE = Record("jam_detector_state", (
@@ -54,6 +59,9 @@ JAM_STATE = Record("jam_detector_state", (
     F("direction", "", "+1 jammed to dive, −1 to rise", "i8"),
     F("angle_rad", "rad", "feedback when the jam was detected"),
     F("answered", "", "its recovery has been started (not started again)", "?"),
+    F("freeze_anchor_rad", "rad", "feedback when it last moved (the frozen rule)",
+      init=math.nan),
+    F("freeze_model_rad", "rad", "the model then"),
 ))
 
 FLOOD_PARAMS = Record("flood_detector_params", (
@@ -106,6 +114,7 @@ def jam_reset(s, feedback_rad: float) -> None:
     s.timer_s = 0.0
     s.fast_timer_s = 0.0
     s.disagree = False
+    s.freeze_anchor_rad = math.nan
 
 
 @kernel
@@ -118,11 +127,16 @@ def jam_update(s, p, dt: float, cmd_rad: float, feedback_rad: float, feedback_ok
         s.model_rad += rate * dt
     err = abs(feedback_rad - s.model_rad) if feedback_ok else 0.0
     s.disagree = err > p.threshold_rad
-    s.timer_s = s.timer_s + dt if s.disagree else 0.0
+    s.timer_s = s.timer_s + dt if s.disagree else max(s.timer_s - dt, 0.0)   # leaky: a
+    if feedback_ok and not abs(feedback_rad - s.freeze_anchor_rad) <= p.settle_band_rad:
+        s.freeze_anchor_rad = feedback_rad          # disagreement hovering at the threshold
+        s.freeze_model_rad = s.model_rad            # still adds up
+    frozen = (feedback_ok
+              and abs(s.model_rad - s.freeze_model_rad) >= p.freeze_travel_rad)
     s.fast_timer_s = s.fast_timer_s + dt if err > p.fast_threshold_rad else 0.0
     centring = feedback_rad * s.model_rad >= 0.0 and abs(feedback_rad) < abs(s.model_rad)
     held_out = abs(feedback_rad) > p.min_angle_rad
-    if not s.detected and ((s.timer_s >= p.persist_s and held_out)
+    if not s.detected and (((s.timer_s >= p.persist_s or frozen) and held_out)
                            or (s.fast_timer_s >= p.fast_persist_s
                                and (held_out or not centring))):
         s.detected = True

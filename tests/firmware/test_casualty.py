@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from harness import after, fly
 
+from subeps.firmware_py import detectors
 from subeps.firmware_py.firmware import Firmware
 from subeps.firmware_py.signals import KNOT_MPS, Casualty, Mode
 
@@ -102,3 +103,30 @@ def test_a_casualty_recovery_overrides_the_stale_sensor_safe_state():
     assert np.all(rec.log["rpm_cmd"][lost] < 0.0)                   # still backing
     assert rec.log["casualty"][-1] == Casualty.STERN_JAM_DIVE
     assert np.all(rec.log[lost]["sail_plane_cmd_rad"] < 0.0)        # sail planes still rise
+
+
+@pytest.mark.parametrize("frozen", [True, False])
+def test_a_plane_frozen_near_its_command_is_a_jam_and_a_working_one_is_not(frozen):
+    """The commanded angle swings ±6.5° about 15° for 3 s (a depth loop working): the servo
+    model, lagging and rate-limited, departs from a plane frozen at 15° by about the 3°
+    threshold, not for ``persist_s``, yet the plane is stuck — the frozen rule finds it once the servo model has moved 4° while the
+    feedback stayed within 1°. The same commands on a servo that follows its model (0.1° noise)
+    are no jam."""
+    p = Firmware("suboff70").p["stern_jam"]
+    s = detectors.JAM_STATE.new()[0]
+    detectors.jam_reset(s, math.radians(15.0))
+    rng = np.random.default_rng(4)
+    model = detectors.JAM_STATE.new()[0]
+    detectors.jam_reset(model, math.radians(15.0))
+    found_at = math.inf
+    for k in range(400):
+        t = k * 0.05
+        cmd = math.radians(15.0 + (6.5 if 2.0 <= t < 5.0 else 0.0) * math.sin(0.8 * t))
+        detectors.jam_update(model, p, 0.05, cmd, 0.0, False)     # a working servo's angle
+        fb = (math.radians(15.0) if frozen else model["model_rad"]) + rng.normal(0, 0.0017)
+        if detectors.jam_update(s, p, 0.05, cmd, fb, True) and found_at == math.inf:
+            found_at = t
+    if frozen:
+        assert found_at < 5.0 and s["timer_s"] < p["persist_s"]  # not by the persistence rule
+    else:
+        assert found_at == math.inf
