@@ -330,8 +330,9 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     s.since_start_s += dt
     vs = s.validator
     nav.update(s.nav, p.nav, dt, z, validate.usable(vs, SNS.depth_m), th, phi, u,
-               h[SNS.q_radps], r, h[SNS.v_mps], h[SNS.w_mps],
-               validate.usable(vs, SNS.v_mps) and validate.usable(vs, SNS.w_mps))
+               h[SNS.q_radps], r,
+               h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else 0.0,   # w without v: the
+               h[SNS.w_mps], validate.usable(vs, SNS.w_mps))              # roll term is small
     zd = s.nav.depth_rate_smooth_mps
     q = s.nav.q_radps
     th_f = s.nav.theta_rad                   # the loops fly the filtered pitch and depth
@@ -393,9 +394,10 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     v_dvl = h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else 0.0
     heave.update(hv, p.heave, dt, u, s.nav.w_mps, th, phi, s.nav.q_hull_radps,  # unsmoothed:
                  h[SNS.stern_plane_rad], h[SNS.sail_plane_rad], v_dvl, r,   # no filter lag
-                 h[SNS.p_radps])
+                 h[SNS.p_radps], s.nav.w_switched,
+                 not s.nav.w_from_dvl and s.nav.dvl_lost_s < p.heave.coast_s)
     detectors.flood_update(s.flood, p.flood, dt, hv.heaviness_t, hv.heaviness_rate_tps,
-                           hv.age_s, z, disagree or sj or hv.inconsistent
+                           hv.age_s, z, disagree or sj or hv.inconsistent or hv.coasting
                            or s.nav.attitude_inconsistent)
     full_rise = (ap.stern_cmd_rad <= -p.sinking.full_rise_share * p.autopilot.stern_max_rad
                  or ap.pitch_cmd_rad >= p.sinking.full_rise_share
@@ -447,12 +449,16 @@ def _table(raw: dict, key: str, file: str) -> dict:
 
 def load_params(vehicle: str = "suboff70", rate_hz: float = 20.0, *, eps_enabled: bool = True,
                 soe_path: str | Path | None = None, data_dir: Path = DATA_DIR,
-                soe_info: dict | None = None, **eps_options) -> np.ndarray:
+                soe_info: dict | None = None, flood_detection: bool = True,
+                **eps_options) -> np.ndarray:
     """The firmware's parameter record for ``vehicle`` at ``rate_hz`` from its data files.
 
     With ``eps_enabled`` the EPS must load (its data, the SOE table, the networks): anything
     missing or malformed raises, so a firmware that was asked to protect never runs without.
     ``soe_info``, if given, receives the SOE table read (path, boundary, provenance).
+    ``flood_detection=False`` (identification flights: ``tools/heave_model.py`` fits the model
+    the observer needs) leaves the heaviness observer without a model and the flooding detector
+    and sinking backstop off.
     """
     if not (rate_hz > 0.0 and math.isfinite(rate_hz)):
         raise ParameterError(f"rate_hz must be a positive number, got {rate_hz}")
@@ -481,11 +487,16 @@ def load_params(vehicle: str = "suboff70", rate_hz: float = 20.0, *, eps_enabled
     fill(detectors.SINK_PARAMS, p["sinking"], _table(raw, "sinking_backstop", str(f)), str(f),
          "sinking_backstop.")
     hv = _table(raw, "heave_observer", str(f))
-    keys = ("bandwidth_radps", "w_step_mps", "innovation_max_mps", "innovation_filter_s")
+    keys = ("bandwidth_radps", "w_step_mps", "innovation_max_mps", "innovation_filter_s",
+            "coast_s")
     if set(hv) != set(keys):
         raise ParameterError(f"{f}: [heave_observer] needs exactly {', '.join(keys)}")
-    heave.load_params(p["heave"], vehicle, *(float(hv[k]) for k in keys),
-                      path=data_dir / f"heave_model_{vehicle}.json")
+    if flood_detection:
+        heave.load_params(p["heave"], vehicle, *(float(hv[k]) for k in keys),
+                          path=data_dir / f"heave_model_{vehicle}.json")
+    else:
+        p["heave"]["bandwidth_radps"] = float(hv["bandwidth_radps"])
+        p["flood"]["persist_s"] = p["sinking"]["persist_s"] = math.inf
     rec = _table(raw, "recovery", str(f))
     kinds = (("jam_dive", recovery.CRASH_PARAMS), ("jam_rise", recovery.CRASH_PARAMS),
              ("flooding", recovery.RISE_PARAMS), ("surface_jam", recovery.SLOW_PARAMS),
@@ -528,6 +539,7 @@ class Firmware:
         self.soe: dict = {}
         self.params = load_params(vehicle, rate_hz, eps_enabled=bool(eps), soe_info=self.soe,
                                   **eps_options)
+        self.flood_detection = bool(eps_options.get("flood_detection", True))
         self.state = STATE.new()
         self.s = self.state[0]
         self.p = self.params[0]

@@ -4,11 +4,14 @@ The heave velocity w comes from the navigation (:mod:`subeps.firmware_py.nav`): 
 own where it is usable, so that a pitch or depth-gauge fault does not reach the observer. The
 heave model identified by ``tools/heave_model.py``,
 
-    ẇ = φᵀc + d,   φ = (u·q, u·w, w|w|, u²·δs*, u²·δb*, q|q|, w|q|, q|w|, v², r², v·r, v·p, p·r),
+    ẇ = φᵀc + d,   φ = (u·q, u·w, w|w|, u²·δs*, u²·δb*, q|q|, w|q|, q|w|, v², r², v·r, v·p, p·r,
+                        q̇),
     d = ΔW·g/(m − Z_ẇ),
 
 (δ* the plane angle clipped at its stall angle; the last five the heave force and the
-rigid-body coupling of a heeled turn, v the INS/DVL sway velocity, 0 without one) leaves d,
+rigid-body coupling of a heeled turn, v the INS/DVL sway velocity, 0 without one; q̇ the
+pitch-acceleration coupling, integrated by the observer as c·Δq per tick so that the gyro's
+noise is not differentiated) leaves d,
 the specific force of a weight ΔW the hydrodynamics do not explain. A flooding
 compartment makes ΔW grow at the inflow rate, so d is modelled as a ramp (ḋ = r, ṙ = 0) and
 estimated by a third-order Luenberger observer on w,
@@ -31,11 +34,11 @@ from pathlib import Path
 from subeps.firmware_py.record import F, ParameterError, Record, kernel
 
 DATA_DIR = Path(__file__).with_name("data")
-N_REGRESSORS = 13
+N_REGRESSORS = 14
 
 PARAMS = Record("heave_params", (
     F("c", "", "heave model coefficients (u·q, u·w, w|w|, u²δs*, u²δb*, q|q|, w|q|, q|w|, "
-      "v², r², v·r, v·p, p·r)", shape=(N_REGRESSORS,)),
+      "v², r², v·r, v·p, p·r, q̇)", shape=(N_REGRESSORS,)),
     F("stern_stall_rad", "rad", "stern-plane stall angle: its lift stops growing", lo=0.0),
     F("sail_stall_rad", "rad", "sail-plane stall angle", lo=0.0),
     F("tonnes_per_mps2", "t/(m/s²)", "heave inertia (m − Z_ẇ)/g in tonnes", lo=0.0),
@@ -45,12 +48,15 @@ PARAMS = Record("heave_params", (
     F("innovation_max_mps", "m/s", "the observer's smoothed innovation beyond this: inconsistent",
       lo=0.0),
     F("innovation_filter_s", "s", "smoothing of the innovation", lo=0.0),
+    F("coast_s", "s", "the INS/DVL lost for up to this: the observer coasts on its model",
+      lo=0.0),
 ))
 
 STATE = Record("heave_state", (
     F("w_hat", "m/s", "observer heave velocity"),
     F("w_last", "m/s", "the measured w of the last tick"),
     F("w_offset_mps", "m/s", "the sensor steps carried over: measured w less the hull's"),
+    F("q_prev", "rad/s", "the pitch rate of the last tick (the q̇ term)"),
     F("d_hat", "m/s²", "unexplained specific force"),
     F("r_hat", "m/s³", "its rate"),
     F("started", "", "the observer runs", "?"),
@@ -61,18 +67,20 @@ STATE = Record("heave_state", (
     F("w_steps", "", "sensor steps in w carried over", "i8"),
     F("innovation_mps", "m/s", "smoothed innovation w − ŵ"),
     F("inconsistent", "", "the measured w departs from what the model and ΔŴ explain", "?"),
+    F("coasting", "", "no w to correct on: the model alone carries ŵ", "?"),
 ))
 
 
 def load_params(p, vehicle: str = "suboff70", bandwidth_radps: float = 0.5,
                 w_step_mps: float = math.inf, innovation_max_mps: float = math.inf,
-                innovation_filter_s: float = 0.5, path: str | Path | None = None) -> dict:
+                innovation_filter_s: float = 0.5, coast_s: float = 0.0,
+                path: str | Path | None = None) -> dict:
     """Fill the observer's parameter record from ``heave_model_<vehicle>.json``."""
     f = Path(path) if path else DATA_DIR / f"heave_model_{vehicle}.json"
     m = json.loads(f.read_text())
-    if (m.get("schema") != 4 or len(m.get("c", ())) != N_REGRESSORS
+    if (m.get("schema") != 5 or len(m.get("c", ())) != N_REGRESSORS
             or not m.get("heave_inertia_kg", 0.0) > 0.0):
-        raise ParameterError(f"{f}: need schema 4, {N_REGRESSORS} coefficients c and a "
+        raise ParameterError(f"{f}: need schema 5, {N_REGRESSORS} coefficients c and a "
                              "positive heave_inertia_kg (re-run python -m "
                              "subeps.tools.heave_model)")
     p["c"][:] = [float(a) for a in m["c"]]
@@ -83,6 +91,7 @@ def load_params(p, vehicle: str = "suboff70", bandwidth_radps: float = 0.5,
     p["w_step_mps"] = w_step_mps
     p["innovation_max_mps"] = innovation_max_mps
     p["innovation_filter_s"] = innovation_filter_s
+    p["coast_s"] = coast_s
     return m
 
 
@@ -100,8 +109,13 @@ def reset(s) -> None:
 
 @kernel
 def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: float,
-           stern_rad: float, sail_rad: float, v: float, r: float, p_roll: float) -> bool:
-    """One tick; False (and the estimate dropped) when an input is implausible."""
+           stern_rad: float, sail_rad: float, v: float, r: float, p_roll: float,
+           w_switched: bool = False, coast: bool = False) -> bool:
+    """One tick; False (and the estimate dropped) when an input is implausible.
+    ``w_switched``: w comes from another source from this tick on (a step carried over);
+    ``coast``: w is no measurement to correct on (the INS/DVL briefly lost): ŵ, ΔŴ and its rate
+    go on by the model alone, and once w is back the observer takes it up afresh (``age_s`` from
+    0: the flood detector waits for it to settle) with the sensor's offset as it was."""
     cp = math.cos(pitch) * math.cos(roll)
     if not (cp > 0.5 and abs(stern_rad) < 1.0 and abs(sail_rad) < 1.0
             and abs(u + w + q + cp + v + r + p_roll) < math.inf):
@@ -112,17 +126,26 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
         s.w_hat = w
         s.w_last = w
         s.w_offset_mps = 0.0
+        s.q_prev = q
         s.d_hat = 0.0
         s.r_hat = 0.0
         s.started = True
         s.age_s = 0.0
         return True
     s.age_s += dt
-    if abs(w - s.w_last) > p.w_step_mps:     # no force moves a 70 m hull that fast: a sensor
-        s.w_hat += w - s.w_last               # step (a bias, the source changing) is carried
-        s.w_offset_mps += w - s.w_last        # over, and the hull's w in the model is the
-        s.w_steps += 1                        # measured one less it
-    s.w_last = w
+    if s.coasting and not coast:              # w is back, from the same sensor: take it up
+        s.w_hat = w                           # where it is, its bias (the offset) unchanged
+        s.w_last = w
+        s.age_s = 0.0
+    s.coasting = coast
+    if coast:
+        pass
+    elif w_switched or abs(w - s.w_last) > p.w_step_mps:   # no force moves a hull that fast: a
+        s.w_hat += w - s.w_last               # sensor step (a bias, the source changing) is
+        s.w_offset_mps += w - s.w_last        # carried over, and the hull's w in the model
+        s.w_steps += 1                        # is the measured one less it
+    if not coast:
+        s.w_last = w
     c = p.c
     wh = s.w_hat - s.w_offset_mps
     ds = min(max(stern_rad, -p.stern_stall_rad), p.stern_stall_rad)
@@ -131,11 +154,13 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
          + (c[3] * ds + c[4] * db) * u * u + c[5] * q * abs(q)
          + c[6] * wh * abs(q) + c[7] * q * abs(wh) + c[8] * v * v + c[9] * r * r
          + c[10] * v * r + c[11] * v * p_roll + c[12] * p_roll * r)
-    e = w - s.w_hat
+    dq = q - s.q_prev                         # the q̇ term, integrated: c·Δq this tick
+    s.q_prev = q
+    e = 0.0 if coast else w - s.w_hat
     s.innovation_mps += dt / (p.innovation_filter_s + dt) * (e - s.innovation_mps)
     s.inconsistent = abs(s.innovation_mps) > p.innovation_max_mps
     om = p.bandwidth_radps
-    s.w_hat += dt * (f + s.d_hat + 3.0 * om * e)
+    s.w_hat += dt * (f + s.d_hat + 3.0 * om * e) + c[13] * dq
     s.d_hat += dt * (s.r_hat + 3.0 * om * om * e)
     s.r_hat += dt * om * om * om * e
     s.heaviness_t = s.d_hat * p.tonnes_per_mps2

@@ -77,6 +77,9 @@ STATE = Record("nav_state", (
     F("depth_rate_smooth_mps", "m/s", "the loops' depth rate"),
     F("w_mps", "m/s", "heave velocity for the heaviness observer (INS/DVL, else ĉ/(cosθcosφ))",
       init=math.nan),
+    F("w_from_dvl", "", "w_mps is the INS/DVL's", "?"),
+    F("w_switched", "", "w_mps changed its source this tick", "?"),
+    F("dvl_lost_s", "s", "time since the last INS/DVL update (inf: none yet)", init=math.inf),
     F("q_radps", "rad/s", "filtered pitch rate"),
     F("q1_radps", "rad/s", "first stage of the pitch-rate filter"),
     F("theta_rad", "rad", "complementary-filter pitch θ̂"),
@@ -204,13 +207,17 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
     elif depth_ok:
         s.skipped += 1
     cc = ct * cp
-    if dvl_ok and abs(v_dvl + w_dvl) < math.inf:
+    from_dvl = dvl_ok and abs(v_dvl + w_dvl) < math.inf
+    if from_dvl:
         c_dvl = v_dvl * ct * sp + w_dvl * ct * cp
         _update(s, 0.0, 1.0, 1.0, c_dvl, p.dvl_noise_mps ** 2)
         s.dvl_updates += 1
         s.w_mps = w_dvl
     else:
         s.w_mps = s.c_mps / cc if cc > 0.1 else math.nan
+    s.w_switched = from_dvl != s.w_from_dvl
+    s.w_from_dvl = from_dvl
+    s.dvl_lost_s = 0.0 if from_dvl else s.dvl_lost_s + dt
     s.depth_rate_mps = -u * st + s.c_mps
     a = dt / (p.depth_rate_filter_s + dt)
     s.depth_rate1_mps += a * (s.depth_rate_mps - s.depth_rate1_mps)

@@ -3,12 +3,14 @@
 The heave equation of the boat (Gertler–Hagen, body axes, z down) divided by the heave inertia
 m − Z_ẇ gives ẇ = φᵀc + ΔW·g/(m − Z_ẇ) with the regressors
 
-    φ = (u·q, u·w, w|w|, u²·δs*, u²·δb*, q|q|, w|q|, q|w|, v², r², v·r, v·p, p·r),
+    φ = (u·q, u·w, w|w|, u²·δs*, u²·δb*, q|q|, w|q|, q|w|, v², r², v·r, v·p, p·r, q̇),
 
 δ* the plane angle clipped at its stall angle (lift stops growing there), w|q| and q|w| the
 cross terms of Feldman's crossflow strip integral ∫(w − xq)|w − xq| dx, v², r², v·r the heave
 force of a turn (Gertler–Hagen Z_vv, Z_rr, Z_vr) and v·p, p·r the rigid-body coupling and
-Z_pr of a heeled one. A neutral boat has
+Z_pr of a heeled one, and q̇ the heave equation's pitch-acceleration coupling
+(m·x_G + Z_q̇)·q̇ — a pull-out from a steep angle pitches the boat at up to 0.5°/s², which without
+it read as tonnes of heaviness. A neutral boat has
 ΔW = 0; the coefficients c are fitted by least squares to the plant's exact ẇ
 (``Vehicle.derivative`` at the recorded state and applied inputs) while the firmware flies the
 plant through the one closed-loop runner (:mod:`subeps.hil.loop`, EPS off, sensor noise on,
@@ -38,18 +40,20 @@ from subeps.sim.vehicle import load_vehicle
 
 OUT_DIR = Path(__file__).resolve().parents[1] / "firmware_py" / "data"
 REGRESSORS = ("u*q", "u*w", "w*|w|", "u^2*stern_plane*", "u^2*sail_plane*", "q*|q|",
-              "w*|q|", "q*|w|", "v^2", "r^2", "v*r", "v*p", "p*r")
+              "w*|q|", "q*|w|", "v^2", "r^2", "v*r", "v*p", "p*r", "qdot")
 SPEEDS_KN = (3.0, 5.0, 8.0, 12.0, 16.0, 20.0)
 RATE_HZ = 20.0
 MIN_DEPTH_M = 20.0   # near the surface the hull emerges: the flood detector does not judge there
 
 
-def regressors(u, w, q, stern_rad, sail_rad, stern_stall, sail_stall, v, r, p) -> np.ndarray:
+def regressors(u, w, q, stern_rad, sail_rad, stern_stall, sail_stall, v, r, p,
+               qdot) -> np.ndarray:
     """φ (rows of REGRESSORS) for arrays of the states (SI, plane angles positive = dive)."""
     ds = np.clip(stern_rad, -stern_stall, stern_stall)
     db = np.clip(sail_rad, -sail_stall, sail_stall)
     return np.stack([u * q, u * w, w * np.abs(w), u * u * ds, u * u * db, q * np.abs(q),
-                     w * np.abs(q), q * np.abs(w), v * v, r * r, v * r, v * p, p * r], axis=1)
+                     w * np.abs(q), q * np.abs(w), v * v, r * r, v * r, v * p, p * r, qdot],
+                    axis=1)
 
 
 def flights(vehicle: str) -> list[Scenario]:
@@ -74,14 +78,11 @@ def flights(vehicle: str) -> list[Scenario]:
 
 
 def _observing_firmware(sc: Scenario):
-    """The scenario's firmware with its flooding detectors switched off: a false alarm would
-    start an emergency blow and end the flight's use for the fit (the model has no MBT air)."""
+    """The scenario's firmware with its flooding detectors off and no heave model (the one being
+    fitted): a false alarm would start an emergency blow and end the flight's use for the fit."""
     from subeps.firmware_py.firmware import Firmware
 
-    fw = Firmware(sc.vehicle, sc.rate_hz, eps=sc.eps)
-    fw.p["flood"]["persist_s"] = np.inf
-    fw.p["sinking"]["persist_s"] = np.inf
-    return fw
+    return Firmware(sc.vehicle, sc.rate_hz, eps=sc.eps, flood_detection=False)
 
 
 def identify(vehicle: str = "suboff70") -> dict:
@@ -97,11 +98,11 @@ def identify(vehicle: str = "suboff70") -> dict:
         tr = tr[tr["z_m"] > MIN_DEPTH_M]                # submerged (the detector's range)
         flat = tr.view(np.float64).reshape(len(tr), -1)
         ns, ni = v.n_state, v.n_input
-        wdot = np.array([v.derivative(r[1:1 + ns], r[1 + ns:1 + ns + ni])[si["w_mps"]]
-                         for r in flat])
+        xdot = np.array([v.derivative(r[1:1 + ns], r[1 + ns:1 + ns + ni]) for r in flat])
+        wdot, qdot = xdot[:, si["w_mps"]], xdot[:, si["q_radps"]]
         A.append(regressors(tr["u_mps"], tr["w_mps"], tr["q_radps"], tr["stern_plane_rad"],
                             tr["sail_plane_rad"], stern_stall, sail_stall, tr["v_mps"],
-                            tr["r_radps"], tr["p_radps"]))
+                            tr["r_radps"], tr["p_radps"], qdot))
         y.append(wdot)
         steep.append(np.abs(tr["theta_rad"]) > np.radians(12.0))
     A, y, steep = np.vstack(A), np.concatenate(y), np.concatenate(steep)
@@ -111,7 +112,7 @@ def identify(vehicle: str = "suboff70") -> dict:
     rho, g, L = env["rho_kgpm3"], env["g_mps2"], geo["L_ref_m"]
     heave_inertia = rho * geo["displacement_m3"] - hydro["Z_wdot"] * 0.5 * rho * L ** 3
     t_per = heave_inertia / g / 1000.0
-    return {"schema": 4, "vehicle": v.name, "vehicle_sha256": v.sha256,
+    return {"schema": 5, "vehicle": v.name, "vehicle_sha256": v.sha256,
             "autopilot_sha256": hashlib.sha256(
                 (OUT_DIR / f"autopilot_{v.name}.toml").read_bytes()).hexdigest(),
             "command": "python -m subeps.tools.heave_model --vehicle " + v.name,

@@ -147,3 +147,20 @@ def test_flooding_recovery_from_the_old_counter_example():
     log = rec.log[rise]
     assert log["blow_fwd"][0] == 1.0 and log["blow_aft"][0] == 0.0 and log["vent_aft"][0] == 1.0
     assert log["blow_aft"].max() == 1.0                 # the stern blows once the bow is up
+
+
+@pytest.mark.parametrize("bias", [0.0, 0.3])
+def test_a_dvl_dropout_in_a_pull_out_is_coasted_not_flooding(bias):
+    """The INS/DVL lost for 5 s as the boat pulls out of a dive at 14 kn (the depth-gauge
+    estimate of w lags the pull-out's heave acceleration): the observer coasts on its model,
+    and takes the DVL up again with the sensor's bias still carried over as an offset — a bias
+    dropped on the way would read as some 10 t of weight for the rest of the run."""
+    faults = [{"t_s": 100.0, "kind": "sensor_dropout", "channel": "w_mps", "duration_s": 5.0}]
+    if bias:
+        faults.append({"t_s": 20.0, "kind": "sensor_bias", "channel": "w_mps", "value": bias,
+                       "duration_s": math.inf})
+    rec = fly(speed_kn=14.0, depth_m=100.0, duration_s=220.0, seed=5, faults=faults,
+              orders=[{"t_s": 40.0, "depth_m": 200.0}])
+    assert not [e for e in rec.events if "casualty" in e]
+    late = after(rec, 110.0)
+    assert np.abs(rec.log["heaviness_t"][late]).max() < 6.0
