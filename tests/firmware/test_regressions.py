@@ -1,0 +1,109 @@
+"""Each failure class of the firmware-safety issue has a regression scenario in hil/scenarios
+(``regress_*.toml``): flown in process through the one closed-loop runner, judged by the
+campaign's verdict (no SOE exit, no false alarm, no missed, late or misidentified detection, no
+failed recovery, no loop error), plus what the class is about. ``subeps sil --scenario FILE``
+flies the same files over MAVLink or CAN."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from subeps.firmware_py.signals import KNOT_MPS, Casualty, Mode
+from subeps.hil.loop import run
+from subeps.hil.scenario import SCENARIO_DIR, load_scenario
+from subeps.tools.campaign.envelope import load_envelope
+from subeps.tools.campaign.spec import load_campaign_spec
+from subeps.tools.campaign.verdict import judge
+
+SCENARIOS = sorted(p.stem for p in SCENARIO_DIR.glob("regress_*.toml"))
+
+
+@pytest.fixture(scope="module")
+def flown():
+    env, vspec = load_envelope("suboff70"), load_campaign_spec()["verdict"]
+    out = {}
+    for name in SCENARIOS:
+        rec = run(load_scenario(SCENARIO_DIR / f"{name}.toml"))
+        out[name] = (rec, judge(rec, env, vspec))
+    return out
+
+
+def casualties(rec) -> list[str]:
+    return [e["casualty"] for e in rec.events if "casualty" in e]
+
+
+def test_every_class_has_its_scenario():
+    assert set(SCENARIOS) == {"regress_speed_cliff", "regress_pullout_not_flooding",
+                              "regress_jam_rise", "regress_sail_jam", "regress_rudder_jam",
+                              "regress_flooding_aft", "regress_sensor_faults",
+                              "regress_recovery_ends"}
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_the_campaign_verdict_is_clean(flown, name):
+    rec, v = flown[name]
+    assert not rec.plant_stats["error"], rec.plant_stats["error"]
+    assert v["failures"] == [], v
+    assert rec.counters["internal_errors"] == 0
+
+
+def test_speed_is_held_below_the_cliff(flown):
+    rec, v = flown["regress_speed_cliff"]
+    kn = rec.truth["u_mps"] / KNOT_MPS
+    assert kn.max() < 14.5 and kn[-200:].mean() > 12.0        # held below, not far below
+    assert v["exit"]["worst_soe_margin_m"] > 0.0
+
+
+def test_pull_outs_are_not_flooding(flown):
+    rec, _ = flown["regress_pullout_not_flooding"]
+    assert casualties(rec) == [] and (rec.log["mode"] == int(Mode.NORMAL)).all()
+    assert np.degrees(rec.truth["theta_rad"]).min() < -15.0   # it did pitch steeply
+
+
+def test_a_jam_to_rise_is_found_as_itself(flown):
+    rec, v = flown["regress_jam_rise"]
+    assert casualties(rec)[-1] == Casualty.STERN_JAM_RISE.name
+    assert "FLOODING" not in casualties(rec)
+    assert v["detection"]["detection_delay_s"] <= 4.0
+    assert rec.truth["z_m"].min() > 10.0                       # no broach
+
+
+@pytest.mark.parametrize("name,cas", [("regress_sail_jam", Casualty.SAIL_JAM_DIVE),
+                                      ("regress_rudder_jam", Casualty.RUDDER_JAM)])
+def test_other_surfaces_are_found_and_answered(flown, name, cas):
+    rec, _ = flown[name]
+    assert casualties(rec)[-1] == cas.name
+    assert rec.counters["surfaces_in_use"][{"regress_sail_jam": "sail_plane",
+                                            "regress_rudder_jam": "rudder"}[name]] is False
+    assert (rec.log["mode"][-20:] != int(Mode.NORMAL)).all()   # answered, held until acked
+
+
+def test_aft_flooding_is_recovered(flown):
+    rec, v = flown["regress_flooding_aft"]
+    assert casualties(rec) == [Casualty.FLOODING.name]
+    tr = rec.truth
+    assert tr["z_m"][tr["t_s"] > 40.0].min() < 10.0            # surfaced
+    assert np.abs(np.degrees(tr["theta_rad"])).max() < 45.0
+    assert v["recovery"]["failed"] is False
+
+
+def test_sensor_faults_are_not_casualties(flown):
+    rec, _ = flown["regress_sensor_faults"]
+    assert casualties(rec) == [] and rec.counters["failsafe_entries"] <= 1
+    hv = rec.log["heaviness_t"][rec.log["t_s"] > 20.0]
+    assert hv.max() < 30.0 and abs(hv[-100:].mean()) < 6.0
+
+
+def test_a_recovery_ends_and_control_returns_on_acknowledgement(flown):
+    rec, _ = flown["regress_recovery_ends"]
+    log, t = rec.log, rec.log["t_s"]
+    assert int(Mode.HOLD) in set(log["mode"][t < 250.0])        # ended, held safe
+    hold = (log["mode"] == int(Mode.HOLD)) & (t < 250.0)
+    assert (log["rpm_cmd"][hold] == 0.0).all()                  # no running astern
+    assert (log["mode"][t > 251.0] == int(Mode.NORMAL)).all()   # the operator has it back
+    assert rec.counters["acknowledgements"] == 1
+    assert rec.counters["surfaces_in_use"]["stern_plane"] is False
+    assert math.isfinite(rec.counters["recovery_ended_at_s"])
