@@ -109,9 +109,9 @@ def test_a_casualty_recovery_overrides_the_stale_sensor_safe_state():
 def test_a_plane_frozen_near_its_command_is_a_jam_and_a_working_one_is_not(frozen):
     """The commanded angle swings ±6.5° about 15° for 3 s (a depth loop working): the servo
     model, lagging and rate-limited, departs from a plane frozen at 15° by about the 3°
-    threshold, not for ``persist_s``, yet the plane is stuck — the frozen rule finds it once the servo model has moved 4° while the
-    feedback stayed within 1°. The same commands on a servo that follows its model (0.1° noise)
-    are no jam."""
+    threshold, not for ``persist_s``, yet the plane is stuck — the frozen rule finds it once
+    the servo model has moved 4° while the feedback stayed within 1°. The same commands on a
+    servo that follows its model (0.1° noise) are no jam."""
     p = Firmware("suboff70").p["stern_jam"]
     s = detectors.JAM_STATE.new()[0]
     detectors.jam_reset(s, math.radians(15.0))
