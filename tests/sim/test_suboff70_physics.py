@@ -301,17 +301,25 @@ def test_batch_equals_single_runs_with_per_row_commands_and_faults(v):
 
 
 def test_same_inputs_give_bit_identical_runs(v):
-    from subeps.sim.sensors import SensorModel
+    from subeps.sim.sensors import SensorSuite
+
     t = trim_level(v, 10.0, 100.0)
     ev = [Event(3.0, {"stern_plane_jammed": 1.0, "stern_plane_jam_rad": 0.3})]
     a = simulate(v, t.x, t.u, DT, 60.0, ev)
     b = simulate(v, t.x, t.u, DT, 60.0, ev)
     assert a.x.tobytes() == b.x.tobytes()
-    ra = [SensorModel(v, seed=3).measure(k * DT, x).values for k, x in enumerate(a.x)]
-    s1, s2 = SensorModel(v, seed=3), SensorModel(v, seed=3)
-    r1 = np.array([s1.measure(k * DT, x).values for k, x in enumerate(a.x)])
-    r2 = np.array([s2.measure(k * DT, x).values for k, x in enumerate(a.x)])
+
+    def readings(seed: int, steps) -> np.ndarray:
+        s = SensorSuite(v, seed=seed)            # measure() overwrites its buffers: copy
+        return np.array([s.measure(k, a.x[k]).values.copy() for k in steps])
+
+    steps = range(len(a.x))
+    r1, r2 = readings(3, steps), readings(3, steps)
     assert r1.tobytes() == r2.tobytes()
-    assert np.array(ra).shape == r1.shape
-    r3 = np.array([SensorModel(v, seed=4).measure(0.0, a.x[0]).values])
+    assert r1.shape == (len(a.x), len(SensorSuite(v).out))
+    assert np.all(np.isfinite(r1)) and len({r.tobytes() for r in r1}) == len(r1)  # really noisy
+    # the noise of step k is a function of (seed, k): one step alone reads the same
+    for k in (0, 417, len(a.x) - 1):
+        assert readings(3, [k]).tobytes() == r1[k:k + 1].tobytes(), k
+    r3 = readings(4, [0])
     assert r3.tobytes() != r1[:1].tobytes()
