@@ -26,6 +26,11 @@ from subeps.hil.icd.messages import ActuatorFrame, SensorFrame, SensorValid
 from subeps.hil.scenario import Scenario
 
 STALE_HOLD_S = 0.5
+TIME_TOL_S = 1e-9
+"""A step's time is its µs stamp × 1e-6, often an ulp from k/rate_hz (7.699999999999999 for
+k = 154 at 20 Hz): an event at time t (an order, a fault's start or end) takes effect from
+the first step at or after t − TIME_TOL_S, in every check, so the per-step checks of the plant
+process and the event steps of the compiled runner agree."""
 CMD_NAMES = ("stern_plane_cmd_rad", "sail_plane_cmd_rad", "rudder_cmd_rad", "rpm_cmd",
              "blow_fwd", "blow_aft", "vent_fwd", "vent_aft")
 """The actuator frame's commands, in the order of ``last_cmd``."""
@@ -97,16 +102,18 @@ class Plant:
         return sorted({self.first_step_at(t) for t in ts})
 
     def first_step_at(self, t: float) -> int:
-        """The first step whose time is at or after t (within 1e-9 s)."""
-        return max(0, int(math.ceil((t - 1e-9) * self.sc.rate_hz - 1e-9)))
+        """The first step whose time is at or after t (within :data:`TIME_TOL_S`)."""
+        return max(0, int(math.ceil((t - TIME_TOL_S) * self.sc.rate_hz - TIME_TOL_S)))
 
     def link_lost(self, t: float) -> bool:
-        return any(f.kind == "link_loss" and f.active(t) for f in self.sc.faults)
+        """A link loss is active at the step of time t (within :data:`TIME_TOL_S`)."""
+        return any(f.kind == "link_loss" and f.active(t + TIME_TOL_S) for f in self.sc.faults)
 
     def apply_faults(self, t: float) -> None:
-        """Jams and flooding start at their time and persist; sensor faults as at time t."""
+        """Jams and flooding start at their time and persist; sensor faults as at the step of
+        time t (within :data:`TIME_TOL_S`)."""
         for i, f in enumerate(self.sc.faults):
-            if i in self._applied or t + 1e-9 < f.t_s:
+            if i in self._applied or t + TIME_TOL_S < f.t_s:
                 continue
             self._applied.add(i)
             if f.kind.endswith("_jam"):
@@ -115,7 +122,7 @@ class Plant:
                 self.u[self.ii[f"{surface}_jam_rad"]] = math.radians(f.angle_deg)
             elif f.kind == "flooding":
                 self.u[self.ii[f"hole_area_m2_{f.compartment}"]] = f.hole_area_m2
-        self.sensors.apply_faults(t)
+        self.sensors.apply_faults(t + TIME_TOL_S)
 
     # ---- one lockstep step over a link ----------------------------------------------------
     def sensor_frame(self, k: int) -> SensorFrame:
