@@ -15,6 +15,9 @@ with the run. ``plant.csv`` is written from it at the end, for people and other 
 Timing (``plant_stats.json``): in lockstep ``rtt_us`` is the round trip measured here, from
 sending SensorFrame k until ActuatorFrame k arrives (p50 / p99 / max over the run).
 
+Stdout: ``END steps=N`` once the last step is done (the ground station stops the firmware
+then), ``DONE {counters}`` once the logs are written.
+
 Run: ``python -m subeps.hil.plant_process --scenario FILE --link mavlink --port P`` (the
 firmware's HIL port) or ``--link can --channel 127.0.0.1:PORT`` (a :class:`LoopbackHub`).
 """
@@ -26,6 +29,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -87,8 +91,14 @@ def percentiles_us(seconds: np.ndarray) -> dict:
 
 
 def run_plant(sc: Scenario, link: Link, out: Path | None = None,
-              reply_timeout_s: float = REPLY_TIMEOUT_S) -> dict:
-    """Fly the scenario against a firmware on ``link``; returns the plant's counters."""
+              reply_timeout_s: float = REPLY_TIMEOUT_S,
+              on_end: Callable[[int], None] | None = None) -> dict:
+    """Fly the scenario against a firmware on ``link``; returns the plant's counters.
+
+    ``on_end(steps)`` is called as soon as the last step is done, before the logs are closed
+    (writing ``plant.csv`` of a long run takes seconds, during which a firmware waiting for
+    frames would take the plant as lost).
+    """
     plant = Plant(sc)
     log = None
     if out is not None:
@@ -123,6 +133,8 @@ def run_plant(sc: Scenario, link: Link, out: Path | None = None,
     except Exception as e:  # noqa: BLE001 - report, do not die silently
         error = f"{type(e).__name__}: {e}"
     finally:
+        if on_end is not None:
+            on_end(steps)
         if log is not None:
             log.close()
     wall = time.monotonic() - start
@@ -167,7 +179,8 @@ def run_cli(args: argparse.Namespace) -> int:
 
         sc = replace(sc, lockstep=False)
     with open_link(args) as link:
-        stats = run_plant(sc, link, Path(args.out) if args.out else None, args.reply_timeout)
+        stats = run_plant(sc, link, Path(args.out) if args.out else None, args.reply_timeout,
+                          on_end=lambda steps: print(f"END steps={steps}", flush=True))
     print("DONE " + json.dumps(stats), flush=True)
     return 1 if stats["error"] else 0
 

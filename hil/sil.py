@@ -2,10 +2,11 @@
 
 ``run_sil(scenario, out)`` starts ``python -m subeps.hil.firmware_process`` and ``python -m
 hil.plant_process`` (for CAN it also runs the 127.0.0.1 :class:`LoopbackHub`), then acts as the
-ground station on the firmware's MAVLink GCS port: it reads the telemetry, whose time is the
-plant's simulated time, and sends each scenario order once that time reaches the order's
-``t_s`` (the firmware holds the lockstep at that tick until the order is in). Link ``inproc``
-runs plant and firmware in this process over queues (fast tests). Afterwards it writes
+ground station on the firmware's MAVLink GCS port: it sends every scenario order stamped with
+the simulated time it applies from (:func:`stamped_orders`; the firmware queues it and applies
+it at that tick), waits for the acknowledgements, starts the plant and reads the telemetry,
+whose time is the plant's simulated time. Link ``inproc`` flies :func:`subeps.hil.loop.run`
+in this process. Afterwards it writes
 ``summary.json`` and ``sil.png`` into the out folder next to the processes' logs
 (``plant.csv``, ``firmware.csv``, ``firmware.tlog``, ``firmware_can.log``, ``gcs.tlog``).
 With ``gcs_signing_key`` in the scenario the GCS signs its orders (MAVLink 2 signing).
@@ -14,7 +15,8 @@ With ``gcs_signing_key`` in the scenario the GCS signs its orders (MAVLink 2 sig
 gets the firmware's HIL port and returns the port the plant should send to (e.g.
 :class:`NetemRoute`, a :class:`hil.netem.NetemProxy` in front of the firmware); if the hook has
 ``report()`` its counters go into the facts / ``summary.json`` as ``proxy``, and its ``stop()``
-is called when the run ends.
+is called when the run ends. ``run_processes(..., watch=hook)`` lets a test act on the live
+run (:class:`SilRun`: kill -9 of either process, a firmware restart, RSS samples).
 """
 
 from __future__ import annotations
@@ -22,7 +24,9 @@ from __future__ import annotations
 import json
 import math
 import os
+import select
 import selectors
+import signal
 import subprocess
 import sys
 import time
@@ -121,16 +125,109 @@ def stamped_orders(sc: Scenario) -> list:
                           bool(getattr(o, "acknowledge", False))) for o in sc.orders]
 
 
+class SilRun:
+    """A SIL run in flight: its processes, the ground station's link and the newest simulated
+    time it has heard. A ``watch`` hook of :func:`run_processes` gets it after every poll of
+    the GCS link (≤ 50 ms of wall time apart) to inject process faults — ``kill -9`` of either
+    process, a firmware restart on the same HIL port — or to sample the processes.
+    """
+
+    def __init__(self, out: Path, fw_args: list[str], orders: list, signing) -> None:
+        self.out = out
+        self.fw_args = fw_args
+        self.orders = orders
+        self.signing = signing
+        self.start = time.monotonic()
+        self.t_sim = -math.inf            # newest VehicleTelemetry time heard [s]
+        self.firmwares: list[subprocess.Popen] = []
+        self.plant: subprocess.Popen | None = None
+        self.gcs = None
+        self.hil_port = 0
+        self.plant_ended = False          # the plant said END: its last step is done
+        self.plant_killed_at = math.nan   # monotonic time of kill_plant()
+        self.firmware_lost_at = math.nan  # ... and when the firmware exited after it
+
+    @property
+    def firmware(self) -> subprocess.Popen | None:
+        return self.firmwares[-1] if self.firmwares else None
+
+    @property
+    def wall_s(self) -> float:
+        return time.monotonic() - self.start
+
+    def start_firmware(self, folder: Path, port: int = 0) -> None:
+        """Start a firmware process logging to ``folder`` (HIL ``port``; 0: any) and point
+        the GCS link at it; the orders not yet due are sent to it, stamped."""
+        from subeps.hil.icd.messages import Heartbeat
+        from subeps.hil.links.mavlink_udp import MavlinkUdpLink
+
+        folder.mkdir(parents=True, exist_ok=True)
+        name = "firmware" if folder == self.out else folder.name
+        args = [*self.fw_args, "--out", str(folder)]
+        if port:
+            args += ["--port", str(port)]
+        fw = _spawn("subeps.hil.firmware_process", args, self.out / f"{name}.err")
+        self.firmwares.append(fw)
+        line = read_line(fw, timeout_s=START_TIMEOUT_S)
+        ready = dict(kv.split("=", 1) for kv in line.split()[1:3])
+        self.hil_port = int(ready["hil"])
+        if self.gcs is not None:
+            self.gcs.close()
+        self.gcs = MavlinkUdpLink(peer=("127.0.0.1", int(ready["gcs"])), system_id=255,
+                                  component_id=190, target=(1, 1), signing=self.signing,
+                                  tlog=folder / "gcs.tlog")
+        self.gcs.send(Heartbeat(mav_type=6))
+        for o in self.orders:
+            if not o.apply_at_s <= self.t_sim:
+                self.gcs.send(o)
+
+    def kill_firmware(self) -> None:
+        """SIGKILL the running firmware (the plant holds, then zeroes, the planes)."""
+        _kill(self.firmware)
+
+    def restart_firmware(self, folder: str = "restart") -> None:
+        """A new firmware process on the same HIL port, logging to ``out/folder``."""
+        self.start_firmware(self.out / folder, self.hil_port)
+
+    def kill_plant(self) -> None:
+        """SIGKILL the plant; the firmware is then left to fail safe and exit by itself."""
+        _kill(self.plant)
+        self.plant_killed_at = time.monotonic()
+
+
+def _kill(proc: subprocess.Popen | None) -> None:
+    if proc is not None and proc.poll() is None:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=5.0)
+
+
+def _plant_said_end(proc: subprocess.Popen) -> bool:
+    """Whether the plant has printed ``END`` (its last step is done); never blocks."""
+    if proc.stdout is None or proc.stdout.closed:
+        return False
+    while select.select([proc.stdout], [], [], 0.0)[0]:
+        line = proc.stdout.readline()
+        if not line:
+            return False
+        if line.startswith("END"):
+            return True
+    return False
+
+
 def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
                   plant_via: Callable[[int], int] | None = None,
-                  reply_timeout_s: float | None = None) -> dict:
+                  reply_timeout_s: float | None = None,
+                  watch: Callable[[SilRun], None] | None = None) -> dict:
     """Fly ``sc`` over MAVLink or CAN with real processes; returns GCS-side facts.
 
     The ground station (this process) sends every order stamped with its time and waits for
     the firmware's acknowledgements before the plant starts, so a lockstep run is
-    deterministic; when the plant is done the firmware is stopped (SIGTERM).
-    ``plant_via``: see the module docstring (MAVLink only). ``reply_timeout_s``: the plant's
-    lockstep reply timeout, given to both processes (default: the plant's 2 s).
+    deterministic; when the plant has done its last step (it prints ``END``) the firmware is
+    stopped (SIGTERM). ``plant_via``: see the module docstring (MAVLink only).
+    ``reply_timeout_s``: the plant's lockstep reply timeout, given to both processes (default:
+    the plant's 2 s). ``watch(run)``: called after every poll of the GCS link with the
+    :class:`SilRun`; after its ``kill_plant()`` the firmware is not stopped but left to exit
+    by itself (within the timeout), and ``firmware_exit_after_plant_kill_s`` is measured.
     """
     from subeps.hil.firmware_process import gcs_signing
     from subeps.hil.icd.messages import (
@@ -141,19 +238,17 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
         StatusText,
         VehicleTelemetry,
     )
-    from subeps.hil.links.mavlink_udp import MavlinkUdpLink
 
     hub = None
-    fw = plant = None
-    gcs = None
     texts: list[str] = []
     eps_msgs = 0
     heartbeats = 0
     ballast_msgs = 0
     acks = 0
     min_hp_gcs = math.inf
-    start = time.monotonic()
     timed_out = False
+    orders = stamped_orders(sc)
+    run = SilRun(out, firmware_args(sc), orders, gcs_signing(sc.signing_key_path))
 
     def take(msg) -> None:
         nonlocal heartbeats, ballast_msgs, eps_msgs, min_hp_gcs, acks
@@ -169,79 +264,83 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
         elif isinstance(msg, CommandAck):
             acks += 1
         elif isinstance(msg, VehicleTelemetry):
-            pass
+            run.t_sim = max(run.t_sim, msg.time_usec * 1e-6)
+
+    def poll(timeout: float) -> None:
+        msg = run.gcs.recv(timeout)
+        while msg is not None:
+            take(msg)
+            msg = run.gcs.recv(0.0)
 
     try:
         common = ["--scenario", sc.path, "--link", sc.link]
-        fw_args = firmware_args(sc)
         if reply_timeout_s is not None:
             common += ["--reply-timeout", str(reply_timeout_s)]
-            fw_args += ["--reply-timeout", str(reply_timeout_s)]
+            run.fw_args += ["--reply-timeout", str(reply_timeout_s)]
         if sc.link == "can":
             from subeps.hil.links.can_loopback import LoopbackHub
 
             hub = LoopbackHub().start()
             common += ["--channel", hub.channel]
-            fw_args += ["--channel", hub.channel]
-        fw = _spawn("subeps.hil.firmware_process", [*fw_args, "--out", str(out)],
-                    out / "firmware.err")
-        line = read_line(fw, timeout_s=START_TIMEOUT_S)
-        ready = dict(kv.split("=", 1) for kv in line.split()[1:3])
-        gcs = MavlinkUdpLink(peer=("127.0.0.1", int(ready["gcs"])), system_id=255,
-                             component_id=190, target=(1, 1),
-                             signing=gcs_signing(sc.signing_key_path), tlog=out / "gcs.tlog")
-        gcs.send(Heartbeat(mav_type=6))
-        orders = stamped_orders(sc)
-        for o in orders:
-            gcs.send(o)
+            run.fw_args += ["--channel", hub.channel]
+        run.start_firmware(out)
         deadline = time.monotonic() + START_TIMEOUT_S
         while acks < len(orders) and time.monotonic() < deadline:
-            msg = gcs.recv(0.05)
-            if msg is not None:
-                take(msg)
+            poll(0.05)
         if acks < len(orders):
             raise RuntimeError(f"the firmware acknowledged {acks} of {len(orders)} orders")
-        port = int(ready["hil"])
+        port = run.hil_port
         if plant_via is not None:
             port = plant_via(port)
-        plant = _spawn("subeps.hil.plant_process",
-                       [*common, "--port", str(port), "--out", str(out)],
-                       out / "plant.err")
-        deadline = start + timeout_s
+        run.plant = plant = _spawn("subeps.hil.plant_process",
+                                   [*common, "--port", str(port), "--out", str(out)],
+                                   out / "plant.err")
+        deadline = run.start + timeout_s
         while plant.poll() is None and time.monotonic() < deadline:
-            msg = gcs.recv(0.05)
-            while msg is not None:
-                take(msg)
-                msg = gcs.recv(0.0)
+            poll(0.05)
+            if not run.plant_ended and _plant_said_end(plant):
+                run.plant_ended = True
+                if run.firmware.poll() is None:
+                    run.firmware.terminate()
+            if watch is not None:
+                watch(run)
         timed_out = plant.poll() is None
         if timed_out:
             plant.kill()
         _stop(plant)
-        if fw.poll() is None:
-            fw.terminate()
-        _stop(fw, 15.0)
+        fw = run.firmware
+        if math.isnan(run.plant_killed_at):
+            if fw.poll() is None:
+                fw.terminate()
+            _stop(fw, 15.0)
+        else:                                 # the firmware is to notice by itself
+            while fw.poll() is None and time.monotonic() < deadline:
+                poll(0.05)
+            if fw.poll() is not None:
+                run.firmware_lost_at = time.monotonic()
+            else:
+                timed_out = True
+            _stop(fw, 1.0)
     finally:
-        for p in (plant, fw):
+        for p in (run.plant, *run.firmwares):
             if p is not None and p.poll() is None:
                 p.kill()
                 p.wait(timeout=5.0)
-        if gcs is not None:
-            while True:
-                msg = gcs.recv(0.0)
-                if msg is None:
-                    break
-                take(msg)
-            gcs.close()
+        if run.gcs is not None:
+            poll(0.0)
+            run.gcs.close()
         if hub is not None:
             hub.stop()
         if plant_via is not None and hasattr(plant_via, "stop"):
             plant_via.stop()
     facts = {"statustexts": texts, "heartbeats": heartbeats, "timed_out": timed_out,
-             "wall_s": time.monotonic() - start, "firmware_rc": fw.returncode,
-             "plant_rc": plant.returncode if plant is not None else None,
+             "wall_s": run.wall_s, "firmware_rc": run.firmwares[0].returncode,
+             "firmware_rcs": [p.returncode for p in run.firmwares],
+             "plant_rc": run.plant.returncode if run.plant is not None else None,
              "eps_status_msgs": eps_msgs, "ballast_status_msgs": ballast_msgs,
              "order_acks": acks,
-             "gcs_min_hp_air_bar": min_hp_gcs if math.isfinite(min_hp_gcs) else None}
+             "gcs_min_hp_air_bar": min_hp_gcs if math.isfinite(min_hp_gcs) else None,
+             "firmware_exit_after_plant_kill_s": run.firmware_lost_at - run.plant_killed_at}
     if plant_via is not None and hasattr(plant_via, "report"):
         facts["proxy"] = plant_via.report()
     return facts
