@@ -231,6 +231,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate", type=float, default=20.0, help="tick rate [Hz]")
     p.add_argument("--eps", choices=("on", "off"), default="on",
                    help="envelope protection (on: the firmware refuses to start without it)")
+    p.add_argument("--soe", default=None,
+                   help="SOE table the EPS loads (default: the vehicle's shipped table)")
     p.add_argument("--link", choices=("mavlink", "can"), default="mavlink")
     p.add_argument("--port", type=int, default=0, help="HIL UDP port to bind (mavlink)")
     p.add_argument("--interface", default="", help="python-can interface (can)")
@@ -255,7 +257,8 @@ def run_cli(args: argparse.Namespace) -> int:
     from subeps.hil.links.mavlink_udp import MavlinkUdpLink
 
     try:
-        fw = Firmware(args.vehicle, args.rate, eps=args.eps == "on")
+        fw = Firmware(args.vehicle, args.rate, eps=args.eps == "on",
+                      **({"soe_path": Path(args.soe)} if args.soe else {}))
     except (ParameterError, OSError, KeyError, ValueError) as e:
         print(f"firmware: cannot start: {e}", file=sys.stderr, flush=True)
         return 2

@@ -158,8 +158,14 @@ def transitions(log: np.ndarray) -> list[dict]:
     return out
 
 
-def run(sc: Scenario, out: Path | None = None, wire: str = "none") -> RunRecord:
-    """Fly ``sc`` in this process; with ``out``, also write the logs the processes write."""
+def run(sc: Scenario, out: Path | None = None, wire: str = "none",
+        soe_path: str | Path | None = None) -> RunRecord:
+    """Fly ``sc`` in this process; with ``out``, also write the logs the processes write.
+
+    ``soe_path``: the SOE table the EPS loads (default: the vehicle's shipped table; the
+    firmware process's ``--soe``). A firmware asked for its EPS that cannot build it raises
+    here (:class:`~subeps.firmware_py.record.ParameterError`), before any step is flown.
+    """
     from subeps.firmware_py.firmware import LOG, Firmware
     from subeps.hil.plant import N_SURFACES, STALE_HOLD_S, Plant, truth_dtype
     from subeps.hil.records import write_run
@@ -167,8 +173,9 @@ def run(sc: Scenario, out: Path | None = None, wire: str = "none") -> RunRecord:
     if wire not in WIRES:
         raise ValueError(f"wire {wire!r}: expected one of {', '.join(WIRES)}")
     start = time.monotonic()
+    fw = Firmware(sc.vehicle, sc.rate_hz, eps=sc.eps,
+                  **({"soe_path": Path(soe_path)} if soe_path is not None else {}))
     plant = Plant(sc)
-    fw = Firmware(sc.vehicle, sc.rate_hz, eps=sc.eps)
     n = sc.steps
     truth = np.zeros(n, dtype=truth_dtype(plant.v))
     t2 = truth.view(np.float64).reshape(n, -1)

@@ -166,9 +166,15 @@ class SilRun:
         args = [*self.fw_args, "--out", str(folder)]
         if port:
             args += ["--port", str(port)]
-        fw = _spawn("subeps.hil.firmware_process", args, self.out / f"{name}.err")
+        err = self.out / f"{name}.err"
+        fw = _spawn("subeps.hil.firmware_process", args, err)
         self.firmwares.append(fw)
-        line = read_line(fw, timeout_s=START_TIMEOUT_S)
+        try:
+            line = read_line(fw, timeout_s=START_TIMEOUT_S)
+        except RuntimeError as e:
+            fw.wait(timeout=5.0)
+            raise RuntimeError(f"the firmware did not start (rc={fw.returncode}): "
+                               f"{err.read_text()[-2000:].strip()}") from e
         ready = dict(kv.split("=", 1) for kv in line.split()[1:3])
         self.hil_port = int(ready["hil"])
         if self.gcs is not None:
