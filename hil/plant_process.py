@@ -149,8 +149,9 @@ def run_plant(sc: Scenario, link: Link, out: Path | None = None,
     return stats
 
 
-def open_link(args: argparse.Namespace) -> Link:
-    if args.link == "mavlink":
+def open_link(args: argparse.Namespace, link: str) -> Link:
+    """The plant's end of ``link`` (the scenario's, unless ``--link`` overrides it)."""
+    if link == "mavlink":
         from subeps.hil.links.mavlink_udp import MavlinkUdpLink
 
         return MavlinkUdpLink(peer=("127.0.0.1", args.port), system_id=2, component_id=1,
@@ -162,7 +163,8 @@ def open_link(args: argparse.Namespace) -> Link:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", required=True, help="scenario TOML (path or bundled name)")
-    p.add_argument("--link", choices=("mavlink", "can"), default=None)
+    p.add_argument("--link", choices=("mavlink", "can"), default=None,
+                   help="the HIL link (default: the scenario's)")
     p.add_argument("--port", type=int, default=14560, help="firmware HIL UDP port (mavlink)")
     p.add_argument("--interface", default="", help="python-can interface (can)")
     p.add_argument("--channel", default="", help="CAN channel, e.g. 127.0.0.1:PORT")
@@ -178,7 +180,7 @@ def run_cli(args: argparse.Namespace) -> int:
         from dataclasses import replace
 
         sc = replace(sc, lockstep=False)
-    with open_link(args) as link:
+    with open_link(args, sc.link) as link:
         stats = run_plant(sc, link, Path(args.out) if args.out else None, args.reply_timeout,
                           on_end=lambda steps: print(f"END steps={steps}", flush=True))
     print("DONE " + json.dumps(stats), flush=True)
