@@ -128,8 +128,9 @@ class OrderQueue:
         self._q.insert(i, o)
 
     def due(self, now_s: float):
-        """The orders due at tick time ``now_s``, in order."""
-        while self._q and _stamp(self._q[0]) <= now_s + 1e-9:
+        """The orders due at tick time ``now_s``, in order: stamped at or before it, within the
+        stamp's resolution on the wire (:func:`stamp_tolerance_s`)."""
+        while self._q and _stamp(self._q[0]) <= now_s + stamp_tolerance_s(_stamp(self._q[0])):
             self.applied += 1
             yield self._q.popleft()
 
@@ -139,6 +140,16 @@ class OrderQueue:
 
 def _stamp(o: OperatorOrder) -> float:
     return o.apply_at_s if math.isfinite(o.apply_at_s) else -math.inf
+
+
+def stamp_tolerance_s(stamp: float) -> float:
+    """How far after a tick an order's stamp may lie and still be for that tick: one float32
+    step at the stamp (MAVLink carries it in a float32 command parameter, so a stamp of 2.2 s
+    arrives as 2.2000000477 s: 2e-7 s at 2 s, 7.6e-6 s at 100 s, 0.5 ms at 2 h), and at least
+    the plant's 1e-9 s (``hil.plant.TIME_TOL_S``)."""
+    if not math.isfinite(stamp):
+        return 1e-9
+    return max(1e-9, float(np.spacing(np.float32(abs(stamp)))))
 
 
 class Telemetry:

@@ -17,9 +17,9 @@ ORDER_M = 110.0
 STEPS = 80 * 20
 RUN = {"make_plot": False, "timeout_s": 30.0}  # bounded wall time per run
 
-# Several orders (one between two ticks, one that turns a pitch order back into a depth order),
-# a sensor dropout, a link loss and a stern-plane jam: everything that reaches the firmware at
-# a simulated time.
+# Several orders (one between two ticks, one on a tick whose float32 stamp on the wire lies just
+# after it, one that turns a pitch order back into a depth order), a sensor dropout, a link loss
+# and a stern-plane jam: everything that reaches the firmware at a simulated time.
 BUSY = """\
 vehicle = "suboff70"
 duration_s = 16.0
@@ -31,6 +31,9 @@ speed_kn = 12.0
 [[orders]]
 t_s = 1.03
 depth_m = 110.0
+[[orders]]
+t_s = 2.2
+heading_deg = 10.0
 [[orders]]
 t_s = 3.0
 speed_kn = 11.0
