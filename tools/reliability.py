@@ -349,7 +349,7 @@ def run_tests(tmp: Path, collect_only: bool = False) -> dict:
 
 
 OUTCOME = {"passed": "pass", "failed": "FAIL", "skipped": "skip", "xfail": "xfail",
-           "xpass": "XPASS (strict: FAIL)", None: "not run"}
+           "xpass": "XPASS (strict: FAIL)", "error": "ERROR", None: "not run"}
 
 
 def outcome_text(tests: list[dict]) -> str:
@@ -358,7 +358,7 @@ def outcome_text(tests: list[dict]) -> str:
     for t in tests:
         counts[OUTCOME[t["outcome"]]] = counts.get(OUTCOME[t["outcome"]], 0) + 1
     text = ", ".join(f"{k} ({n})" if len(tests) > 1 else k for k, n in counts.items())
-    reasons = sorted({t["reason"] for t in tests if t["outcome"] in ("xfail", "skipped")
+    reasons = sorted({t["reason"] for t in tests if t["outcome"] in ("xfail", "skipped", "error")
                       and t["reason"]})
     return text + (": " + "; ".join(reasons) if reasons else "")
 
@@ -691,7 +691,7 @@ def main_matrix(args: argparse.Namespace) -> int:
                    soak, soak_2h)
     print(f"wrote {args.out}")
     failed = [r["row"] for r in tested.get("rows", []) for t in r["tests"]
-              if t["outcome"] in ("failed", "xpass", None)]
+              if t["outcome"] in ("failed", "xpass", "error", None)]
     if failed or tested.get("collection_errors"):
         print(f"rows failing: {failed}; modules not collected: "
               f"{sorted(tested.get('collection_errors', {}))}", file=sys.stderr)

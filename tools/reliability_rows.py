@@ -33,10 +33,11 @@ class _State:
     """This session's declarations and results (reset by each pytest_configure)."""
 
     def __init__(self) -> None:
-        self.unmatched: list[str] = []              # mark_elsewhere names matching nothing
+        self.unmatched: dict[str, list] = {}        # mark_elsewhere names matching nothing
         self.collect_errors: dict[str, str] = {}    # module → its error's last line
         self.results: dict[str, dict] = {}          # node id → outcome, duration, reason
         self.items: list = []
+        self.declared = False                       # the declarations checked out
 
 
 _state = _State()
@@ -63,7 +64,7 @@ def mark_elsewhere(items, rows: dict[str, list[tuple[str, str, str]]]) -> None:
         mine = [i for i in items if i.nodeid == name or i.nodeid.split("[")[0] == name
                 or i.nodeid.startswith(name + "::")]
         if not mine:
-            _state.unmatched.append(name)
+            _state.unmatched[name] = marks
         for item in mine:
             for area, row, expected in marks:
                 item.add_marker(pytest.mark.reliability(area=area, row=row, expected=expected))
@@ -109,7 +110,7 @@ def pytest_collection_modifyitems(session, config, items) -> None:
     for name in _state.unmatched:
         module = name.split("::")[0]
         if module in _state.collect_errors:
-            continue                             # reported as a collection error
+            continue                             # its rows are reported with the error
         why = "no such test (renamed or removed?)" if (config.rootpath / module).exists() \
             else "no such test file"
         problems.append(f"{name}: {why}")
@@ -119,6 +120,7 @@ def pytest_collection_modifyitems(session, config, items) -> None:
         config.hook.pytest_deselected(items=drop)
     items[:] = keep
     _state.items = keep
+    _state.declared = True
     _state.results = {i.nodeid: {"outcome": None, "duration_s": 0.0, "reason": ""}
                       for i in keep}
 
@@ -142,13 +144,20 @@ def pytest_runtest_logreport(report) -> None:
 
 def pytest_sessionfinish(session) -> None:
     path = session.config.getoption("--reliability-json")
-    if path is None:
+    if path is None or not _state.declared:
         return
     rows: dict[tuple[str, str], dict] = {}
     for item in _state.items:
         for r in rows_of(item):
             row = rows.setdefault((r["area"], r["row"]), {**r, "tests": []})
             row["tests"].append({"nodeid": item.nodeid, **_state.results[item.nodeid]})
+    for name, marks in _state.unmatched.items():  # in a module that did not collect
+        error = _state.collect_errors.get(name.split("::")[0])
+        for area, row, expected in marks:
+            rows.setdefault((area, row), {"area": area, "row": row, "expected": expected,
+                                          "tests": []})["tests"].append(
+                {"nodeid": name, "outcome": "error", "duration_s": 0.0,
+                 "reason": f"not collected: {error}"})
     ordered = sorted(rows.values(), key=lambda r: AREAS.index(r["area"]))   # stable
     Path(path).write_text(json.dumps({"rows": ordered,
                                       "collection_errors": _state.collect_errors},

@@ -127,6 +127,9 @@ def test_rejects_are_counted_and_next_message_decodes() -> None:
     assert [m.seq for m in (rx.decode(f) for f in good[4:]) if m] == [1, 2]
 
 
+@pytest.mark.reliability(area="Decoders",
+                         row="CAN: counter jump / repeat / lost frame / header mismatch",
+                         expected="rejected, then resynchronised")
 def test_counter_jump_is_rejected_then_resynchronised() -> None:
     rx = CanCodec(max_counter_jump=2)
     frames = stream(0, 8)
@@ -174,6 +177,9 @@ def test_header_seq_must_match_counter() -> None:
     assert rx.rejected["counter_mismatch"] == 1
 
 
+@pytest.mark.reliability(area="Decoders",
+                         row="CAN: random (id, data)",
+                         expected="never raise; counted; the next message decodes")
 @settings(max_examples=300, deadline=None)
 @given(st.integers(0, 0x7FF), st.binary(min_size=0, max_size=8))
 def test_random_frames_never_raise(arbitration_id: int, data: bytes) -> None:

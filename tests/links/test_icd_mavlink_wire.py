@@ -32,6 +32,9 @@ def decode_all(wire: MavlinkWire, data: bytes) -> list:
     return [d for d in (codec.decode(m) for m in wire.parse(data)) if d is not None]
 
 
+@pytest.mark.reliability(area="Decoders",
+                         row="MAVLink: random bytes",
+                         expected="never raise; the next valid frame decodes")
 @settings(max_examples=300, deadline=None)
 @given(st.binary(max_size=600))
 def test_random_bytes_never_raise_and_next_frame_decodes(junk: bytes) -> None:
@@ -41,6 +44,9 @@ def test_random_bytes_never_raise_and_next_frame_decodes(junk: bytes) -> None:
     assert [a.seq for a in decode_all(rx, good)] == [7]
 
 
+@pytest.mark.reliability(area="Decoders",
+                         row="MAVLink: each corruption of a frame (bit flip, truncation)",
+                         expected="rejected and counted; the next frame decodes")
 @settings(max_examples=200, deadline=None)
 @given(st.data())
 def test_corrupted_frame_is_rejected_and_counted(data: st.DataObject) -> None:
@@ -55,6 +61,9 @@ def test_corrupted_frame_is_rejected_and_counted(data: st.DataObject) -> None:
     assert [a.seq for a in decode_all(rx, b"".join(frames(actuator(2))))] == [2]
 
 
+@pytest.mark.reliability(area="Decoders",
+                         row="MAVLink: garbage / truncated / bad CRC / unknown id",
+                         expected="each counted by its reason")
 def test_each_reject_reason_is_counted() -> None:
     rx = MavlinkWire(2, 1)
     good = frames(actuator(1))[0]
@@ -93,6 +102,9 @@ def test_signed_frames_are_accepted() -> None:
     assert not rx.rejected
 
 
+@pytest.mark.reliability(area="Security",
+                         row="signed operator link: an unsigned frame",
+                         expected="rejected and counted")
 def test_unsigned_frames_rejected_when_signing_required() -> None:
     _, rx = signed_pair()
     assert rx.parse(b"".join(frames(sensor(1)))) == []
@@ -105,6 +117,9 @@ def test_allow_unsigned_ids_pass() -> None:
     assert [m.get_type() for m in rx.parse(MavlinkWire(3, 68).pack([radio])[0])] == ["RADIO_STATUS"]
 
 
+@pytest.mark.reliability(area="Security",
+                         row="signed operator link: a frame signed with the wrong key",
+                         expected="rejected and counted")
 def test_wrongly_signed_frames_rejected() -> None:
     wrong = MavlinkWire(255, 190, SigningConfig(passphrase_key("not the key")))
     _, rx = signed_pair()
@@ -112,6 +127,9 @@ def test_wrongly_signed_frames_rejected() -> None:
     assert rx.rejected["bad_signature"] == 2
 
 
+@pytest.mark.reliability(area="Security",
+                         row="signed operator link: a replayed frame",
+                         expected="rejected and counted")
 def test_replayed_frames_rejected() -> None:
     tx, rx = signed_pair()
     data = b"".join(frames(actuator(4), tx))
@@ -131,6 +149,9 @@ def test_stale_new_stream_rejected(monkeypatch: pytest.MonkeyPatch) -> None:
     assert rx.rejected["replay"] == 1
 
 
+@pytest.mark.reliability(area="Security",
+                         row="signed operator link: a forged timestamp",
+                         expected="cannot advance the stream; the genuine sender is not locked out")
 def test_forged_frame_cannot_advance_stream_timestamp() -> None:
     tx, rx = signed_pair()
     assert len(rx.parse(frames(actuator(1), tx)[0])) == 1
@@ -141,6 +162,9 @@ def test_forged_frame_cannot_advance_stream_timestamp() -> None:
     assert len(rx.parse(frames(actuator(3), tx)[0])) == 1  # genuine sender not locked out
 
 
+@pytest.mark.reliability(area="Security",
+                         row="signing keys",
+                         expected="from a file (hex or raw), never from code")
 def test_key_files(tmp_path) -> None:
     hexfile = tmp_path / "key.hex"
     hexfile.write_text(KEY.hex() + "\n")

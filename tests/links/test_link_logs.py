@@ -187,6 +187,9 @@ def test_candump_log_decoded_by_cantools(tmp_path: Path) -> None:
         assert name in out.stdout, name
 
 
+@pytest.mark.reliability(area="Processes",
+                         row="killed log writer",
+                         expected=".tlog and CAN .log readable to the last frame")
 def test_killed_writer_leaves_readable_logs(tmp_path: Path) -> None:
     code = textwrap.dedent(
         f"""

@@ -61,6 +61,9 @@ def test_recv_times_out_quickly(pair) -> None:
     assert firmware.recv(0.0) is None
 
 
+@pytest.mark.reliability(area="Decoders",
+                         row="MAVLink over UDP: garbage datagrams",
+                         expected="counted; the link survives")
 def test_garbage_datagrams_are_counted_and_link_survives(pair) -> None:
     firmware, plant = pair
     raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -86,6 +89,9 @@ def test_unmapped_standard_messages_are_ignored(pair) -> None:
     assert firmware.stats.ignored["PARAM_REQUEST_LIST"] == 1
 
 
+@pytest.mark.reliability(area="Security",
+                         row="signing over UDP",
+                         expected="required: unsigned datagrams rejected and counted")
 def test_signing_required_over_udp() -> None:
     firmware = MavlinkUdpLink(signing=SigningConfig(KEY))
     tap = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # captures the GCS's datagrams

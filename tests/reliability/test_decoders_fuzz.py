@@ -10,6 +10,7 @@ datagram) and bad-CRC, wrong-DLC, wrong-counter, unknown / extended-id, remote a
 from __future__ import annotations
 
 import can
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -53,6 +54,10 @@ def mutate_mavlink(good: bytes, kind: str, junk: bytes, cut: int) -> bytes:
     return good + (junk.replace(b"\xfd", b"\x00").replace(b"\xfe", b"\x00") or b"\x00")
 
 
+@pytest.mark.reliability(area="Decoders",
+                         row="MAVLink: mixed stream (junk, truncated, oversized, bad CRC, bad "
+                             "length, unknown id) around valid frames",
+                         expected="every valid frame decodes, every reject counted")
 @settings(max_examples=150, deadline=None)
 @given(st.lists(st.tuples(st.sampled_from((None, *MAV_KINDS)), st.binary(min_size=1,
                                                                           max_size=40),
@@ -96,6 +101,14 @@ def mutate_can(f: can.Message, kind: str, salt: int) -> can.Message:
     return can.Message(arbitration_id=f.arbitration_id, is_error_frame=True, data=data)
 
 
+@pytest.mark.reliability(area="Decoders",
+                         row="CAN: mixed stream (bad CRC, wrong DLC, bad counter, unknown / "
+                             "extended id) around valid messages",
+                         expected="every valid message decodes, every reject counted")
+@pytest.mark.reliability(area="Security",
+                         row="CAN: unknown / extended (29-bit) id, remote and error frames",
+                         expected="rejected (no source field in the DBC frames: the id is the "
+                                  "source)")
 @settings(max_examples=150, deadline=None)
 @given(st.lists(st.tuples(st.sampled_from((None, *CAN_KINDS)), st.integers(0, 255)),
                 min_size=1, max_size=30))

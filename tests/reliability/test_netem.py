@@ -10,6 +10,10 @@ import pytest
 
 from subeps.hil.netem import Impairment, NetemProxy
 
+pytestmark = pytest.mark.reliability(
+    area="Links", row="netem proxy: loss, duplication, reordering, delay, blackouts",
+    expected="seeded; every action counted per direction; stops by itself")
+
 
 @pytest.fixture
 def echo():

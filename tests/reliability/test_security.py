@@ -14,19 +14,28 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from subeps.hil.firmware_process import FirmwareNode
+from subeps.firmware_py.firmware import LOG, Firmware, log_row
+from subeps.firmware_py.signals import OverrideState
+from subeps.hil.firmware_node import FirmwareNode
 from subeps.hil.icd.mavlink_codec import MavlinkCodec
 from subeps.hil.icd.mavlink_wire import MavlinkWire
 from subeps.hil.icd.messages import EpsOverride, OperatorOrder
 from subeps.hil.links.inproc import inproc_pair
-from subeps.hil.plant_process import Plant, wait_for
+from subeps.hil.plant import Plant
+from subeps.hil.plant_process import wait_for
 from subeps.hil.scenario import load_scenario
 from subeps.tools.reliability import scenario_text
 
+NEEDS_EPS = pytest.mark.xfail(reason="needs the compiled EPS (placeholder on branch fw)",
+                              strict=True)
+NAN = float("nan")
 
+
+@pytest.mark.reliability(area="Security", row="EPS override request on the MAVLink wire",
+                         expected="crosses intact (RELEASE decodes as RELEASE)")
 def test_override_survives_the_wire() -> None:
     tx, rx = MavlinkWire(255, 190), MavlinkWire(1, 1)
-    order = OperatorOrder(400.0, 20.0, float("nan"), float("nan"), int(EpsOverride.RELEASE))
+    order = OperatorOrder(400.0, 20.0, NAN, NAN, int(EpsOverride.RELEASE))
     got = [MavlinkCodec().decode(m) for m in rx.parse(b"".join(tx.pack(
         MavlinkCodec().encode(order))))]
     assert got[0].eps_override == EpsOverride.RELEASE
@@ -34,74 +43,86 @@ def test_override_survives_the_wire() -> None:
 
 def fly(tmp_path, requests, authenticated: bool, steps: int | None = None):
     """14 kn at 200 m with the EPS, ordered to 400 m at step 20; ``requests`` maps step →
-    SUBEPS_EPS_OVERRIDE value sent with a (repeated) order at that step."""
+    SUBEPS_EPS_OVERRIDE value sent with a (repeated) order at that step. The orders go into the
+    firmware node's queue stamped with their step's time, as the ground station sends them;
+    the node's GCS link is signed (``authenticated``) or not. Returns the commands and log
+    rows of every tick, the node and the override results in request order."""
     p = tmp_path / f"ovr{len(requests)}{authenticated}.toml"
-    p.write_text(scenario_text(40.0, seed=2, speed_kn=14.0, depth_m=200.0).replace(
-        'link = "mavlink"', 'link = "mavlink"\neps = true'))
+    p.write_text(scenario_text(40.0, seed=2, speed_kn=14.0, depth_m=200.0, eps=True))
     sc = load_scenario(p).with_link("inproc")
-    a, b = inproc_pair()
-    plant, node = Plant(sc), FirmwareNode(sc, b)
-    cmds, results = [], []
-    for k in range(steps or sc.steps):
-        node._now = k * sc.dt
-        if k == 20:
-            node.apply_order(OperatorOrder(400.0, 20.0, float("nan"), float("nan")))
-        if k in requests:
-            results.append(node.apply_order(OperatorOrder(400.0, 20.0, float("nan"),
-                                                          float("nan"), requests[k]),
-                                            authenticated=authenticated))
-        a.send(plant.sensor_frame(k))
-        node.on_sensor(b.recv(0.0))
-        plant.record(k, plant.command(k, wait_for(a, k, 0.0)))
+    plant_end, fw_end = inproc_pair()
+    node = FirmwareNode(Firmware(sc.vehicle, sc.rate_hz, eps=sc.eps), fw_end,
+                        gcs_authenticated=authenticated, eps_note="EPS on")
+    plant = Plant(sc)
+    node.orders.put(OperatorOrder(400.0, 20.0, NAN, NAN, apply_at_s=plant.time_s(20)))
+    for k, kind in sorted(requests.items()):
+        node.orders.put(OperatorOrder(400.0, 20.0, NAN, NAN, kind, apply_at_s=plant.time_s(k)))
+    n = steps or sc.steps
+    cmds, rows = np.zeros((n, len(node.fw.cmd))), np.zeros(n, dtype=LOG.dtype)
+    for k in range(n):
+        t = plant.time_s(k)
+        plant.apply_faults(t)
+        node.on_sensor(plant.sensor_frame(k))
+        plant.command(k, wait_for(plant_end, k, 0.0))
         plant.step()
-        cmds.append(node.fw.cmd.copy())
-    return np.array(cmds), node, results
+        cmds[k] = node.fw.cmd
+        log_row(node.fw.state, rows[k], t)
+    assert node.errors == 0 and node.orders.applied == 1 + len(requests)
+    results = [e["result"] for e in node.events.events if "result" in e]
+    return cmds, rows, node, results
 
 
 ENGAGE, RELEASE = int(EpsOverride.ENGAGE), int(EpsOverride.RELEASE)
 
 
+@NEEDS_EPS
+@pytest.mark.reliability(area="Security", row="EPS override not from the signed link (arm + "
+                         "confirm sent)", expected="DENIED twice; commands identical to no "
+                         "request; both denials logged and counted")
 def test_override_without_authentication_changes_nothing_and_is_logged(tmp_path) -> None:
     """ENGAGE twice (arm + confirm) but not from the signed link: denied, the commands are the
     same as with no request at all, and both denials are in the log."""
-    plain, n0, _ = fly(tmp_path, {}, False)
-    tried, n1, results = fly(tmp_path, {40: ENGAGE, 80: ENGAGE}, False)
-    if n1.fw.eps is None:
-        pytest.skip(f"EPS data not buildable in this tree: {n1.eps_note}")
+    plain, _, _, _ = fly(tmp_path, {}, False)
+    tried, _, n1, results = fly(tmp_path, {40: ENGAGE, 80: ENGAGE}, False)
     assert results == [2, 2]                                  # MAV_RESULT_DENIED
     assert np.array_equal(plain, tried)
-    denied = [e for e in n1.events if "eps_override" in e]
+    denied = [e for e in n1.events.events if "eps_override" in e]
     assert len(denied) == 2 and all("denied" in e["eps_override"] for e in denied)
-    assert n1.fw.counters()["eps_override"]["denied"] == 2
-    assert n1.fw.eps.interventions() > 0 and not n1.fw.eps.override.engaged
+    assert not any("eps_override_state" in e for e in n1.events.events)
+    ovr = n1.fw.s["eps"]["override"]
+    assert int(ovr["denied"]) == 2 and int(ovr["state"]) == OverrideState.IDLE
+    assert n1.fw.eps_status["interventions"] > 0              # the EPS did limit the order
 
 
+@NEEDS_EPS
+@pytest.mark.reliability(area="Security", row="EPS override from the signed link",
+                         expected="the first ENGAGE only arms (commands unchanged), the "
+                         "confirm engages (soft limit passed, 290 m hard limit kept), RELEASE "
+                         "restores; every step logged")
 def test_signed_arm_and_confirm_engages_and_every_step_is_logged(tmp_path) -> None:
     """Authenticated: the first ENGAGE arms (IN_PROGRESS, limits unchanged), the confirm 2 s
     later engages (ACCEPTED; the depth order passes the soft limit, up to the 290 m hard
     limit), RELEASE restores the limits; the log has each request and state change."""
-    plain, _, _ = fly(tmp_path, {}, True)
-    cmds, node, results = fly(tmp_path, {40: ENGAGE, 80: ENGAGE, 700: RELEASE}, True)
-    if node.fw.eps is None:
-        pytest.skip(f"EPS data not buildable in this tree: {node.eps_note}")
+    plain, _, _, _ = fly(tmp_path, {}, True)
+    cmds, rows, node, results = fly(tmp_path, {40: ENGAGE, 80: ENGAGE, 700: RELEASE}, True)
     assert results == [5, 0, 0]                     # IN_PROGRESS, ACCEPTED, ACCEPTED
     assert np.array_equal(plain[:80], cmds[:80])    # arming alone changes nothing
     assert not np.array_equal(plain[80:700], cmds[80:700])
-    texts = [e.get("eps_override") or e.get("eps_override_state") for e in node.events
+    events = node.events.events
+    texts = [e.get("eps_override") or e.get("eps_override_state") for e in events
              if "eps_override" in e or "eps_override_state" in e]
     assert texts[0].startswith("EPS override armed") and "ENGAGED" in texts[2]
-    assert [t for t in texts if t in ("off", "armed", "engaged")] == ["armed", "engaged", "off"]
+    assert [t for t in texts if t in ("idle", "armed", "engaged")] == ["armed", "engaged",
+                                                                       "idle"]
     assert any("released" in t for t in texts)
-    rows = node.rows
-    from subeps.hil.firmware_process import _eps_fields
-
-    i_cmd = 3 + 4 + 8 + _eps_fields().index("depth_cmd_m")
-    i_hi = 3 + 4 + 8 + _eps_fields().index("depth_hi_m")
-    engaged = [r for r in rows if 4.5 < r[0] < 34.9]
-    assert max(r[i_cmd] for r in engaged) > max(r[i_hi] for r in engaged) + 5.0
-    assert max(r[i_cmd] for r in rows) <= 290.0
+    engaged = rows[(rows["t_s"] > 4.5) & (rows["t_s"] < 34.9)]
+    assert engaged["eps_depth_limited_m"].max() > engaged["eps_depth_hi_m"].max() + 5.0
+    assert rows["eps_depth_limited_m"].max() <= 290.0
 
 
+@pytest.mark.reliability(area="Security", row="unsigned HIL udpin end: a local sender of one "
+                         "valid frame", expected="takes the actuator stream over (a known "
+                         "gap, measured)")
 def test_unsigned_hil_udpin_follows_any_sender() -> None:
     """The firmware's HIL end is a ``udpin`` link without signing: it answers whoever last sent
     it a valid frame, so any process on 127.0.0.1 that sends one valid sensor frame takes the

@@ -40,6 +40,10 @@ def bad_soe(tmp_path) -> Path:
     return p
 
 
+@pytest.mark.reliability(area="Start-up",
+                         row="--eps on with an unreadable SOE table",
+                         expected="the firmware exits rc 2 before READY, naming the file; "
+                                  "hil.loop.run raises before a step")
 @NEEDS_EPS
 def test_eps_on_with_an_unreadable_soe_refuses_to_start(tmp_path) -> None:
     soe = bad_soe(tmp_path)
@@ -49,12 +53,19 @@ def test_eps_on_with_an_unreadable_soe_refuses_to_start(tmp_path) -> None:
     assert r.stderr.startswith("firmware: cannot start") and str(soe) in r.stderr, r.stderr
 
 
+@pytest.mark.reliability(area="Start-up",
+                         row="--eps off with an unreadable SOE table",
+                         expected="starts (the EPS data are not read)")
 def test_eps_off_does_not_read_the_soe(tmp_path) -> None:
     r = firmware(tmp_path, "--eps", "off", "--soe", str(bad_soe(tmp_path)))
     assert r.returncode == 0, r.stderr
     assert "READY" in r.stdout and "EPS off" in r.stdout
 
 
+@pytest.mark.reliability(area="Start-up",
+                         row="--eps on with an unreadable SOE table",
+                         expected="the firmware exits rc 2 before READY, naming the file; "
+                                  "hil.loop.run raises before a step")
 @NEEDS_EPS
 def test_in_process_run_with_an_unbuildable_eps_raises(tmp_path) -> None:
     sc = replace(load_scenario("depth_change_eps"), duration_s=1.0)
@@ -65,6 +76,9 @@ def test_in_process_run_with_an_unbuildable_eps_raises(tmp_path) -> None:
     assert not (tmp_path / "run").exists()                 # nothing flown, nothing written
 
 
+@pytest.mark.reliability(area="Start-up",
+                         row="--eps off with an unreadable SOE table",
+                         expected="starts (the EPS data are not read)")
 def test_in_process_run_with_the_eps_off_ignores_the_soe(tmp_path) -> None:
     sc = replace(load_scenario("depth_change_no_eps"), duration_s=1.0)
     assert not sc.eps
@@ -72,6 +86,10 @@ def test_in_process_run_with_the_eps_off_ignores_the_soe(tmp_path) -> None:
     assert len(rec.truth) == 20 and rec.eps_note == "EPS off"
 
 
+@pytest.mark.reliability(area="Start-up",
+                         row="a firmware without its data files (npsauv2)",
+                         expected="exits rc 2 naming the file; run_sil reports why and starts no "
+                                  "plant")
 @pytest.mark.parametrize("eps", ["on", "off"])
 def test_firmware_without_its_data_refuses_to_start(tmp_path, eps) -> None:
     r = firmware(tmp_path, "--vehicle", "npsauv2", "--eps", eps)
@@ -79,6 +97,10 @@ def test_firmware_without_its_data_refuses_to_start(tmp_path, eps) -> None:
     assert r.stderr.startswith("firmware: cannot start") and "nav_npsauv2.toml" in r.stderr
 
 
+@pytest.mark.reliability(area="Start-up",
+                         row="a firmware without its data files (npsauv2)",
+                         expected="exits rc 2 naming the file; run_sil reports why and starts no "
+                                  "plant")
 def test_run_sil_says_why_the_firmware_did_not_start(tmp_path) -> None:
     p = tmp_path / "nps.toml"
     p.write_text('vehicle = "npsauv2"\nduration_s = 2.0\n[initial]\ndepth_m = 20.0\n'

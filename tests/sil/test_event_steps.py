@@ -45,6 +45,10 @@ def steps(t: float, d: float) -> set[int]:
     return set(range(round(t * RATE_HZ), round((t + d) * RATE_HZ)))
 
 
+@pytest.mark.reliability(area="Determinism",
+                         row="fault windows ending between µs stamps (e.g. 7.0 s + 0.7 s)",
+                         expected="the same steps lost / dropped in the compiled runner, the codec "
+                                  "runner and by count")
 @pytest.mark.parametrize("loss, drop", [((7.0, 0.7), (2.35, 0.45)),
                                         ((3.3, 0.1), (5.15, 0.3)),
                                         ((1.0, 1.0), (4.0, 1.0))])

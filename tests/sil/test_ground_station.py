@@ -41,6 +41,10 @@ def spawn(module: str, args: list[str], err: Path) -> subprocess.Popen:
                             text=True)
 
 
+@pytest.mark.reliability(area="Interoperability",
+                         row="a ground station that does not stamp: an order mid-run (lockstep)",
+                         expected="applied at the tick that receives it (between the telemetry "
+                                  "before and after its acknowledgement)")
 def test_unstamped_order_mid_run_applies_at_the_tick_that_receives_it(tmp_path) -> None:
     p = tmp_path / "sc.toml"
     p.write_text(SCENARIO)
@@ -96,6 +100,9 @@ def test_unstamped_order_mid_run_applies_at_the_tick_that_receives_it(tmp_path) 
                                                           "order": {"depth_m": 112.0}}]
 
 
+@pytest.mark.reliability(area="Interoperability",
+                         row="COMMAND_ACK of a standard command (DO_CHANGE_ALTITUDE)",
+                         expected="names that command, so a standard GCS can match it")
 @pytest.mark.xfail(reason="COMMAND_ACK echoes MAV_CMD_SUBEPS_SET_ORDER whatever command was "
                    "received (hil/firmware_node.py FirmwareNode.poll_gcs; OperatorOrder does "
                    "not carry the command id)", strict=True)

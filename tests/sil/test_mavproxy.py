@@ -72,6 +72,11 @@ def stop(proc: subprocess.Popen, kill: bool = False) -> None:
             stream.close()
 
 
+@pytest.mark.reliability(area="Interoperability",
+                         row="MAVProxy as the ground station",
+                         expected="detects the firmware (a submarine), its DO_CHANGE_ALTITUDE is "
+                                  "acknowledged and applied at the first tick, its mav.tlog holds "
+                                  "the telemetry")
 @pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy not installed (pip install MAVProxy)")
 def test_mavproxy_detects_and_flies_the_firmware(tmp_path) -> None:
     from pymavlink import mavutil

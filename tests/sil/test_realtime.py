@@ -18,6 +18,10 @@ duration_s = 2.0
 """
 
 
+@pytest.mark.reliability(area="Links",
+                         row="real time, 2 s link loss (MAVLink and CAN)",
+                         expected="the firmware on its own clock enters the failsafe 0.5 s "
+                                  "after the last frame and leaves it when frames return")
 @pytest.mark.parametrize("link", ["mavlink", "can"])
 def test_realtime_link_loss_enters_and_leaves_failsafe(short_scenario, tmp_path, link) -> None:
     text = short_scenario(link, duration=6.0).read_text()

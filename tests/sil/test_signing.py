@@ -31,6 +31,10 @@ def signed_scenario(short_scenario, tmp_path, **kw):
     return load_scenario(p)
 
 
+@pytest.mark.reliability(area="Security",
+                         row="firmware node with gcs_signing_key: unsigned and signed orders",
+                         expected="unsigned rejected, counted, never queued; signed acknowledged "
+                                  "(signed) and applied")
 def test_unsigned_order_rejected_signed_applied(short_scenario, tmp_path) -> None:
     """The firmware node behind a signed GCS link: an unsigned order is rejected and counted
     and never queued; a signed one is acknowledged (signed) and, unstamped, applied at the
@@ -69,6 +73,9 @@ def test_unsigned_order_rejected_signed_applied(short_scenario, tmp_path) -> Non
             link.close()
 
 
+@pytest.mark.reliability(area="Security",
+                         row="SIL run with gcs_signing_key",
+                         expected="the signed stamped order applies at its tick; nothing rejected")
 def test_signed_sil_run(short_scenario, tmp_path) -> None:
     sc = signed_scenario(short_scenario, tmp_path, duration=5.0)
     s = run_sil(sc, tmp_path / "run", make_plot=False, timeout_s=30.0)
@@ -94,6 +101,10 @@ def _with_eps(p):
     return p
 
 
+@pytest.mark.reliability(area="Security",
+                         row="EPS override over real UDP processes",
+                         expected="signed GCS link: armed, then engaged, logged; unsigned: denied "
+                                  "twice, logged")
 @NEEDS_EPS
 def test_override_over_the_signed_gcs_link_engages_and_is_logged(short_scenario,
                                                                   tmp_path) -> None:
@@ -110,6 +121,10 @@ def test_override_over_the_signed_gcs_link_engages_and_is_logged(short_scenario,
                                      if "result" in e)
 
 
+@pytest.mark.reliability(area="Security",
+                         row="EPS override over real UDP processes",
+                         expected="signed GCS link: armed, then engaged, logged; unsigned: denied "
+                                  "twice, logged")
 @NEEDS_EPS
 def test_override_over_an_unsigned_gcs_link_is_denied_and_logged(short_scenario,
                                                                   tmp_path) -> None:

@@ -149,6 +149,11 @@ def test_can_lockstep_sil(short_scenario, tmp_path) -> None:
     assert [r["seq"] for r in tables["ACT_HDR"]][:5] == [0, 1, 2, 3, 4]
 
 
+@pytest.mark.reliability(area="Determinism",
+                         row="two MAVLink lockstep runs of a scenario with six orders, a "
+                             "dropout, a link loss and a jam (no order gate: orders stamped)",
+                         expected="byte-identical plant_truth.bin, firmware_log.bin, CSVs and "
+                                  "firmware.tlog")
 def test_lockstep_runs_are_deterministic(tmp_path) -> None:
     """No order gate: the GCS sends every order stamped before the plant starts, so two runs
     give byte-identical logs whatever the wall-clock timing of either process."""
@@ -168,6 +173,10 @@ def _transitions(events: list[dict]) -> list[tuple]:
                   for k in ("mode", "casualty", "failsafe") if k in e)
 
 
+@pytest.mark.reliability(area="Determinism",
+                         row="hil.loop.run(wire=mavlink / can) against the processes over that "
+                             "link",
+                         expected="bit-identical truth and firmware-log records, the same events")
 @pytest.mark.parametrize("link", ["mavlink", "can"])
 def test_same_trajectories_in_process_and_over_the_links(tmp_path, link) -> None:
     """hil.loop.run(sc, wire=link) passes every frame through the link's codec; the processes
@@ -191,6 +200,10 @@ def test_same_trajectories_in_process_and_over_the_links(tmp_path, link) -> None
     assert bare.truth.tobytes() != rec.truth.tobytes()
 
 
+@pytest.mark.reliability(area="Casualty",
+                         row="stern-plane jam at 12 kn (processes over MAVLink)",
+                         expected="detected within 5 s, crash stop, recovery ends in HOLD "
+                                  "until the operator's acknowledgement")
 def test_jam_triggers_crash_stop_and_waits_for_the_acknowledgement(tmp_path) -> None:
     src = load_scenario("jam_at_speed").path
     text = open(src).read().replace("duration_s = 90.0", "duration_s = 50.0")
@@ -212,6 +225,9 @@ def test_jam_triggers_crash_stop_and_waits_for_the_acknowledgement(tmp_path) -> 
     assert s["max_depth_m"] < 140.0
 
 
+@pytest.mark.reliability(area="Links",
+                         row="scenario link loss 1.5 s + depth dropout 2 s (lockstep)",
+                         expected="30 frames lost and stale; failsafe 0.5 s after each")
 def test_link_loss_and_sensor_dropout_inproc(tmp_path) -> None:
     s = run_sil(load_scenario("sensor_and_link_loss").with_link("inproc"), tmp_path,
                 make_plot=True)

@@ -300,6 +300,10 @@ def test_batch_equals_single_runs_with_per_row_commands_and_faults(v):
     assert len({tuple(np.round(r, 6)) for r in Xb}) > N // 2    # the rows really differ
 
 
+@pytest.mark.reliability(area="Determinism",
+                         row="plant and sensor suite, same inputs and seed",
+                         expected="bit-identical states and readings; step k's noise "
+                                  "depends on (seed, k) only")
 def test_same_inputs_give_bit_identical_runs(v):
     from subeps.sim.sensors import SensorSuite
 
