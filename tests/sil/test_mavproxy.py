@@ -97,6 +97,7 @@ def test_mavproxy_detects_and_flies_the_firmware(tmp_path) -> None:
         hil_port = int(dict(kv.split("=", 1) for kv in ready.split()[1:3])["hil"])
         console = Output(gcs)
         assert "1:1" in console.wait_for("Detected vehicle", timeout_s=30.0)
+        gcs.stdin.write("set flushlogs 1\n")     # its mav.tlog survives the kill at the end
         # a standard command, no stamp: depth 115 m is altitude −115 m
         gcs.stdin.write("long DO_CHANGE_ALTITUDE -115 0\n")
         gcs.stdin.flush()
@@ -109,6 +110,7 @@ def test_mavproxy_detects_and_flies_the_firmware(tmp_path) -> None:
         assert plant.returncode == 0, plant.stderr
         stop(fw)
         assert fw.returncode == 0
+        time.sleep(0.5)                          # MAVProxy has logged the last telemetry
     finally:
         stop(fw, kill=True)
         stop(gcs, kill=True)
@@ -126,4 +128,5 @@ def test_mavproxy_detects_and_flies_the_firmware(tmp_path) -> None:
             types[m.get_type()] = types.get(m.get_type(), 0) + 1
             submarine |= m.get_type() == "HEARTBEAT" and m.type == 12
     conn.close()
-    assert submarine and types.get("ATTITUDE", 0) >= 25 and types.get("VFR_HUD", 0) >= 25
+    assert submarine, types
+    assert types.get("ATTITUDE", 0) >= 25 and types.get("VFR_HUD", 0) >= 25, types
