@@ -550,13 +550,14 @@ def _with_minutes(soak: dict) -> dict:
 
 def soak_section(title: str, soak: dict, test: str) -> list[str]:
     """Markdown lines for one soak run's measured ``soak.json``."""
-    soak = _with_minutes(soak)
+    soak = {"orders_received": "n/a", "orders_applied": "n/a", **_with_minutes(soak)}
     g = soak["rss_growth_mb"]
     return [f"## {title} (measured by `{test}`)", "",
             f"{soak['expected_steps'] / RATE_HZ / 60:.0f} simulated minutes in "
             f"{soak['wall_s']:.0f} s wall, lockstep: {soak['orders']} random orders "
-            f"({soak['orders_received']} received, {soak['orders_applied']} applied at their "
-            f"time), {soak['faults']} random faults ({len(soak['unaccounted'])} unaccounted), "
+            f"({soak['orders_received']} received, {soak['orders_applied']} applied, "
+            f"{len(soak.get('orders_late', []))} off their tick), {soak['faults']} random "
+            f"faults ({len(soak['unaccounted'])} unaccounted), "
             f"{soak['lost_frames']} link-loss frames (expected {soak['expected_lost']}), "
             f"{soak['failsafe_entries']} failsafe entries, modes {soak['modes']}, loop "
             f"errors {soak['loop_errors']}, plant rc {soak['plant_rc']}, firmware rc "
@@ -564,7 +565,8 @@ def soak_section(title: str, soak: dict, test: str) -> list[str]:
             f"{g['plant']:.1f} MB, firmware {g['firmware']:.1f} MB (≈ "
             f"{g['plant'] / soak['soak_minutes'] * 60:.1f} / "
             f"{g['firmware'] / soak['soak_minutes'] * 60:.1f} MB per simulated hour; "
-            "target ≤ 1 MB). The 2 h run is "
+            f"target ≤ 1 MB over the run: "
+            f"{'met' if max(g.values()) <= 1.0 else 'NOT met'}). The 2 h run is "
             "`python -m pytest -m slow tests/reliability/test_soak.py::test_soak_2h` "
             "(its soak.json goes into this report with `--soak-json`).", ""]
 
@@ -646,8 +648,9 @@ def write_markdown(path: Path, tested: dict, link_rows: list, proc_rows: list, w
                          f"{secs:.1f} s |")
         lines.append("")
         if tested["collection_errors"]:
-            lines += ["**Test modules that did not collect** (their declared rows are missing "
-                      "above):", ""]
+            lines += ["**Test modules that did not collect** (rows named in tests/conftest.py "
+                      "show as ERROR above; rows a module declares itself cannot be read "
+                      "until it imports again):", ""]
             lines += [f"- `{m}`: {e}" for m, e in sorted(tested["collection_errors"].items())]
             lines.append("")
     for title, run, test in ((f"Soak, {(soak or {}).get('expected_steps', 0) / RATE_HZ / 60:.0f} "
