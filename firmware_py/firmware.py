@@ -31,15 +31,28 @@ from pathlib import Path
 
 import numpy as np
 
-from subeps.firmware_py import autopilot, detectors, eps, heave, nav, recovery, timing, validate
+from subeps.firmware_py import (
+    autopilot,
+    detectors,
+    eps,
+    eps_data,
+    heave,
+    nav,
+    override,
+    recovery,
+    timing,
+    validate,
+)
 from subeps.firmware_py.arith import finite
 from subeps.firmware_py.record import F, ParameterError, Record, fill, kernel
 from subeps.firmware_py.signals import (
     CASUALTY_FLOODING,
     CASUALTY_NONE,
     CASUALTY_RUDDER_JAM,
+    CASUALTY_SAIL_JAM,
     CASUALTY_SAIL_JAM_DIVE,
     CASUALTY_SAIL_JAM_RISE,
+    CASUALTY_STERN_JAM,
     CASUALTY_STERN_JAM_DIVE,
     CASUALTY_STERN_JAM_RISE,
     CMD,
@@ -133,7 +146,8 @@ LOG = Record("firmware_log", (
     F("heave_est_mps", "m/s", "navigation heave-velocity estimate"),
     F("heaviness_t", "t", "heaviness observer ΔŴ"),
     F("heaviness_rate_tps", "t/s", "its rate"),
-    F("pitch_cmd_rad", "rad", "pitch command flown (after the EPS)"),
+    F("depth_stage_pitch_cmd_rad", "rad", "the depth stage's pitch command"),
+    F("pitch_cmd_rad", "rad", "pitch command flown (after a pitch order and the EPS)"),
     F("depth_ref_m", "m", "prefiltered depth reference"),
     F("speed_ref_mps", "m/s", "speed reference"),
     *(F("eps_" + sig.name, sig.unit, sig.doc, sig.dtype) for sig in EPS_STATUS.signals),
@@ -166,7 +180,8 @@ def log_row(S, row, t_s: float) -> None:
     row.heave_est_mps = s.nav.w_mps
     row.heaviness_t = s.heave.heaviness_t
     row.heaviness_rate_tps = s.heave.heaviness_rate_tps
-    row.pitch_cmd_rad = s.autopilot.pitch_cmd_rad
+    row.depth_stage_pitch_cmd_rad = s.autopilot.pitch_cmd_rad
+    row.pitch_cmd_rad = s.autopilot.pitch_flown_rad
     row.depth_ref_m = s.autopilot.depth_ref_m
     row.speed_ref_mps = s.autopilot.speed_ref_mps
     e = s.eps.status
@@ -237,11 +252,11 @@ def _detect(s, p, now_s: float) -> None:
     """Start the recovery of a newly detected casualty (a jam first: it explains the rest)."""
     c = CASUALTY_NONE
     if s.stern_jam.detected and not s.stern_jam.answered:
-        c = CASUALTY_STERN_JAM_DIVE if s.stern_jam.direction > 0 else CASUALTY_STERN_JAM_RISE
+        c = CASUALTY_STERN_JAM
         s.stern_ok = False
         s.stern_jam.answered = True
     elif s.sail_jam.detected and not s.sail_jam.answered:
-        c = CASUALTY_SAIL_JAM_DIVE if s.sail_jam.direction > 0 else CASUALTY_SAIL_JAM_RISE
+        c = CASUALTY_SAIL_JAM
         s.sail_ok = False
         s.sail_jam.answered = True
     elif s.rudder_jam.detected and not s.rudder_jam.answered:
@@ -258,6 +273,20 @@ def _detect(s, p, now_s: float) -> None:
         s.detected_s = now_s
         s.hold_depth_m = s.validator.held[SNS.depth_m]
         recovery.start(s.recovery, c, now_s)
+
+
+@kernel
+def _name_jam(s) -> None:
+    """A jam answered before its direction was known: named once the plane has stopped."""
+    c = s.casualty
+    if c == CASUALTY_STERN_JAM and s.stern_jam.settled:
+        c = CASUALTY_STERN_JAM_DIVE if s.stern_jam.direction > 0 else CASUALTY_STERN_JAM_RISE
+    elif c == CASUALTY_SAIL_JAM and s.sail_jam.settled:
+        c = CASUALTY_SAIL_JAM_DIVE if s.sail_jam.direction > 0 else CASUALTY_SAIL_JAM_RISE
+    else:
+        return
+    s.casualty = c
+    recovery.name(s.recovery, c)
 
 
 @kernel
@@ -301,10 +330,12 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     s.since_start_s += dt
     vs = s.validator
     nav.update(s.nav, p.nav, dt, z, validate.usable(vs, SNS.depth_m), th, phi, u,
-               h[SNS.q_radps], h[SNS.v_mps], h[SNS.w_mps],
+               h[SNS.q_radps], r, h[SNS.v_mps], h[SNS.w_mps],
                validate.usable(vs, SNS.v_mps) and validate.usable(vs, SNS.w_mps))
-    zd = s.nav.depth_rate_mps
+    zd = s.nav.depth_rate_smooth_mps
     q = s.nav.q_radps
+    th_f = s.nav.theta_rad                   # the loops fly the filtered pitch and depth
+    z_f = s.nav.z_m
     timing.mark(tp, timing.ST_NAVIGATION)
 
     # ---- orders and the EPS
@@ -316,6 +347,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     c = s.casualty
     surface_jam = s.mode == MODE_RECOVERY and (c == CASUALTY_SAIL_JAM_DIVE
                                                or c == CASUALTY_SAIL_JAM_RISE
+                                               or c == CASUALTY_SAIL_JAM
                                                or c == CASUALTY_RUDDER_JAM)
     if surface_jam:
         depth_order = s.hold_depth_m
@@ -330,18 +362,18 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         depth_order = eps.limit_depth(e, p.eps, depth_order, z, u, dt)
     timing.mark(tp, timing.ST_EPS_SPEED_DEPTH)
     if finite(pitch_order):                 # the depth reference follows the boat meanwhile,
-        autopilot.follow(ap, z, zd)          # so the depth loop takes over from where it is
-    pitch_cmd = autopilot.depth_stage(ap, p.autopilot, depth_order, z, zd, u)
+        autopilot.follow(ap, z_f, zd)        # so the depth loop takes over from where it is
+    pitch_cmd = autopilot.depth_stage(ap, p.autopilot, depth_order, z_f, zd, u)
     timing.mark(tp, timing.ST_DEPTH_STAGE)
     if finite(pitch_order):
         pitch_cmd = pitch_order
         if p.eps_enabled:
-            pitch_cmd = eps.guard_pitch_order(e, p.eps, pitch_cmd, z)
+            pitch_cmd = eps.guard_pitch_order(e, p.eps, pitch_cmd, z, zd)
     if p.eps_enabled:
         pitch_cmd = eps.limit_pitch(e, p.eps, pitch_cmd, th, u, dt)
     timing.mark(tp, timing.ST_EPS_PITCH)
     autopilot.pitch_command_used(ap, p.autopilot, pitch_cmd)
-    autopilot.attitude_stage(ap, p.autopilot, pitch_cmd, th, q, zd, u, s.stern_ok, s.sail_ok)
+    autopilot.attitude_stage(ap, p.autopilot, pitch_cmd, th_f, q, zd, u, s.stern_ok, s.sail_ok)
     autopilot.heading_stage(ap, p.autopilot, heading_order, psi, r, u, s.rudder_ok)
     autopilot.speed_stage(ap, p.autopilot, speed_order, u)
     timing.mark(tp, timing.ST_ATTITUDE)
@@ -357,17 +389,14 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     disagree = s.stern_jam.disagree or s.sail_jam.disagree or s.rudder_jam.disagree
     if disagree:
         fs |= FS_ACTUATOR_DISAGREE
-    if s.stern_jam.stuck:
-        s.stern_ok = False
-    if s.sail_jam.stuck:
-        s.sail_ok = False
-    if s.rudder_jam.stuck:
-        s.rudder_ok = False
     hv = s.heave
-    heave.update(hv, p.heave, dt, u, s.nav.w_mps, th, phi, q, h[SNS.stern_plane_rad],
-                 h[SNS.sail_plane_rad])
+    v_dvl = h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else 0.0
+    heave.update(hv, p.heave, dt, u, s.nav.w_mps, th, phi, s.nav.q_hull_radps,  # unsmoothed:
+                 h[SNS.stern_plane_rad], h[SNS.sail_plane_rad], v_dvl, r,   # no filter lag
+                 h[SNS.p_radps])
     detectors.flood_update(s.flood, p.flood, dt, hv.heaviness_t, hv.heaviness_rate_tps,
-                           hv.age_s, z, disagree or sj)
+                           hv.age_s, z, disagree or sj or hv.inconsistent
+                           or s.nav.attitude_inconsistent)
     full_rise = (ap.stern_cmd_rad <= -p.sinking.full_rise_share * p.autopilot.stern_max_rad
                  or ap.pitch_cmd_rad >= p.sinking.full_rise_share
                  * p.autopilot.pitch_cmd_max_rad)
@@ -385,6 +414,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     if s.mode == MODE_NORMAL:
         _detect(s, p, now_s)
     if s.mode == MODE_RECOVERY:
+        _name_jam(s)
         if recovery.update(s.recovery, p.recovery, dt, cmd, th, q, z, zd, u):
             s.mode = MODE_HOLD
             s.recovery.ended_s = now_s
@@ -393,7 +423,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
                       h[SNS.mbt_aft_water_frac])
     if s.casualty != CASUALTY_NONE and s.mode != MODE_NORMAL:
         fs |= FS_FLOODING_DETECTED if s.casualty == CASUALTY_FLOODING else FS_JAM_DETECTED
-    if p.eps_enabled and e.override_state == OVERRIDE_ENGAGED:
+    if p.eps_enabled and e.override.state == OVERRIDE_ENGAGED:
         fs |= FS_EPS_OVERRIDDEN
     timing.mark(tp, timing.ST_CASUALTY)
     ok = True
@@ -450,9 +480,10 @@ def load_params(vehicle: str = "suboff70", rate_hz: float = 20.0, *, eps_enabled
     fill(detectors.SINK_PARAMS, p["sinking"], _table(raw, "sinking_backstop", str(f)), str(f),
          "sinking_backstop.")
     hv = _table(raw, "heave_observer", str(f))
-    if set(hv) != {"bandwidth_radps"}:
-        raise ParameterError(f"{f}: [heave_observer] needs exactly bandwidth_radps")
-    heave.load_params(p["heave"], vehicle, float(hv["bandwidth_radps"]),
+    keys = ("bandwidth_radps", "w_step_mps", "innovation_max_mps", "innovation_filter_s")
+    if set(hv) != set(keys):
+        raise ParameterError(f"{f}: [heave_observer] needs exactly {', '.join(keys)}")
+    heave.load_params(p["heave"], vehicle, *(float(hv[k]) for k in keys),
                       path=data_dir / f"heave_model_{vehicle}.json")
     rec = _table(raw, "recovery", str(f))
     subs = {k: rec.pop(k, None) for k in ("jam_dive", "jam_rise", "flooding", "surface_jam")}
@@ -465,7 +496,7 @@ def load_params(vehicle: str = "suboff70", rate_hz: float = 20.0, *, eps_enabled
         fill(rtype, p["recovery"][k], {a: b for a, b in subs[k].items() if a != "source"},
              str(f), f"recovery.{k}.")
     if eps_enabled:
-        eps.load_params(p["eps"], vehicle, dt, soe_path=soe_path, **eps_options)
+        eps_data.load_params(p["eps"], vehicle, dt, soe_path=soe_path, **eps_options)
     return P
 
 
@@ -600,7 +631,11 @@ class Firmware:
                 "heaviness_t": float(hv["heaviness_t"]),
                 "heaviness_rate_tps": float(hv["heaviness_rate_tps"]),
                 "heaviness_rejected": int(hv["rejected"]),
+                "heave_sensor_steps": int(hv["w_steps"]),
                 "nav_skipped": int(s["nav"]["skipped"]),
+                "gyro_steps": int(s["nav"]["gyro_steps"]),
+                "eps_override": (override.counters(s["eps"]["override"]) if self.eps_enabled
+                                 else None),
                 "validator": validate.counts(s["validator"])}
 
 

@@ -14,10 +14,30 @@ filter on x = (z, c, b) estimates it from
 
 with c and b random walks (``heave_accel_mps2``, ``dvl_bias_drift``). Without the DVL the
 filter runs on depth alone (b is then unobservable and is left where it is). Outputs: the depth
-ẑ, the depth rate ż = −u·sinθ + ĉ and the heave velocity w = (ĉ − v̂·cosθ·sinφ)/(cosθ·cosφ)
-(v̂ the DVL sway velocity, 0 without it) for the heaviness observer. The INS pitch rate is
-smoothed by a first-order filter (``rate_filter_s``) before the pitch loop uses it: the gyro's
-white noise would otherwise reach the planes as chatter.
+ẑ, the depth rate ż = −u·sinθ + ĉ — for the loops smoothed once more by a critically damped
+second-order filter (``depth_rate_filter_s``), so that the depth gauge's noise does not reach
+the planes — and, for the heaviness observer, which needs the heave velocity without the
+smoothing's lag, w = the INS/DVL heave velocity itself where it is usable (its bias makes an
+offset in the heaviness, not a rate; b̂ would carry a pitch or depth-gauge fault into it),
+else ĉ/(cosθ·cosφ).
+
+Pitch for the loops: the INS pitch θ_m and pitch rate q_m are blended by a complementary filter,
+θ̂ ← θ̂ + dt·θ̇_m + (dt/τ_θ)(θ_m − θ̂) (``pitch_filter_s`` = τ_θ), θ̇_m = q·cosφ − r·sinφ (the
+Euler rate: in a heeled turn the yaw rate tilts into pitch): the gyros carry the fast motion,
+the pitch the slow, so the white noise of neither reaches the planes as chatter. The
+pitch rate itself is smoothed by a critically damped second-order filter (``rate_filter_s``).
+
+The gyro bias, for what rests on q unsmoothed (the heaviness observer's u·q force): a second
+complementary filter of the PI form (Mahony et al. 2008) beside the loops' one,
+
+    θ̂_b ← θ̂_b + dt·((q − b̂_q)·cosφ − r·sinφ) + (dt/τ_θ)(θ_m − θ̂_b),
+    b̂_q ← b̂_q − (dt/τ_b²)(θ_m − θ̂_b)                       (``gyro_bias_filter_s`` = τ_b),
+
+gives ``q_hull_radps`` = q − b̂_q. A change of q in one tick no moment could make
+(``gyro_step_radps``) is a gyro step, carried into b̂_q at once (the filter corrects it if it
+was noise); a smaller bias setting in shows as a pitch innovation θ_m − θ̂_b growing toward
+b·τ_θ, and while its smoothed value exceeds ``attitude_innovation_max_rad`` the gyro and the INS
+pitch disagree (``attitude_inconsistent``: the heaviness observer is not to be trusted).
 
 Compiled; a non-finite input skips that update and counts it.
 """
@@ -35,6 +55,16 @@ PARAMS = Record("nav_params", (
     F("dvl_bias_drift", "m/s/√s", "random walk of the DVL bias", lo=0.0),
     F("dvl_bias_init_mps", "m/s", "σ of the DVL bias at start", lo=0.0),
     F("rate_filter_s", "s", "time constant of the pitch-rate filter", lo=0.0),
+    F("pitch_filter_s", "s", "complementary filter: time constant of the pitch correction",
+      lo=1e-3),
+    F("depth_rate_filter_s", "s", "smoothing of the loops' depth rate (two first-order stages)",
+      lo=0.0),
+    F("gyro_bias_filter_s", "s", "complementary filter: time constant of the gyro-bias estimate",
+      lo=1e-3),
+    F("gyro_step_radps", "rad/s", "a change of q in one tick beyond this is a gyro step", lo=0.0),
+    F("attitude_innovation_filter_s", "s", "smoothing of the pitch innovation θ_m − θ̂", lo=0.0),
+    F("attitude_innovation_max_rad", "rad", "the smoothed pitch innovation beyond this: the gyro "
+      "and the INS pitch disagree", lo=0.0),
 ))
 
 STATE = Record("nav_state", (
@@ -43,8 +73,21 @@ STATE = Record("nav_state", (
     F("bias_mps", "m/s", "INS/DVL vertical velocity bias b̂"),
     F("P", "", "covariance of (z, c, b)", shape=(3, 3)),
     F("depth_rate_mps", "m/s", "depth rate estimate ż"),
-    F("w_mps", "m/s", "heave velocity estimate ŵ", init=math.nan),
+    F("depth_rate1_mps", "m/s", "first stage of the loops' depth-rate smoothing"),
+    F("depth_rate_smooth_mps", "m/s", "the loops' depth rate"),
+    F("w_mps", "m/s", "heave velocity for the heaviness observer (INS/DVL, else ĉ/(cosθcosφ))",
+      init=math.nan),
     F("q_radps", "rad/s", "filtered pitch rate"),
+    F("q1_radps", "rad/s", "first stage of the pitch-rate filter"),
+    F("theta_rad", "rad", "complementary-filter pitch θ̂"),
+    F("theta_b_rad", "rad", "pitch of the gyro-bias filter", init=math.nan),
+    F("q_bias_radps", "rad/s", "pitch-gyro bias estimate b̂_q"),
+    F("q_last", "rad/s", "the gyro's q of the last tick"),
+    F("q_hull_radps", "rad/s", "the gyro's q less its bias estimate (unfiltered)"),
+    F("gyro_steps", "", "gyro steps carried into the bias estimate", "i8"),
+    F("attitude_innovation_rad", "rad", "smoothed pitch innovation θ_m − θ̂"),
+    F("attitude_inconsistent", "", "the gyro and the INS pitch disagree (a bias not yet taken "
+      "out, a pitch step)", "?"),
     F("started", "", "the filter has been initialised", "?"),
     F("dvl_updates", "", "DVL updates taken", "i8"),
     F("skipped", "", "updates skipped for a non-finite input", "i8"),
@@ -63,8 +106,12 @@ def reset(s, p, z: float, q: float) -> None:
     s.P[0, 0] = p.depth_noise_m ** 2
     s.P[1, 1] = 0.25            # (0.5 m/s)²: the heave velocity at start is not known
     s.P[2, 2] = p.dvl_bias_init_mps ** 2
-    s.depth_rate_mps = 0.0
-    s.q_radps = q if q == q else 0.0
+    s.q_last = q
+    s.q_bias_radps = 0.0
+    s.theta_b_rad = math.nan
+    s.depth_rate_mps = s.depth_rate1_mps = s.depth_rate_smooth_mps = 0.0
+    s.q_radps = s.q1_radps = q if q == q else 0.0
+    s.theta_rad = math.nan
     s.started = True
 
 
@@ -93,8 +140,29 @@ def _update(s, h0: float, h1: float, h2: float, y: float, r: float) -> None:
 
 
 @kernel
+def _gyro_bias(s, p, dt: float, q_meas: float, th: float, cphi: float, yaw_tilt: float) -> None:
+    """The gyro-bias estimate b̂_q and the gyro/INS-pitch consistency (a second complementary
+    filter, PI, beside the loops' one: the loops keep their tuned filter)."""
+    if s.q_last == s.q_last and abs(q_meas - s.q_last) > p.gyro_step_radps:
+        s.q_bias_radps += q_meas - s.q_last     # no moment pitches a 70 m hull that fast
+        s.gyro_steps += 1
+    s.q_last = q_meas
+    qh = q_meas - s.q_bias_radps
+    s.q_hull_radps = qh
+    if not s.theta_b_rad == s.theta_b_rad:
+        s.theta_b_rad = th
+        return
+    err = th - s.theta_b_rad
+    s.attitude_innovation_rad += (dt / (p.attitude_innovation_filter_s + dt)
+                                  * (err - s.attitude_innovation_rad))
+    s.attitude_inconsistent = abs(s.attitude_innovation_rad) > p.attitude_innovation_max_rad
+    s.theta_b_rad += dt * (qh * cphi - yaw_tilt) + dt / p.pitch_filter_s * err
+    s.q_bias_radps -= dt / (p.gyro_bias_filter_s * p.gyro_bias_filter_s) * err
+
+
+@kernel
 def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float, u: float,
-           q_meas: float, v_dvl: float, w_dvl: float, dvl_ok: bool) -> None:
+           q_meas: float, r_meas: float, v_dvl: float, w_dvl: float, dvl_ok: bool) -> None:
     """One tick: predict with the log speed and attitude, then take the depth gauge and (if
     usable) the INS/DVL velocity."""
     if not (abs(th + phi + u + dt) < math.inf and dt > 0.0):
@@ -102,6 +170,22 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
         return
     if not s.started:
         reset(s, p, z_meas, q_meas)
+    if abs(q_meas) < math.inf:
+        a = dt / (p.rate_filter_s + dt)
+        s.q1_radps += a * (q_meas - s.q1_radps)
+        s.q_radps += a * (s.q1_radps - s.q_radps)
+        cphi, sphi = math.cos(phi), math.sin(phi)
+        yaw_tilt = r_meas * sphi if r_meas == r_meas else 0.0
+        if s.theta_rad == s.theta_rad:
+            s.theta_rad += dt * (q_meas * cphi - yaw_tilt) + dt / p.pitch_filter_s * (
+                th - s.theta_rad)
+        else:
+            s.theta_rad = th
+        _gyro_bias(s, p, dt, q_meas, th, cphi, yaw_tilt)
+    else:
+        s.theta_rad = th
+        s.q_hull_radps = math.nan
+    th = s.theta_rad                          # the kinematics use the filtered pitch too
     st, ct = math.sin(th), math.cos(th)
     sp, cp = math.sin(phi), math.cos(phi)
     # predict: z += dt·(−u sinθ + c); c, b random walks
@@ -119,15 +203,15 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
         _update(s, 1.0, 0.0, 0.0, z_meas, p.depth_noise_m ** 2)
     elif depth_ok:
         s.skipped += 1
-    v_used = 0.0
+    cc = ct * cp
     if dvl_ok and abs(v_dvl + w_dvl) < math.inf:
         c_dvl = v_dvl * ct * sp + w_dvl * ct * cp
         _update(s, 0.0, 1.0, 1.0, c_dvl, p.dvl_noise_mps ** 2)
         s.dvl_updates += 1
-        v_used = v_dvl
+        s.w_mps = w_dvl
+    else:
+        s.w_mps = s.c_mps / cc if cc > 0.1 else math.nan
     s.depth_rate_mps = -u * st + s.c_mps
-    cc = ct * cp
-    s.w_mps = (s.c_mps - v_used * ct * sp) / cc if cc > 0.1 else math.nan
-    if abs(q_meas) < math.inf:
-        a = dt / (p.rate_filter_s + dt)
-        s.q_radps += a * (q_meas - s.q_radps)
+    a = dt / (p.depth_rate_filter_s + dt)
+    s.depth_rate1_mps += a * (s.depth_rate_mps - s.depth_rate1_mps)
+    s.depth_rate_smooth_mps += a * (s.depth_rate1_mps - s.depth_rate_smooth_mps)

@@ -158,14 +158,10 @@ def transitions(log: np.ndarray) -> list[dict]:
     return out
 
 
-def run(sc: Scenario, out: Path | None = None, wire: str = "none",
-        soe_path: str | Path | None = None) -> RunRecord:
+def run(sc: Scenario, out: Path | None = None, wire: str = "none", firmware=None) -> RunRecord:
     """Fly ``sc`` in this process; with ``out``, also write the logs the processes write.
-
-    ``soe_path``: the SOE table the EPS loads (default: the vehicle's shipped table; the
-    firmware process's ``--soe``). A firmware asked for its EPS that cannot build it raises
-    here (:class:`~subeps.firmware_py.record.ParameterError`), before any step is flown.
-    """
+    ``firmware``: a :class:`~subeps.firmware_py.firmware.Firmware` to fly instead of the
+    scenario's (an identification flight with some detector switched off, say)."""
     from subeps.firmware_py.firmware import LOG, Firmware
     from subeps.hil.plant import N_SURFACES, STALE_HOLD_S, Plant, truth_dtype
     from subeps.hil.records import write_run
@@ -173,9 +169,8 @@ def run(sc: Scenario, out: Path | None = None, wire: str = "none",
     if wire not in WIRES:
         raise ValueError(f"wire {wire!r}: expected one of {', '.join(WIRES)}")
     start = time.monotonic()
-    fw = Firmware(sc.vehicle, sc.rate_hz, eps=sc.eps,
-                  **({"soe_path": Path(soe_path)} if soe_path is not None else {}))
     plant = Plant(sc)
+    fw = Firmware(sc.vehicle, sc.rate_hz, eps=sc.eps) if firmware is None else firmware
     n = sc.steps
     truth = np.zeros(n, dtype=truth_dtype(plant.v))
     t2 = truth.view(np.float64).reshape(n, -1)
@@ -261,3 +256,20 @@ def record_to_json(rec: RunRecord) -> str:
     """The run's counters and events as JSON (the summary's firmware part)."""
     return json.dumps({"counters": rec.counters, "events": rec.events,
                        "plant": rec.plant_stats}, indent=2, default=float)
+
+
+def record_from_logs(out_dir: Path, sc: Scenario) -> RunRecord:
+    """A :class:`RunRecord` from the typed logs a SIL run wrote into ``out_dir``
+    (``plant_truth.bin``, ``firmware_log.bin``, ``firmware_summary.json``, ``plant_stats.json``),
+    so a run over MAVLink or CAN is judged like one in process, from the same records."""
+    from subeps.hil.sil import read_run
+
+    out_dir = Path(out_dir)
+    truth, log = read_run(out_dir)
+    fpath, spath = out_dir / "firmware_summary.json", out_dir / "plant_stats.json"
+    fsum = json.loads(fpath.read_text()) if fpath.exists() else {}
+    stats = json.loads(spath.read_text()) if spath.exists() else {}
+    counters = dict(fsum.get("counters", {}))
+    counters["loop_errors"] = fsum.get("loop_errors", 0)
+    return RunRecord(sc, truth, log, list(fsum.get("events", [])), counters, stats,
+                     fsum.get("eps", ""), float(stats.get("wall_s", 0.0)))

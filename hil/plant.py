@@ -23,14 +23,9 @@ import math
 import numpy as np
 
 from subeps.hil.icd.messages import ActuatorFrame, SensorFrame, SensorValid
-from subeps.hil.scenario import Scenario
+from subeps.hil.scenario import SENSOR_FAULTS, TIME_TOL_S, Scenario
 
 STALE_HOLD_S = 0.5
-TIME_TOL_S = 1e-9
-"""A step's time is its µs stamp × 1e-6, often an ulp from k/rate_hz (7.699999999999999 for
-k = 154 at 20 Hz): an event at time t (an order, a fault's start or end) takes effect from
-the first step at or after t − TIME_TOL_S, in every check, so the per-step checks of the plant
-process and the event steps of the compiled runner agree."""
 CMD_NAMES = ("stern_plane_cmd_rad", "sail_plane_cmd_rad", "rudder_cmd_rad", "rpm_cmd",
              "blow_fwd", "blow_aft", "vent_fwd", "vent_aft")
 """The actuator frame's commands, in the order of ``last_cmd``."""
@@ -69,9 +64,9 @@ class Plant:
         si, self.ii = self.v.state_index, self.v.input_index
         self.x[si["psi_rad"]] = math.radians(sc.heading_deg)
         self.si = si
-        sensor_faults = [SensorFault(f.channel, f.kind[len("sensor_"):], f.t_s, f.duration_s,
-                                     float(getattr(f, "value", 0.0)))
-                         for f in sc.faults if f.kind.startswith("sensor_")]
+        sensor_faults = [SensorFault(f.channel, SENSOR_FAULTS[f.kind], f.t_s, f.duration_s,
+                                     0.0 if math.isnan(f.value) else f.value)
+                         for f in sc.faults if f.kind in SENSOR_FAULTS]
         self.sensors = SensorSuite(self.v, seed=sc.seed, faults=sensor_faults)
         self.channels = CHANNELS
         self.dt = sc.dt
@@ -102,18 +97,19 @@ class Plant:
         return sorted({self.first_step_at(t) for t in ts})
 
     def first_step_at(self, t: float) -> int:
-        """The first step whose time is at or after t (within :data:`TIME_TOL_S`)."""
-        return max(0, int(math.ceil((t - TIME_TOL_S) * self.sc.rate_hz - TIME_TOL_S)))
+        """The first step whose time is at or after t (within 1e-9 s)."""
+        k = max(0, int(math.floor(t * self.sc.rate_hz)) - 1)
+        while self.time_s(k) < t - TIME_TOL_S:
+            k += 1
+        return k
 
     def link_lost(self, t: float) -> bool:
-        """A link loss is active at the step of time t (within :data:`TIME_TOL_S`)."""
-        return any(f.kind == "link_loss" and f.active(t + TIME_TOL_S) for f in self.sc.faults)
+        return any(f.kind == "link_loss" and f.active(t) for f in self.sc.faults)
 
     def apply_faults(self, t: float) -> None:
-        """Jams and flooding start at their time and persist; sensor faults as at the step of
-        time t (within :data:`TIME_TOL_S`)."""
+        """Jams and flooding start at their time and persist; sensor faults as at time t."""
         for i, f in enumerate(self.sc.faults):
-            if i in self._applied or t + TIME_TOL_S < f.t_s:
+            if i in self._applied or t < f.t_s - TIME_TOL_S:
                 continue
             self._applied.add(i)
             if f.kind.endswith("_jam"):
@@ -122,7 +118,7 @@ class Plant:
                 self.u[self.ii[f"{surface}_jam_rad"]] = math.radians(f.angle_deg)
             elif f.kind == "flooding":
                 self.u[self.ii[f"hole_area_m2_{f.compartment}"]] = f.hole_area_m2
-        self.sensors.apply_faults(t + TIME_TOL_S)
+        self.sensors.apply_faults(t)
 
     # ---- one lockstep step over a link ----------------------------------------------------
     def sensor_frame(self, k: int) -> SensorFrame:

@@ -1,15 +1,16 @@
 """Train the EPS networks offline from plant simulations and quantise them for the firmware.
 
-The firmware's autopilot flies the plant model (in one process, as ``tools/linear_model.py``
-does) through randomised manoeuvres — piecewise-constant depth orders, pitch-command overrides
-and speed orders at 4-20 kn, all drawn from one seed — and every tick records, per EPS channel,
-the network inputs (y, ẏ, u, U) and the measured derivative (ÿ by central differences of the
-measured rate for depth and pitch, U̇ for speed). The modelling error is
+The firmware (EPS off) flies the plant in the one closed-loop runner (as
+``tools/linear_model.py`` does, sensor noise on) through randomised manoeuvres —
+piecewise-constant depth orders, pitch orders and speed orders at 4-20 kn, all drawn from one
+seed — and every tick records, per EPS channel, the network inputs (y, ẏ, u, U) and the
+measured derivative (ÿ by central differences of the measured rate for depth and pitch, U̇ for
+speed). The modelling error is
 
     Δ = measured − linear model      (coefficients from ``eps_model_<vehicle>.json``,
                                       interpolated on speed exactly as the firmware does)
 
-and a single-hidden-layer network (the :class:`~firmware_py.nn.OnlineNetwork` form,
+and a single-hidden-layer network (the :class:`~firmware_py.network.Network` form,
 ν = Wᵀσ̄(Vᵀx̄)) is fitted per channel so that the *trim-referenced prior*
 Δ̂₀(x) = ν(x) − ν(y, 0, y, U) matches Δ (at a trim each loop settles on its order and Δ = 0;
 Δ̂₀ is zero there by construction, so it never shifts a settled dynamic-trim solution). The fit
@@ -17,8 +18,9 @@ is full-batch L-BFGS on the mean squared error with weight decay, from the netwo
 initialisation, keeping the iterate with the least error on validation runs (the last quarter
 of the training runs): the result is a deterministic function of the seed and the
 configuration. Each network is then quantised with
-:func:`~firmware_py.nn.quantise` over the training input box (the stated worst-case bound is
-checked on samples there) and written with :func:`~firmware_py.nn.save_weights`, together with
+:func:`~firmware_py.quantiser.quantise` over the training input box (the stated worst-case
+bound is checked on samples there) and written with :func:`~firmware_py.weights.save_weights`,
+together with
 the command line and the seed:
 
     firmware_py/data/nn_<vehicle>_<channel>.json         int8 quantised network (the firmware's)
@@ -45,22 +47,18 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import minimize
 
-from subeps.firmware_py.autopilot import Autopilot, load_gains
-from subeps.firmware_py.nn import (
-    OnlineNetwork,
-    Quantisation,
-    float_outputs,
-    quantise,
-    quantised_outputs,
-    save_weights,
-)
-from subeps.firmware_py.schedule import SpeedSchedule
-from subeps.sim.trim import KNOT, trim_level
-from subeps.sim.vehicle import load_vehicle
+from subeps.firmware_py.arith import lerp_table
+from subeps.firmware_py.network import Network
+from subeps.firmware_py.quantised import QuantisedNetwork
+from subeps.firmware_py.quantiser import Quantisation, quantise
+from subeps.firmware_py.record import kernel
+from subeps.firmware_py.weights import save_weights
+from subeps.hil.scenario import Order
+from subeps.sim.trim import KNOT
+from subeps.tools.linear_model import DT, flight_rows, scenario
 
 OUT_DIR = Path(__file__).resolve().parents[1] / "firmware_py" / "data"
 CHANNELS = ("depth", "pitch", "speed")
-DT = 0.05
 HOLDOUT_OFFSET = 1000        # held-out runs use seed + HOLDOUT_OFFSET
 
 
@@ -146,52 +144,45 @@ def manoeuvre(rng: np.random.Generator, cfg: TrainConfig) -> dict:
             "pitch_run": pitch_run}
 
 
-def fly(v, run: dict) -> np.ndarray:
-    """Autopilot on the plant through one manoeuvre; rows t, z, ż, θ, q, U, z_o, θ_c, U_o, ovr."""
-    tr = trim_level(v, run["kn0"], run["z0"])
-    x, u = tr.x.copy(), tr.u.copy()
-    si, ii = v.state_index, v.input_index
-    iz, iu_, iv, iw = si["z_m"], si["u_mps"], si["v_mps"], si["w_mps"]
-    iphi, ith, iq = si["phi_rad"], si["theta_rad"], si["q_radps"]
-    ipsi, ir = si["psi_rad"], si["r_radps"]
-    cmd = [ii[k] for k in ("stern_plane_cmd_rad", "sail_plane_cmd_rad", "rudder_cmd_rad",
-                           "rpm_cmd")]
-    ap = Autopilot(load_gains(v.name), DT)
-    ap.reset(run["z0"], x[iu_])
-    n = len(run["depth"])
-    rows = np.empty((n, 10))
-    for k in range(n):
-        th, phi = x[ith], x[iphi]
-        zd = (-x[iu_] * math.sin(th) + x[iv] * math.cos(th) * math.sin(phi)
-              + x[iw] * math.cos(th) * math.cos(phi))
-        z_order = run["depth"][k]
-        th_cmd = ap.depth_stage(z_order, x[iz], zd, x[iu_])
-        override = math.isfinite(run["pitch"][k])
-        if override:
-            th_cmd = run["pitch"][k]
-        ap.attitude_stage(th_cmd, th, x[iq], zd, x[iu_])
-        ap.heading_stage(0.0, x[ipsi], x[ir], x[iu_])
-        ap.speed_stage(run["speed"][k], x[iu_])
-        u[cmd[0]], u[cmd[1]], u[cmd[2]], u[cmd[3]] = (ap.stern_cmd, ap.sail_cmd, ap.rudder_cmd,
-                                                      ap.rpm_cmd)
-        rows[k] = (k * DT, x[iz], zd, th, x[iq], x[iu_], z_order, th_cmd, run["speed"][k],
-                   1.0 if override else 0.0)
-        v.step_inplace(x, u, DT, 1)
-    return rows
+def orders_of(run: dict) -> list[Order]:
+    """The manoeuvre's order sequences as the operator's orders at their change points."""
+    out: dict[float, dict] = {}
+    for key, name, scale in (("depth", "depth_m", 1.0), ("speed", "speed_kn", 1.0 / KNOT),
+                             ("pitch", "pitch_deg", 180.0 / math.pi)):
+        a = run[key]
+        fin = np.isfinite(a)
+        change = np.flatnonzero((a[1:] != a[:-1]) & fin[1:]) + 1
+        for k in ([0] if fin[0] else []) + list(change):
+            out.setdefault(k * DT, {})[name] = float(a[k] * scale)
+    return [Order(t, **kw) for t, kw in sorted(out.items())]
+
+
+def fly(vehicle: str, run: dict, seed: int) -> np.ndarray:
+    """The firmware (EPS off) on the plant through one manoeuvre, in the one closed-loop runner;
+    rows as :data:`subeps.tools.linear_model.ROW`."""
+    sc = scenario(vehicle, "train_nn", run["kn0"], run["z0"], len(run["depth"]) * DT,
+                  orders_of(run), seed)
+    return flight_rows(sc)
+
+
+@kernel
+def _linear(xs, a0, a1, b0, c0, rd2, X, out):
+    n = xs.shape[0]
+    for k in range(X.shape[0]):
+        U = X[k, 3]
+        a = lerp_table(xs, a1, n, U) if rd2 else 0.0
+        out[k] = (a * X[k, 1] + lerp_table(xs, a0, n, U) * X[k, 0]
+                  + lerp_table(xs, b0, n, U) * X[k, 2] + lerp_table(xs, c0, n, U))
 
 
 def linear_prediction(model: dict, channel: str, X: np.ndarray) -> np.ndarray:
-    """The linear model's ÿ (or U̇) at inputs X = (y, ẏ, u, U), scheduled as in the firmware."""
+    """The linear model's ÿ (or U̇) at inputs X = (y, ẏ, u, U), interpolated on speed as in the
+    firmware (:func:`~firmware_py.arith.lerp_table`)."""
     rows = model[channel]
-    cols = {k: [r[k] for r in rows] for k in ("a0", "a1", "b0", "c0")}
-    s = SpeedSchedule([kn * KNOT for kn in model["speed_kn"]], cols)
+    cols = [np.array([r[k] for r in rows], dtype=np.float64) for k in ("a0", "a1", "b0", "c0")]
+    xs = np.array([kn * KNOT for kn in model["speed_kn"]], dtype=np.float64)
     out = np.empty(len(X))
-    i0, i1, ib, ic = (s.index(k) for k in ("a0", "a1", "b0", "c0"))
-    for k, (y, yd, uu, U) in enumerate(X):
-        s.at(U)
-        c = s.values
-        a1 = c[i1] if channel != "speed" else 0.0
-        out[k] = a1 * yd + c[i0] * y + c[ib] * uu + c[ic]
+    _linear(xs, *cols, channel != "speed", np.ascontiguousarray(X, dtype=np.float64), out)
     return out
 
 
@@ -218,12 +209,11 @@ def channel_data(rows: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
 
 def simulate(vehicle: str, seed: int, n_runs: int, cfg: TrainConfig) -> dict:
     """Fly ``n_runs`` manoeuvres from ``seed``; per channel (X, measured, Δ, run index)."""
-    v = load_vehicle(vehicle)
     model = json.loads((OUT_DIR / f"eps_model_{vehicle}.json").read_text())
     rng = np.random.default_rng(seed)
     parts: dict[str, list] = {c: [] for c in CHANNELS}
     for r in range(n_runs):
-        data = channel_data(fly(v, manoeuvre(rng, cfg)))
+        data = channel_data(fly(vehicle, manoeuvre(rng, cfg), seed * 1000 + r))
         for c in CHANNELS:
             X, meas = data[c]
             parts[c].append((X, meas, np.full(len(X), r)))
@@ -268,14 +258,13 @@ def trim_of(X: np.ndarray) -> np.ndarray:
     return T
 
 
-def prior_outputs(net, X: np.ndarray, quantised: bool = False) -> np.ndarray:
+def prior_outputs(net: Network | QuantisedNetwork, X: np.ndarray) -> np.ndarray:
     """The trim-referenced prior Δ̂₀(x) = ν(x) − ν(trim(x)) of a float or quantised network."""
-    f = quantised_outputs if quantised else float_outputs
-    return (f(net, X) - f(net, trim_of(X)))[:, 0]
+    return net.outputs(X) - net.outputs(trim_of(X))
 
 
 def fit_network(channel: str, X: np.ndarray, delta: np.ndarray, run: np.ndarray, seed: int,
-                cfg: TrainConfig) -> OnlineNetwork:
+                cfg: TrainConfig) -> Network:
     """Full-batch L-BFGS fit of Δ̂₀(x) = ν(x) − ν(trim(x)) ≈ Δ from seeded initial weights.
 
     The prior is *trim-referenced*: at a trim (ẏ = 0, y = u) each loop settles on its order
@@ -292,8 +281,8 @@ def fit_network(channel: str, X: np.ndarray, delta: np.ndarray, run: np.ndarray,
         fit = val = np.ones(len(X), dtype=bool)
     k = CHANNELS.index(channel)
     n_in, n_h = X.shape[1], cfg.hidden[k]
-    init = OnlineNetwork(n_in, n_h, 1, input_offset=offset, input_scale=scale, seed=seed,
-                         init_scale=1.0)
+    init = Network(n_in, n_h, 1, input_offset=offset, input_scale=scale, seed=seed,
+                   init_scale=1.0)
     t_scale = float(np.sqrt(np.mean(delta ** 2))) or 1.0
 
     def design(rows):
@@ -341,9 +330,9 @@ def fit_network(channel: str, X: np.ndarray, delta: np.ndarray, run: np.ndarray,
     W = np.concatenate([[0.0], best[1][-n_h:] * t_scale])[:, None]
     w_max = max(10.0, 2.0 * float(np.linalg.norm(W)))
     v_max = max(10.0, 2.0 * float(np.linalg.norm(V)))
-    net = OnlineNetwork(n_in, n_h, 1, input_offset=offset, input_scale=scale, V=V, W=W,
-                        w_max=w_max, v_max=v_max, gamma_w=0.0, gamma_v=0.0, kappa=0.0,
-                        taylor_term=False, seed=seed)
+    net = Network(n_in, n_h, 1, input_offset=offset, input_scale=scale, V=V, W=W,
+                  w_max=w_max, v_max=v_max, gamma_w=0.0, gamma_v=0.0, kappa=0.0,
+                  taylor_term=False, seed=seed)
     net.box_lo, net.box_hi = lo, hi   # the quantisation box (not part of the float file)
     net.validation_rms = math.sqrt(best[0]) * t_scale
     return net
@@ -352,7 +341,7 @@ def fit_network(channel: str, X: np.ndarray, delta: np.ndarray, run: np.ndarray,
 @dataclass
 class ChannelResult:
     channel: str
-    net: OnlineNetwork
+    net: Network
     quant: Quantisation
     box_lo: np.ndarray
     box_hi: np.ndarray
@@ -373,14 +362,14 @@ def evaluate(res: ChannelResult, data: dict) -> None:
     """Held-out RMS errors of the acceleration prediction and the quantised-vs-float gap."""
     X, delta = data["X"], data["delta"]
     nf = prior_outputs(res.net, X)
-    nq = prior_outputs(res.quant.network, X, quantised=True)
+    nq = prior_outputs(res.quant.network, X)
     res.rms_linear = float(np.sqrt(np.mean(delta ** 2)))
     res.rms_float = float(np.sqrt(np.mean((delta - nf) ** 2)))
     res.rms_quantised = float(np.sqrt(np.mean((delta - nq) ** 2)))
     inside = in_box(X, res.box_lo, res.box_hi)
     res.in_box = float(np.mean(inside))
     res.max_q_diff = float(np.max(np.abs(nq - nf)[inside])) if inside.any() else 0.0
-    diff = np.abs(quantised_outputs(res.quant.network, X) - float_outputs(res.net, X))[:, 0]
+    diff = np.abs(res.quant.network.outputs(X) - res.net.outputs(X))
     res.max_q_diff_net = float(np.max(diff[inside])) if inside.any() else 0.0
 
 

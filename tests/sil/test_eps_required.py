@@ -1,6 +1,6 @@
 """A firmware asked to protect the boat either has its EPS or does not start: ``--eps on`` with
 an EPS that cannot be built exits rc 2 with the reason on stderr before it binds a link, and
-:func:`subeps.hil.loop.run` raises before a step is flown; with the EPS off the EPS data are
+:func:`subeps.hil.loop.run` cannot be given such a firmware; with the EPS off the EPS data are
 not read. A firmware without its own data files (``--vehicle npsauv2``: a plant, no firmware)
 refuses the same way, and ``run_sil`` reports why."""
 
@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 
+from subeps.firmware_py.firmware import Firmware
 from subeps.firmware_py.record import ParameterError
 from subeps.hil.loop import run
 from subeps.hil.scenario import load_scenario
@@ -72,7 +73,8 @@ def test_in_process_run_with_an_unbuildable_eps_raises(tmp_path) -> None:
     assert sc.eps
     soe = bad_soe(tmp_path)
     with pytest.raises(ParameterError, match=re.escape(str(soe))):
-        run(sc, tmp_path / "run", soe_path=soe)
+        run(sc, tmp_path / "run", firmware=Firmware(sc.vehicle, sc.rate_hz, eps=sc.eps,
+                                                    soe_path=soe))
     assert not (tmp_path / "run").exists()                 # nothing flown, nothing written
 
 
@@ -82,7 +84,8 @@ def test_in_process_run_with_an_unbuildable_eps_raises(tmp_path) -> None:
 def test_in_process_run_with_the_eps_off_ignores_the_soe(tmp_path) -> None:
     sc = replace(load_scenario("depth_change_no_eps"), duration_s=1.0)
     assert not sc.eps
-    rec = run(sc, soe_path=bad_soe(tmp_path))
+    rec = run(sc, firmware=Firmware(sc.vehicle, sc.rate_hz, eps=sc.eps,
+                                    soe_path=bad_soe(tmp_path)))
     assert len(rec.truth) == 20 and rec.eps_note == "EPS off"
 
 

@@ -1,0 +1,37 @@
+"""Every per-tick kernel of the EPS blocks: nothing allocated inside the kernel, nothing kept.
+
+numba's runtime counters show exactly one allocation per array handed over from Python (the
+boxing of the argument, freed on return) and none for a record view; inside the firmware's
+compiled tick nothing is handed over from Python, so nothing is allocated at all. tracemalloc
+over 10,000 calls after warm-up (see alloc.py) shows that a call keeps nothing.
+"""
+
+import pytest
+from alloc import assert_no_allocation
+from eps_blocks import per_tick_calls
+from numba.core.runtime import _nrt_python, rtsys
+
+CALLS = per_tick_calls()
+
+
+@pytest.mark.parametrize("name", list(CALLS))
+def test_no_allocation_growth(name):
+    assert_no_allocation(CALLS[name][0], max_peak=4096)
+
+
+@pytest.mark.parametrize("name", list(CALLS))
+def test_kernels_allocate_only_their_argument_boxes(name):
+    call, arrays = CALLS[name]
+    call()
+    enabled = _nrt_python.memsys_stats_enabled()
+    _nrt_python.memsys_enable_stats()
+    try:
+        before = rtsys.get_allocation_stats()
+        for _ in range(1000):
+            call()
+        after = rtsys.get_allocation_stats()
+    finally:
+        if not enabled:
+            _nrt_python.memsys_disable_stats()
+    assert after.alloc - before.alloc == 1000 * arrays
+    assert after.alloc - before.alloc == after.free - before.free
