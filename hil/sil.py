@@ -429,7 +429,9 @@ def summarise(sc: Scenario, out: Path, facts: dict) -> dict:
         "soe": soe_note, "soe_exits": exits,
         "soe_excursion_s": float(outside.sum() * sc.dt),
         "min_soe_margin_m": float(margin.min()),
-        "eps_interventions": fsum.get("eps_interventions", 0),
+        "eps_interventions": (int(log["eps_interventions"][-1])       # the firmware's count
+                              if len(log) and "eps_interventions" in log.dtype.names
+                              else fsum.get("eps_interventions", 0)),
         "eps_orders": eps_orders,
         "eps_override": [e for e in events if "eps_override" in e or "eps_override_state" in e],
         "failsafes": [e for e in events if "failsafe" in e],

@@ -586,9 +586,6 @@ KNOWN_GAPS = [
     "ends normally, so a `kill -9` leaves the records (all but at most the last simulated "
     "second) and no CSV. The `.tlog` and CAN `.log` writers flush every frame and lose at "
     "most the torn last record.",
-    "The EPS on branch `fw` is a placeholder that passes orders through: the rows whose tests "
-    "need the compiled EPS (override engage / deny, EPS limiting, a bad SOE refusing the start) "
-    "are strict xfails until it is merged.",
     "EPS override (firmware_py/override.py): only over the signed operator link, arm + confirm "
     "within 1-10 s, 600 s then it expires; while engaged the hard limits (290 m, ±30°, 20 kn) "
     "still hold. In-process runs (no GCS link) treat the scenario's own orders as the local "

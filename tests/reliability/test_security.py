@@ -26,8 +26,6 @@ from subeps.hil.plant_process import wait_for
 from subeps.hil.scenario import load_scenario
 from subeps.tools.reliability import scenario_text
 
-NEEDS_EPS = pytest.mark.xfail(reason="needs the compiled EPS (placeholder on branch fw)",
-                              strict=True)
 NAN = float("nan")
 
 
@@ -75,7 +73,6 @@ def fly(tmp_path, requests, authenticated: bool, steps: int | None = None):
 ENGAGE, RELEASE = int(EpsOverride.ENGAGE), int(EpsOverride.RELEASE)
 
 
-@NEEDS_EPS
 @pytest.mark.reliability(area="Security", row="EPS override not from the signed link (arm + "
                          "confirm sent)", expected="DENIED twice; commands identical to no "
                          "request; both denials logged and counted")
@@ -94,7 +91,6 @@ def test_override_without_authentication_changes_nothing_and_is_logged(tmp_path)
     assert n1.fw.eps_status["interventions"] > 0              # the EPS did limit the order
 
 
-@NEEDS_EPS
 @pytest.mark.reliability(area="Security", row="EPS override from the signed link",
                          expected="the first ENGAGE only arms (commands unchanged), the "
                          "confirm engages (soft limit passed, 290 m hard limit kept), RELEASE "
@@ -103,7 +99,7 @@ def test_signed_arm_and_confirm_engages_and_every_step_is_logged(tmp_path) -> No
     """Authenticated: the first ENGAGE arms (IN_PROGRESS, limits unchanged), the confirm 2 s
     later engages (ACCEPTED; the depth order passes the soft limit, up to the 290 m hard
     limit), RELEASE restores the limits; the log has each request and state change."""
-    plain, _, _, _ = fly(tmp_path, {}, True)
+    plain, plain_rows, _, _ = fly(tmp_path, {}, True)
     cmds, rows, node, results = fly(tmp_path, {40: ENGAGE, 80: ENGAGE, 700: RELEASE}, True)
     assert results == [5, 0, 0]                     # IN_PROGRESS, ACCEPTED, ACCEPTED
     assert np.array_equal(plain[:80], cmds[:80])    # arming alone changes nothing
@@ -115,9 +111,16 @@ def test_signed_arm_and_confirm_engages_and_every_step_is_logged(tmp_path) -> No
     assert [t for t in texts if t in ("idle", "armed", "engaged")] == ["armed", "engaged",
                                                                        "idle"]
     assert any("released" in t for t in texts)
+    # engaged (t = 4 … 35 s): the depth order flown stays beyond the soft limit in force at
+    # its tick (eps_depth_hi_m, still computed and reported) by more than 5 m for seconds, up to
+    # the 290 m hard limit and never past it; without the override it is beyond it only while
+    # the limiter ramps down after the soft limit falls (under a second)
+    def ticks_beyond(r) -> int:
+        return int(np.sum(r["eps_depth_limited_m"] > r["eps_depth_hi_m"] + 5.0))
+
     engaged = rows[(rows["t_s"] > 4.5) & (rows["t_s"] < 34.9)]
-    assert engaged["eps_depth_limited_m"].max() > engaged["eps_depth_hi_m"].max() + 5.0
-    assert rows["eps_depth_limited_m"].max() <= 290.0
+    assert ticks_beyond(engaged) > 40 and ticks_beyond(plain_rows) < 20
+    assert rows["eps_depth_limited_m"].max() == pytest.approx(290.0)
 
 
 @pytest.mark.reliability(area="Security", row="unsigned HIL udpin end: a local sender of one "

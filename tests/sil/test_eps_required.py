@@ -22,8 +22,6 @@ from subeps.hil.scenario import load_scenario
 from subeps.hil.sil import run_sil
 
 ROOT = Path(__file__).resolve().parents[2]
-NEEDS_EPS = pytest.mark.xfail(reason="needs the compiled EPS (placeholder on branch fw)",
-                              strict=True)
 
 
 def firmware(tmp_path, *args: str) -> subprocess.CompletedProcess:
@@ -45,7 +43,6 @@ def bad_soe(tmp_path) -> Path:
                          row="--eps on with an unreadable SOE table",
                          expected="the firmware exits rc 2 before READY, naming the file; "
                                   "hil.loop.run raises before a step")
-@NEEDS_EPS
 def test_eps_on_with_an_unreadable_soe_refuses_to_start(tmp_path) -> None:
     soe = bad_soe(tmp_path)
     r = firmware(tmp_path, "--eps", "on", "--soe", str(soe))
@@ -67,7 +64,6 @@ def test_eps_off_does_not_read_the_soe(tmp_path) -> None:
                          row="--eps on with an unreadable SOE table",
                          expected="the firmware exits rc 2 before READY, naming the file; "
                                   "hil.loop.run raises before a step")
-@NEEDS_EPS
 def test_in_process_run_with_an_unbuildable_eps_raises(tmp_path) -> None:
     sc = replace(load_scenario("depth_change_eps"), duration_s=1.0)
     assert sc.eps

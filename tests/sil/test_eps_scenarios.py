@@ -9,11 +9,7 @@ import pytest
 from subeps.hil.scenario import load_scenario
 from subeps.hil.sil import run_sil
 
-needs_eps = pytest.mark.xfail(reason="needs the compiled EPS (placeholder on branch fw)",
-                              strict=True)
 
-
-@needs_eps
 def test_depth_change_with_and_without_eps(tmp_path) -> None:
     on = run_sil(load_scenario("depth_change_eps").with_link("inproc"), tmp_path / "on",
                  make_plot=False)
@@ -34,7 +30,6 @@ def test_depth_change_with_and_without_eps(tmp_path) -> None:
     assert off["eps_orders"] == {}
 
 
-@needs_eps
 def test_overspeed_at_depth_is_limited(tmp_path) -> None:
     s = run_sil(load_scenario("overspeed_at_depth").with_link("inproc"), tmp_path,
                 make_plot=False)

@@ -19,8 +19,6 @@ from subeps.hil.scenario import load_scenario
 from subeps.hil.sil import read_run, run_sil
 
 KEY = 'gcs_signing_key = "gcs.key"\n'
-NEEDS_EPS = pytest.mark.xfail(reason="needs the compiled EPS (placeholder on branch fw)",
-                              strict=True)
 
 
 def signed_scenario(short_scenario, tmp_path, **kw):
@@ -105,7 +103,6 @@ def _with_eps(p):
                          row="EPS override over real UDP processes",
                          expected="signed GCS link: armed, then engaged, logged; unsigned: denied "
                                   "twice, logged")
-@NEEDS_EPS
 def test_override_over_the_signed_gcs_link_engages_and_is_logged(short_scenario,
                                                                   tmp_path) -> None:
     """Separate processes over UDP: the GCS sends the scenario's arm + confirm, signed; the
@@ -125,7 +122,6 @@ def test_override_over_the_signed_gcs_link_engages_and_is_logged(short_scenario,
                          row="EPS override over real UDP processes",
                          expected="signed GCS link: armed, then engaged, logged; unsigned: denied "
                                   "twice, logged")
-@NEEDS_EPS
 def test_override_over_an_unsigned_gcs_link_is_denied_and_logged(short_scenario,
                                                                   tmp_path) -> None:
     sc = load_scenario(_with_eps(short_scenario(duration=8.0, extra=OVERRIDE)))
