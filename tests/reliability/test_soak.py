@@ -92,9 +92,11 @@ def soak(tmp_path, duration_s: float, seed: int) -> dict:
 
 
 def check(res: dict) -> None:
-    assert res["plant_rc"] == 0 and res["firmware_rcs"] == [0] and not res["timed_out"]
-    assert not res["plant_error"] and res["loop_errors"] == 0
-    assert res["steps"] == res["expected_steps"] == res["ticks"]
+    brief = {k: res[k] for k in ("plant_rc", "firmware_rcs", "timed_out", "plant_error",
+                                 "loop_errors", "steps", "ticks", "wall_s")}
+    assert res["plant_rc"] == 0 and res["firmware_rcs"] == [0] and not res["timed_out"], brief
+    assert not res["plant_error"] and res["loop_errors"] == 0, brief
+    assert res["steps"] == res["expected_steps"] == res["ticks"], brief
     assert res["lost_frames"] == res["expected_lost"]
     # every order received before the start and applied at the tick it was stamped for
     assert res["orders_received"] == res["orders_applied"] == res["orders"]

@@ -211,8 +211,10 @@ def test_jam_triggers_crash_stop_and_waits_for_the_acknowledgement(tmp_path) -> 
     p.write_text(text + "\n[[orders]]\nt_s = 46.0\nacknowledge = true\n")
     s = run_sil(load_scenario(p), tmp_path / "run", **RUN)
     assert s["jam_recovery"], s["casualties"]
-    assert [e["casualty"] for e in s["casualties"]] == ["STERN_JAM_DIVE"]
+    # detected as a stern jam, named by its direction once the plane has stopped
+    assert [e["casualty"] for e in s["casualties"]] == ["STERN_JAM", "STERN_JAM_DIVE"]
     t_jam = s["casualties"][0]["t_s"]
+    assert t_jam < s["casualties"][1]["t_s"]
     assert 20.0 < t_jam < 25.0                       # persistence after the 20 s jam
     assert [e["mode"] for e in s["modes"]] == ["RECOVERY", "HOLD", "NORMAL"], s["modes"]
     assert s["modes"][0]["t_s"] == t_jam
