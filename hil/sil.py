@@ -318,7 +318,7 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
         if math.isnan(run.plant_killed_at):
             if fw.poll() is None:
                 fw.terminate()
-            _stop(fw, 15.0)
+            _stop(fw, 15.0 + sc.duration_s / 120.0)   # it writes firmware.csv (~1 s per 12k rows)
         else:                                 # the firmware is to notice by itself
             while fw.poll() is None and time.monotonic() < deadline:
                 poll(0.05)
