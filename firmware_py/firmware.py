@@ -447,11 +447,12 @@ def _table(raw: dict, key: str, file: str) -> dict:
 
 def load_params(vehicle: str = "suboff70", rate_hz: float = 20.0, *, eps_enabled: bool = True,
                 soe_path: str | Path | None = None, data_dir: Path = DATA_DIR,
-                **eps_options) -> np.ndarray:
+                soe_info: dict | None = None, **eps_options) -> np.ndarray:
     """The firmware's parameter record for ``vehicle`` at ``rate_hz`` from its data files.
 
     With ``eps_enabled`` the EPS must load (its data, the SOE table, the networks): anything
     missing or malformed raises, so a firmware that was asked to protect never runs without.
+    ``soe_info``, if given, receives the SOE table read (path, boundary, provenance).
     """
     if not (rate_hz > 0.0 and math.isfinite(rate_hz)):
         raise ParameterError(f"rate_hz must be a positive number, got {rate_hz}")
@@ -486,17 +487,20 @@ def load_params(vehicle: str = "suboff70", rate_hz: float = 20.0, *, eps_enabled
     heave.load_params(p["heave"], vehicle, *(float(hv[k]) for k in keys),
                       path=data_dir / f"heave_model_{vehicle}.json")
     rec = _table(raw, "recovery", str(f))
-    subs = {k: rec.pop(k, None) for k in ("jam_dive", "jam_rise", "flooding", "surface_jam")}
-    fill(recovery.PARAMS, p["recovery"], rec, str(f), "recovery.",
-         skip=("jam_dive", "jam_rise", "flooding", "surface_jam"))
-    for k, rtype in (("jam_dive", recovery.CRASH_PARAMS), ("jam_rise", recovery.CRASH_PARAMS),
-                     ("flooding", recovery.RISE_PARAMS), ("surface_jam", recovery.SLOW_PARAMS)):
+    kinds = (("jam_dive", recovery.CRASH_PARAMS), ("jam_rise", recovery.CRASH_PARAMS),
+             ("flooding", recovery.RISE_PARAMS), ("surface_jam", recovery.SLOW_PARAMS),
+             ("depth_hold", recovery.DEPTH_HOLD_PARAMS))
+    subs = {k: rec.pop(k, None) for k, _ in kinds}
+    fill(recovery.PARAMS, p["recovery"], rec, str(f), "recovery.", skip=tuple(subs))
+    for k, rtype in kinds:
         if not isinstance(subs[k], dict):
             raise ParameterError(f"{f}: missing table [recovery.{k}]")
         fill(rtype, p["recovery"][k], {a: b for a, b in subs[k].items() if a != "source"},
              str(f), f"recovery.{k}.")
     if eps_enabled:
-        eps_data.load_params(p["eps"], vehicle, dt, soe_path=soe_path, **eps_options)
+        soe = eps_data.load_params(p["eps"], vehicle, dt, soe_path=soe_path, **eps_options)
+        if soe_info is not None:
+            soe_info.update(soe)
     return P
 
 
@@ -521,7 +525,9 @@ class Firmware:
         self.rate_hz = float(rate_hz)
         self.dt = 1.0 / self.rate_hz
         self.eps_enabled = bool(eps)
-        self.params = load_params(vehicle, rate_hz, eps_enabled=bool(eps), **eps_options)
+        self.soe: dict = {}
+        self.params = load_params(vehicle, rate_hz, eps_enabled=bool(eps), soe_info=self.soe,
+                                  **eps_options)
         self.state = STATE.new()
         self.s = self.state[0]
         self.p = self.params[0]
@@ -529,6 +535,15 @@ class Firmware:
         self.orders = self.s["orders"]
         self.internal_exceptions = 0
         self._warm_up()
+
+    @property
+    def eps_note(self) -> str:
+        """What protects the boat, for status messages and logs: the SOE table the EPS limits
+        to (boundary, file, provenance), or that no EPS runs."""
+        if not self.eps_enabled:
+            return "EPS off"
+        return (f"EPS on: {self.soe['boundary']} boundary of {Path(self.soe['path']).name}; "
+                f"{self.soe['provenance'].summary()}")
 
     def _warm_up(self) -> None:
         """Compile (or load from the cache) on a scratch copy, so the first tick is fast."""

@@ -279,7 +279,7 @@ def run_cli(args: argparse.Namespace) -> int:
     signing = gcs_signing(args.gcs_signing_key)
     gcs = MavlinkUdpLink(bind=("127.0.0.1", args.gcs_port), peer=peer, system_id=1,
                          component_id=1, target=(255, 190), signing=signing, tlog=tlog)
-    note = "EPS on" if fw.eps_enabled else "EPS off"
+    note = fw.eps_note
     node = FirmwareNode(fw, hil, gcs, FirmwareLog(out, fw.rate_hz), lockstep=not args.realtime,
                         gcs_authenticated=signing is not None, eps_note=note)
     # everything built so far lives for the whole run: move it out of the collector's sight so

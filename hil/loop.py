@@ -199,7 +199,7 @@ def run(sc: Scenario, out: Path | None = None, wire: str = "none", firmware=None
              "wall_s": wall, "error": error,
              "realtime_factor": k_done * sc.dt / wall if wall > 0 else math.inf}
     rec = RunRecord(sc, truth, log, events, fw.counters(), stats,
-                    "EPS on" if sc.eps else "EPS off", wall)
+                    fw.eps_note, wall)
     if out is not None:
         write_run(rec, Path(out))
     return rec

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import SHORT, write_spec
+from campaign_records import SHORT, write_spec
 
 from subeps.hil.loop import run
 from subeps.hil.scenario import load_scenario

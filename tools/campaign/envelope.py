@@ -20,7 +20,6 @@ Boundaries between the table's speeds are interpolated linearly and held flat be
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 from dataclasses import dataclass
 from functools import lru_cache
@@ -38,17 +37,20 @@ def _firmware_data() -> Path:
 
 
 def read_soe_table(vehicle: str) -> dict:
-    """The shipped SOE table of ``vehicle`` (the one place that reads it; switch to
-    ``subeps.firmware_py.soe_table.load_soe_table`` here once that exists)."""
-    p = _firmware_data() / "soe" / f"{vehicle}.json"
-    d = json.loads(p.read_text())
+    """The shipped SOE table of ``vehicle`` through the one loader
+    (:func:`subeps.firmware_py.soe_table.load_soe_table`): its robust boundary, the one the
+    firmware's EPS limits to, with the table's provenance."""
+    from subeps.firmware_py.soe_table import DATA_DIR, load_soe_table
+
+    p = DATA_DIR / f"{vehicle}.json"
+    t = load_soe_table(vehicle, p)
     return {"path": str(p), "sha256": hashlib.sha256(p.read_bytes()).hexdigest(),
-            "speed_kn": [float(s) for s in d["speed_kn"]],
-            "z_max_m": [-1.0 if z is None else float(z) for z in d["z_max_m"]],
-            "z_min_m": [0.0 if z is None else float(z) for z in d["z_min_m"]],
-            "pitch_max_deg": [float(p) for p in d["pitch_max_deg"]],
-            "pitch_min_deg": [float(p) for p in d["pitch_min_deg"]],
-            "limiting_casualty": list(d.get("limiting_casualty", []))}
+            "boundary": t.boundary, "provenance": t.provenance.summary(),
+            "speed_kn": list(t.speed_kn),
+            "z_max_m": [z if ok else -1.0 for z, ok in zip(t.z_max_m, t.safe, strict=True)],
+            "z_min_m": [z if ok else 0.0 for z, ok in zip(t.z_min_m, t.safe, strict=True)],
+            "pitch_max_deg": list(t.pitch_max_deg), "pitch_min_deg": list(t.pitch_min_deg),
+            "limiting_casualty": list(t.limiting_casualty)}
 
 
 def read_soe_criteria(vehicle_values: dict, spec_path: str | Path | None = None) -> dict:
@@ -60,8 +62,8 @@ def read_soe_criteria(vehicle_values: dict, spec_path: str | Path | None = None)
     limit = crit["limit_depth_m"]
     if limit is None:
         limit = float(vehicle_values["limits"]["test_depth_m"])
-    delays = {c: float(spec[c]["detection_delay_s"]) for c in ("jam_dive", "jam_rise",
-                                                                 "flooding")}
+    delays = {c: float(spec[c]["detection_delay_s"]) for c in (
+        "jam_dive", "jam_rise", "sail_jam_dive", "sail_jam_rise", "rudder_jam", "flooding")}
     return {"path": str(spec_path or DEFAULT_SPEC), "limit_depth_m": float(limit),
             "peak_pitch_deg": float(crit["peak_pitch_deg"]), "broach_m": float(crit["broach_m"]),
             "detection_delay_s": delays,
@@ -136,7 +138,9 @@ class Envelope:
     def provenance(self) -> dict:
         """What the verdicts were judged against (for campaign.json)."""
         return {"soe_table": {"path": Path(self.table["path"]).name,
-                              "sha256": self.table["sha256"]},
+                              "sha256": self.table["sha256"],
+                              "boundary": self.table["boundary"],
+                              "provenance": self.table["provenance"]},
                 "criteria": self.criteria | {"path": Path(self.criteria["path"]).name},
                 "eps_margins": self.margins, "vehicle_limits": self.limits,
                 "pitch_limits_deg": [self.pitch_min_deg, self.pitch_max_deg]}

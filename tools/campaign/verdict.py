@@ -22,11 +22,11 @@ Facts (DESIGN.md "Assurance"):
 * **detection** — ``detected`` (a response at or after the onset), ``detection_delay_s`` (for a jam
   from when it became observable: a working servo on the firmware's commands ``jam_observable_deg``
   from the jammed angle; ``delay_from_onset_s`` from the onset; a jam never observable need not be
-  detected) against the allowed delay (the SOE spec's ``detection_delay_s`` of jam_dive / jam_rise /
-  flooding; the campaign spec's for sail-plane and rudder jams); ``late`` beyond it, ``missed``
-  never — both only for casualties the firmware must detect (``must_detect``: campaign spec
-  ``[verdict]``). A casualty that strikes while a (false-alarm) response already runs is
-  ``already_responding``: detected at once, never misidentified (the false alarm is counted).
+  detected) against the allowed delay (the SOE spec's ``detection_delay_s`` of the casualty);
+  ``late`` beyond it, ``missed`` never — both only for casualties the firmware must detect
+  (``must_detect``: campaign spec ``[verdict]``). A casualty that strikes while a (false-alarm)
+  response already runs is ``already_responding``: detected at once, never misidentified (the false
+  alarm is counted).
 * **recovery** — for a casualty that struck inside the SOE table: the peak depth after the onset
   against the limit depth, the peak |pitch| against the SOE's peak-pitch criterion, and for a
   jam to rise the least depth against the broach depth. ``failed`` breaks the SOE's promise.
@@ -97,11 +97,11 @@ def casualty_of(sc, env, vspec: dict) -> dict | None:
                 must = True
             elif surface == "sail_plane":
                 cls = "sail_jam_rise" if rise else "sail_jam_dive"
-                delay = vspec["sail_jam_detection_delay_s"]
+                delay = env.criteria["detection_delay_s"][cls]
                 must = vspec["must_detect_sail_jam"]
             else:
                 cls = "rudder_jam"
-                delay = vspec["rudder_jam_detection_delay_s"]
+                delay = env.criteria["detection_delay_s"][cls]
                 must = vspec["must_detect_rudder_jam"]
             must = bool(must and abs(f.angle_deg) >= vspec["detect_min_jam_deg"])
             return {"kind": cls, "t_s": f.t_s, "expect": "jam", "allowed_delay_s": delay,
