@@ -39,22 +39,28 @@ def test_override_survives_the_wire() -> None:
     assert got[0].eps_override == EpsOverride.RELEASE
 
 
+# 10 kn at 150 m, inside the SOE (deep boundary ≈ 198 m at 10 kn, ≈ 210 m at 12 kn, the
+# speeds' cliff at 15 kn), ordered to 400 m at 12 kn: the EPS holds the depth at its soft limit
+START_KN, START_M, ORDER_KN = 10.0, 150.0, 12.0
+
+
 def fly(tmp_path, requests, authenticated: bool, steps: int | None = None):
-    """14 kn at 200 m with the EPS, ordered to 400 m at step 20; ``requests`` maps step →
+    """10 kn at 150 m with the EPS, ordered to 400 m at step 20; ``requests`` maps step →
     SUBEPS_EPS_OVERRIDE value sent with a (repeated) order at that step. The orders go into the
     firmware node's queue stamped with their step's time, as the ground station sends them;
     the node's GCS link is signed (``authenticated``) or not. Returns the commands and log
     rows of every tick, the node and the override results in request order."""
     p = tmp_path / f"ovr{len(requests)}{authenticated}.toml"
-    p.write_text(scenario_text(40.0, seed=2, speed_kn=14.0, depth_m=200.0, eps=True))
+    p.write_text(scenario_text(40.0, seed=2, speed_kn=START_KN, depth_m=START_M, eps=True))
     sc = load_scenario(p).with_link("inproc")
     plant_end, fw_end = inproc_pair()
     node = FirmwareNode(Firmware(sc.vehicle, sc.rate_hz, eps=sc.eps), fw_end,
                         gcs_authenticated=authenticated, eps_note="EPS on")
     plant = Plant(sc)
-    node.orders.put(OperatorOrder(400.0, 20.0, NAN, NAN, apply_at_s=plant.time_s(20)))
+    node.orders.put(OperatorOrder(400.0, ORDER_KN, NAN, NAN, apply_at_s=plant.time_s(20)))
     for k, kind in sorted(requests.items()):
-        node.orders.put(OperatorOrder(400.0, 20.0, NAN, NAN, kind, apply_at_s=plant.time_s(k)))
+        node.orders.put(OperatorOrder(400.0, ORDER_KN, NAN, NAN, kind,
+                                      apply_at_s=plant.time_s(k)))
     n = steps or sc.steps
     cmds, rows = np.zeros((n, len(node.fw.cmd))), np.zeros(n, dtype=LOG.dtype)
     for k in range(n):

@@ -16,6 +16,7 @@ from subeps.hil.sil import DETERMINISTIC_KEYS, read_run, run_sil
 ORDER_M = 110.0
 STEPS = 80 * 20
 RUN = {"make_plot": False, "timeout_s": 30.0}  # bounded wall time per run
+ACK_S = 66.0             # the jam test's acknowledgement, after its recovery has ended
 
 # Several orders (one between two ticks, one on a tick whose float32 stamp on the wire lies just
 # after it, one that turns a pitch order back into a depth order), a sensor dropout, a link loss
@@ -205,10 +206,13 @@ def test_same_trajectories_in_process_and_over_the_links(tmp_path, link) -> None
                          expected="detected within 5 s, crash stop, recovery ends in HOLD "
                                   "until the operator's acknowledgement")
 def test_jam_triggers_crash_stop_and_waits_for_the_acknowledgement(tmp_path) -> None:
+    """The stern planes jam at 20° dive at 12 kn, t = 20 s: the crash stop backs the boat up
+    until it is above 20 m (the SOE's recovery, ≈ 40 s), then holds it safe until the
+    operator's acknowledgement at ACK_S hands it back to the autopilot."""
     src = load_scenario("jam_at_speed").path
-    text = open(src).read().replace("duration_s = 90.0", "duration_s = 50.0")
+    text = open(src).read().replace("duration_s = 90.0", "duration_s = 70.0")
     p = tmp_path / "jam.toml"
-    p.write_text(text + "\n[[orders]]\nt_s = 46.0\nacknowledge = true\n")
+    p.write_text(text + f"\n[[orders]]\nt_s = {ACK_S}\nacknowledge = true\n")
     s = run_sil(load_scenario(p), tmp_path / "run", **RUN)
     assert s["jam_recovery"], s["casualties"]
     # detected as a stern jam, named by its direction once the plane has stopped
@@ -219,7 +223,7 @@ def test_jam_triggers_crash_stop_and_waits_for_the_acknowledgement(tmp_path) -> 
     assert [e["mode"] for e in s["modes"]] == ["RECOVERY", "HOLD", "NORMAL"], s["modes"]
     assert s["modes"][0]["t_s"] == t_jam
     t_hold, t_ack = s["modes"][1]["t_s"], s["modes"][2]["t_s"]
-    assert t_jam < t_hold < 46.0 and t_ack == pytest.approx(46.0)   # held until acknowledged
+    assert t_jam < t_hold < ACK_S and t_ack == pytest.approx(ACK_S)   # held until acknowledged
     assert any(t.startswith("CASUALTY STERN_JAM_DIVE") for t in s["statustexts"])
     assert any(t.startswith("MODE RECOVERY") for t in s["statustexts"])
     assert any(t.startswith("acknowledged STERN_JAM_DIVE") for t in s["statustexts"])
