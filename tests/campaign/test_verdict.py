@@ -225,3 +225,24 @@ def test_a_restriction_says_whether_the_eps_cut_the_order(env, vspec) -> None:
     assert cut_with(asked) == 0.0                                         # the loops fell short
     assert judge(make_record(depth=held, orders=order), env,
                  vspec)["restriction"]["orders"][0]["eps_cut"] is None
+
+
+def test_a_small_hole_may_take_as_long_as_the_soes_hole_takes_to_let_in_as_much_water(
+        env, vspec) -> None:
+    """Half the SOE's hole: detected at 1.5× the SOE's delay it is in time (the water aboard is
+    3/4 of the SOE's case), at 2.5× it is late; with the rule off the SOE's delay holds."""
+    delay, a = env.criteria["detection_delay_s"]["flooding"], env.criteria["hole_area_m2"]
+    half = [Fault(100.0, "flooding", hole_area_m2=0.5 * a, compartment="aft")]
+
+    def at(k: float, spec: dict) -> dict:
+        return judge(make_record(mode=step(100.0 + k * delay, Mode.NORMAL, FLOOD), faults=half),
+                     env, spec)
+
+    v = at(1.5, vspec)
+    assert v["failures"] == [] and v["detection"]["allowed_delay_s"] == pytest.approx(2 * delay)
+    assert at(2.5, vspec)["failures"] == ["late"]
+    assert at(1.5, vspec | {"flood_delay_by_water": False})["failures"] == ["late"]
+    full = [Fault(100.0, "flooding", hole_area_m2=a, compartment="aft")]
+    late = judge(make_record(mode=step(100.0 + 1.5 * delay, Mode.NORMAL, FLOOD), faults=full),
+                 env, vspec)
+    assert late["failures"] == ["late"]

@@ -113,7 +113,8 @@ def totals(verdicts: list[dict]) -> dict:
                       "missed": sum(d["missed"] for d in ds),
                       "late": sum(d["late"] for d in ds),
                       "misidentified": sum(d["misidentified"] for d in ds),
-                      "allowed_delay_s": ds[0]["allowed_delay_s"],
+                      "allowed_delay_s": min(d["allowed_delay_s"] for d in ds),
+                      "allowed_delay_max_s": max(d["allowed_delay_s"] for d in ds),
                       "delay_median_s": _median(delays),
                       "delay_max_s": max(delays) if delays else None,
                       "inside_soe_at_onset": len(rs),
@@ -217,9 +218,11 @@ def markdown(doc: dict, wall: dict | None = None) -> str:
     for k, b in t["by_casualty"].items():
         med = "—" if b["delay_median_s"] is None else f"{b['delay_median_s']:.2f}"
         mx = "—" if b["delay_max_s"] is None else f"{b['delay_max_s']:.2f}"
+        lo, hi = b["allowed_delay_s"], b.get("allowed_delay_max_s", b["allowed_delay_s"])
+        allowed = f"{lo:g}" if hi <= lo else f"{lo:g}–{hi:.3g} (by water)"
         lines.append(f"| {k} | {b['runs']} | {b['must_detect']} | {b['detected']} | "
                      f"{b['missed']} | {b['late']} | {b['misidentified']} | "
-                     f"{b['allowed_delay_s']:g} | {med} / {mx} | {b['inside_soe_at_onset']} | "
+                     f"{allowed} | {med} / {mx} | {b['inside_soe_at_onset']} | "
                      f"{b['failed_recovery']} |")
     lines += ["", "## Failing runs", "",
               "Each is a scenario file: `subeps campaign --replay FILE` flies and judges it "

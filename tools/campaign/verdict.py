@@ -22,7 +22,9 @@ Facts (DESIGN.md "Assurance"):
 * **detection** — ``detected`` (a response at or after the onset), ``detection_delay_s`` (for a jam
   from when it became observable: a working servo on the firmware's commands ``jam_observable_deg``
   from the jammed angle; ``delay_from_onset_s`` from the onset; a jam never observable need not be
-  detected) against the allowed delay (the SOE spec's ``detection_delay_s`` of the casualty);
+  detected) against the allowed delay (the SOE spec's ``detection_delay_s`` of the casualty; for
+  a hole smaller than the SOE's, with ``flood_delay_by_water``, the time that hole takes to let
+  in the water the SOE's hole lets in by its delay: delay·A_soe/A);
   ``late`` beyond it, ``missed`` never — both only for casualties the firmware must detect
   (``must_detect``: campaign spec ``[verdict]``). A casualty that strikes while a (false-alarm)
   response already runs is ``already_responding``: detected at once, never misidentified (the false
@@ -109,8 +111,10 @@ def casualty_of(sc, env, vspec: dict) -> dict | None:
                     "size": f.angle_deg, "surface": surface,
                     "command": f"{surface}_cmd_rad"}
         if f.kind == "flooding" and f.hole_area_m2 > 0.0:
-            return {"kind": "flooding", "t_s": f.t_s, "expect": "flood",
-                    "allowed_delay_s": env.criteria["detection_delay_s"]["flooding"],
+            delay = env.criteria["detection_delay_s"]["flooding"]
+            if vspec["flood_delay_by_water"]:
+                delay *= max(1.0, env.criteria["hole_area_m2"] / f.hole_area_m2)
+            return {"kind": "flooding", "t_s": f.t_s, "expect": "flood", "allowed_delay_s": delay,
                     "must_detect": bool(f.hole_area_m2 >= vspec["detect_min_hole_m2"]),
                     "rise": False, "size": f.hole_area_m2, "compartment": f.compartment}
     return None
