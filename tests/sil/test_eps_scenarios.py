@@ -8,18 +8,9 @@ import pytest
 
 from subeps.hil.scenario import load_scenario
 from subeps.hil.sil import run_sil
-
-# The robust SOE of issue 13 (firmware_py/data/soe/suboff70.json, 200 samples) bounds 12-14 kn
-# at 212-220 m, not ~295 m, and falls to 46 m at 15 kn: the scenario's 250 m order lies outside
-# it, and the EPS's 1 kn speed margin is overrun at that cliff (14.16 kn at 207 m: 15 m outside).
-# The scenarios and the EPS speed margin are to be retuned to the new table (see the SOE
-# branch's report); until then these two document the gap instead of failing the suite.
-ROBUST_SOE_GAP = pytest.mark.xfail(reason="scenario and EPS speed margin tuned to the schema-1 "
-                                          "SOE; retune to the robust SOE (issue 13)",
-                                   strict=False)
+from subeps.tools.campaign.envelope import load_envelope
 
 
-@ROBUST_SOE_GAP
 def test_depth_change_with_and_without_eps(tmp_path) -> None:
     on = run_sil(load_scenario("depth_change_eps").with_link("inproc"), tmp_path / "on",
                  make_plot=False)
@@ -29,19 +20,21 @@ def test_depth_change_with_and_without_eps(tmp_path) -> None:
     assert on["soe_exits"] == [] and on["min_soe_margin_m"] > 0 and on["eps_interventions"] > 0
     # without it the boat runs at 18 kn at 250 m, where the boundary is ~50 m
     assert off["soe_exits"] and off["min_soe_margin_m"] < -150 and off["max_speed_kn"] > 17.5
-    # with it the speed stays at what the table allows at depth (15 kn) and the ordered depth,
-    # which is inside the SOE at that speed, is still reached: not over-restricted
-    assert on["max_speed_kn"] < 15.5
-    assert abs(on["final_depth_m"] - 250.0) < 5.0 and on["max_depth_m"] < 250.0 + 10.0
-    # what the operator asked and what the EPS let through, from the firmware's status log
-    eo = on["eps_orders"]
+    # with it the speed stays below the table's cliff (the deep boundary falls from 219 m at
+    # 14 kn to 47 m at 15 kn) and the boat goes as deep as the table allows there, less the
+    # EPS's 6 m margin: protected, not over-restricted
+    eo = on["eps_orders"]                # what the operator asked and what the EPS let through
+    assert on["max_speed_kn"] < 14.5
+    z_max = float(load_envelope("suboff70").z_max(eo["max_speed_after_eps_kn"]))
+    assert z_max - 15.0 < on["max_depth_m"] < z_max
     assert eo["max_speed_order_kn"] == pytest.approx(18.0)
-    assert eo["max_speed_after_eps_kn"] < 16.0
+    assert eo["max_speed_after_eps_kn"] < 14.5 and eo["max_depth_after_eps_m"] < 220.0
     assert off["eps_orders"] == {}
 
 
-@ROBUST_SOE_GAP
 def test_overspeed_at_depth_is_limited(tmp_path) -> None:
     s = run_sil(load_scenario("overspeed_at_depth").with_link("inproc"), tmp_path,
                 make_plot=False)
-    assert s["soe_exits"] == [] and s["max_speed_kn"] < 15.5 and s["eps_interventions"] > 0
+    assert s["soe_exits"] == [] and s["max_speed_kn"] < 14.5 and s["eps_interventions"] > 0
+    assert s["eps_orders"]["max_speed_order_kn"] == pytest.approx(20.0)
+    assert s["max_speed_kn"] > 12.5                       # held below the cliff, not far below
