@@ -7,7 +7,10 @@ transient *peak* above the starting level (temporaries a call makes and frees ag
 NumPy temporary from ``a*b + c`` or a ufunc's 0-d array for a Python scalar operand).
 
 The loop is ``itertools.repeat``, which makes no int objects, and the garbage collector is off
-during the measurement so that a collection cannot hide or add memory.
+during the measurement so that a collection cannot hide or add memory. tracemalloc traces the
+whole process, so another thread (a link's receive thread, an interpreter cache refilled once)
+can add a kilobyte to one window: the growth is the least over ``windows`` successive windows
+of ``n`` calls — a call that keeps anything grows every window by ≥ 16 B × n.
 """
 
 from __future__ import annotations
@@ -24,8 +27,9 @@ MAX_GROWTH = 256
 
 
 def allocation_profile(call: Callable[[], object], n: int = 10_000,
-                       warmup: int = 1_000) -> tuple[int, int]:
-    """(growth, peak) in bytes over ``n`` calls of ``call`` after warm-up."""
+                       warmup: int = 1_000, windows: int = 3) -> tuple[int, int]:
+    """(growth, peak) in bytes over ``n`` calls of ``call`` after warm-up: the least growth and
+    the largest peak over ``windows`` windows."""
     for _ in repeat(None, warmup):
         call()
     gc.collect()
@@ -35,16 +39,20 @@ def allocation_profile(call: Callable[[], object], n: int = 10_000,
     try:
         for _ in repeat(None, warmup):
             call()
-        before, _ = tracemalloc.get_traced_memory()
-        tracemalloc.reset_peak()
-        for _ in repeat(None, n):
-            call()
-        after, peak = tracemalloc.get_traced_memory()
+        growth, peak = None, 0
+        for _ in range(windows):
+            before, _ = tracemalloc.get_traced_memory()
+            tracemalloc.reset_peak()
+            for _ in repeat(None, n):
+                call()
+            after, top = tracemalloc.get_traced_memory()
+            growth = after - before if growth is None else min(growth, after - before)
+            peak = max(peak, top - before)
     finally:
         tracemalloc.stop()
         if enabled:
             gc.enable()
-    return after - before, peak - before
+    return growth, peak
 
 
 def assert_no_allocation(call: Callable[[], object], n: int = 10_000,
