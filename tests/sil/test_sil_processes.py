@@ -15,7 +15,7 @@ from subeps.hil.sil import DETERMINISTIC_KEYS, read_run, run_sil
 
 ORDER_M = 110.0
 STEPS = 80 * 20
-RUN = {"make_plot": False, "timeout_s": 120.0}  # bounded wall time per run (a loaded 2-core host took > 30 s)
+RUN = {"make_plot": False, "timeout_s": 120.0}  # wall time per run (a loaded host took > 30 s)
 ACK_S = 66.0             # the jam test's acknowledgement, after its recovery has ended
 
 # Several orders (one between two ticks, one on a tick whose float32 stamp on the wire lies just
