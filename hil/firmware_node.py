@@ -13,7 +13,12 @@ Each concern is its own small class, composed by :class:`FirmwareNode`:
   the orders and acknowledgements it took, each also a STATUSTEXT;
 * :class:`FirmwareLog` — the firmware's log record of every tick (``firmware_log.bin``,
   :data:`subeps.firmware_py.firmware.LOG`) and ``firmware_summary.json``, written as the run
-  goes (flushed once per simulated second); ``firmware.csv`` from the records at the end.
+  goes (flushed once per simulated second); ``firmware.csv`` from the records at the end;
+* timing (optional, a :class:`~subeps.firmware_py.timing.Monitor`): after each tick the
+  probe's stage times are counted against the budget (``timing`` in the summary, overrun
+  counts in its ``counters``); a tick over its share of the period sends a ``slow tick``
+  STATUSTEXT, at most one per :data:`SLOW_TICK_WARN_EVERY_S` (as ArduPilot rate-limits its
+  slow-loop messages).
 """
 
 from __future__ import annotations
@@ -39,6 +44,7 @@ from subeps.firmware_py.signals import (
     Severity,
     failsafe_names,
 )
+from subeps.firmware_py.timing import STAGES, TICK, Monitor
 from subeps.hil.icd.messages import (
     ActuatorFrame,
     BallastStatus,
@@ -56,6 +62,8 @@ from subeps.hil.records import RecordWriter, jsonable, read_records, write_csv
 
 MAV_TYPE_SUBMARINE = 12
 FLUSH_EVERY_S = 1.0
+SLOW_TICK_WARN_EVERY_S = 5.0
+"""At most one slow-tick STATUSTEXT per this much of the run's time (the rest are counted)."""
 MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED = 0, 2, 4
 
 
@@ -247,7 +255,7 @@ class FirmwareNode:
 
     def __init__(self, fw: Firmware, hil, gcs=None, log: FirmwareLog | None = None,
                  *, lockstep: bool = True, gcs_authenticated: bool = False,
-                 eps_note: str = "") -> None:
+                 eps_note: str = "", timing: Monitor | None = None) -> None:
         self.fw = fw
         self.io = FirmwareIO(fw)
         self.orders = OrderQueue()
@@ -266,6 +274,10 @@ class FirmwareNode:
         self.tick_jitter_s = np.empty(0)
         self.overruns = 0
         self.min_hp_air_bar = math.inf
+        self.timing = timing
+        self.slow_tick_warnings = 0
+        self.slow_tick_warnings_suppressed = 0
+        self._slow_warned_s = -math.inf
         self._tx_seq = 0
         self._now = 0.0
 
@@ -341,6 +353,8 @@ class FirmwareNode:
         self.last_seq = f.seq
 
     def _after_tick(self, f: SensorFrame, t: float, n: int) -> None:
+        if self.timing is not None and self.timing.account() & (1 << TICK):
+            self._slow_tick(t)
         for msg in self.events.after_tick(t):
             self.send_gcs(msg)
         if f.hp_air_bar < self.min_hp_air_bar:
@@ -350,11 +364,36 @@ class FirmwareNode:
         if self.log is not None and self.log.write(self.fw, t):
             self.log.summary(self.summary())
 
+    def _slow_tick(self, t: float) -> None:
+        """The tick overran its share of the period: a STATUSTEXT, rate-limited."""
+        if t - self._slow_warned_s < SLOW_TICK_WARN_EVERY_S:
+            self.slow_tick_warnings_suppressed += 1
+            return
+        self._slow_warned_s = t
+        self.slow_tick_warnings += 1
+        tm = self.timing
+        p, cpu = tm.probe, tm.cpu
+        worst = int(np.argmax(np.asarray(p["cycles"]) / np.maximum(tm.rec[0]["budget"][:TICK],
+                                                                      1)))
+        self.send_gcs(self.events.add(
+            t, Severity.WARNING, f"slow tick {p['total'] / cpu:.0f} us > "
+            f"{tm.budget.tick_us:.0f} us ({STAGES[worst]} {p['cycles'][worst] / cpu:.0f} us), "
+            f"{tm.tick_overruns} overruns", slow_tick_us=float(p["total"]) / cpu,
+            slowest_stage=STAGES[worst], tick_overruns=tm.tick_overruns))
+
     # ---- reports ------------------------------------------------------------------------------
     def summary(self) -> dict:
         fw = self.fw
         st = fw.eps_status
-        return {"eps": self.eps_note, "ticks": fw.ticks, "counters": fw.counters(),
+        counters = fw.counters()
+        timing = None
+        if self.timing is not None:
+            timing = self.timing.report()
+            timing["slow_tick_warnings"] = self.slow_tick_warnings
+            timing["slow_tick_warnings_suppressed"] = self.slow_tick_warnings_suppressed
+            counters["timing_overruns"] = {k: v["overruns"] for k, v in
+                                           timing["stages"].items()}
+        return {"eps": self.eps_note, "ticks": fw.ticks, "counters": counters,
                 "eps_interventions": int(st["interventions"]) if st is not None else 0,
                 "events": self.events.events, "orders_received": self.orders.received,
                 "orders_applied": self.orders.applied, "loop_errors": self.errors,
@@ -367,7 +406,7 @@ class FirmwareNode:
                 "reordered_frames": self.reordered_frames, "lost_ticks": self.lost_ticks,
                 "hil_rejected": dict(self.hil.stats.rejected),
                 "gcs_rejected": dict(self.gcs.stats.rejected) if self.gcs else {},
-                "gcs_signing": self.gcs_authenticated}
+                "gcs_signing": self.gcs_authenticated, "timing": timing}
 
     def close(self) -> None:
         if self.log is not None:

@@ -18,6 +18,13 @@ Real time (``--realtime``): the firmware ticks on its own clock, a fixed period 
 tick takes the newest frame, or the last one again, so a link loss makes the sensors stale and
 the firmware enters its failsafe. ``tick_jitter_us`` goes into ``firmware_summary.json``.
 
+Timing (``--budget``): the probe is on and every tick is counted against the vehicle's timing
+budget (:mod:`subeps.firmware_py.timing`; per-stage and whole-tick overruns, p50 / p99 / max per
+stage, in ``firmware_summary.json`` under ``timing``; a ``slow tick`` STATUSTEXT when the tick
+exceeds its share of the period, rate-limited). Default ``auto``: on in real-time runs with
+``firmware_py/data/budget_<vehicle>.toml`` (a rate that file has no budget for is said on
+stderr and runs uncounted), off in lockstep; ``off``; or a budget file (refused if malformed).
+
 Lockstep, plant silent: the plant waits ``--reply-timeout`` (2 s) per missing actuator frame, so
 silence up to that long is a lost frame; after :func:`lockstep_idle_s` of silence the plant is
 taken as lost and the firmware ticks on its own clock from the last frame's time (stale sensors
@@ -244,9 +251,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--idle-heartbeat", action="store_true",
                    help="send HEARTBEAT each wall second before the plant starts")
     p.add_argument("--out", default="runs/firmware", help="folder for logs and summaries")
+    p.add_argument("--budget", default="auto",
+                   help="timing budget: auto (the vehicle's, in real-time runs), off, or FILE")
     p.add_argument("--reply-timeout", type=float, default=REPLY_TIMEOUT_S,
                    help="the plant's lockstep reply timeout; sets the idle timeout "
                    "(default %(default)s)")
+
+
+def timing_monitor(fw, budget: str, realtime: bool):
+    """The overrun counting asked for by ``--budget`` (None: off); a malformed file raises."""
+    from subeps.firmware_py.timing import BudgetError, Monitor, budget_path, load_budget
+
+    if budget == "off" or (budget == "auto" and not realtime):
+        return None
+    if budget == "auto":
+        try:
+            b = load_budget(fw.vehicle, fw.rate_hz, budget_path(fw.vehicle))
+        except BudgetError as e:
+            print(f"firmware: no timing budget, overruns not counted: {e}", file=sys.stderr,
+                  flush=True)
+            return None
+    else:
+        b = load_budget(fw.vehicle, fw.rate_hz, budget)
+    print(f"firmware: timing budget {b.file} at {b.rate_hz:g} Hz: tick {b.tick_us:g} us",
+          file=sys.stderr, flush=True)
+    return Monitor(b, fw.s["probe"])
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -256,6 +285,7 @@ def run_cli(args: argparse.Namespace) -> int:
 
     try:
         fw = Firmware(args.vehicle, args.rate, eps=args.eps == "on")
+        monitor = timing_monitor(fw, getattr(args, "budget", "auto"), args.realtime)
     except (ParameterError, OSError, KeyError, ValueError) as e:
         print(f"firmware: cannot start: {e}", file=sys.stderr, flush=True)
         return 2
@@ -278,7 +308,7 @@ def run_cli(args: argparse.Namespace) -> int:
                          component_id=1, target=(255, 190), signing=signing, tlog=tlog)
     note = fw.eps_note
     node = FirmwareNode(fw, hil, gcs, FirmwareLog(out, fw.rate_hz), lockstep=not args.realtime,
-                        gcs_authenticated=signing is not None, eps_note=note)
+                        gcs_authenticated=signing is not None, eps_note=note, timing=monitor)
     # everything built so far lives for the whole run: move it out of the collector's sight so
     # collections stay short (the tick itself allocates nothing; the I/O around it does)
     gc.collect()

@@ -355,6 +355,7 @@ def summarise(sc: Scenario, out: Path, facts: dict) -> dict:
         "rtt_us": pstats.get("rtt_us", {}),
         "tick_jitter_us": fsum.get("tick_jitter_us", {}),
         "tick_overruns": fsum.get("tick_overruns", 0),
+        "timing_overruns": fsum.get("counters", {}).get("timing_overruns", {}),
         "timed_out": facts.get("timed_out", False),
         "firmware_rc": facts.get("firmware_rc"), "plant_rc": facts.get("plant_rc"),
     }

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import pytest
 
+from subeps.firmware_py.timing import STAGES
 from subeps.hil.scenario import load_scenario
 from subeps.hil.sil import run_sil
 
@@ -39,3 +40,6 @@ def test_realtime_link_loss_enters_and_leaves_failsafe(short_scenario, tmp_path,
     assert jit["n"] == s["ticks"] and 0 <= jit["p50"] <= jit["p99"] <= jit["max"] < 50_000
     assert s["ballast_status_msgs"] >= 4 and s["min_hp_air_bar"] > 100.0
     assert s["min_mbt_water_frac"] > 0.9                 # no blow: tanks full
+    # real time: every tick counted against the vehicle's timing budget (counts, not times)
+    assert set(s["timing_overruns"]) == {*STAGES, "tick"}
+    assert all(isinstance(n, int) and 0 <= n <= s["ticks"] for n in s["timing_overruns"].values())
