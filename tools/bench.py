@@ -19,7 +19,8 @@ import numpy as np
 
 # Benchmarks defined in other modules: name -> "module:function(args) -> results dict".
 EXTERNAL = {"sil": "subeps.tools.bench_sil:bench_sil", "soe": "subeps.tools.soe.bench:bench_soe",
-            "campaign": "subeps.tools.campaign.bench:bench_campaign"}
+            "campaign": "subeps.tools.campaign.bench:bench_campaign",
+            "firmware": "subeps.tools.bench_firmware:bench_firmware"}
 
 
 def _stats(values: list[float]) -> dict:
@@ -83,91 +84,7 @@ def bench_plant(args: argparse.Namespace) -> dict:
     return results
 
 
-def bench_firmware(args: argparse.Namespace) -> dict:
-    """Tick compute time of the firmware (autopilot + EPS) flying the plant in one process.
-
-    Only the ``tick`` call is timed (perf_counter_ns around it); the plant step between ticks is
-    not. Manoeuvres keep the EPS busy: depth orders beyond the SOE, speed changes, a turn.
-    Allocations per tick are measured separately with tracemalloc over 10,000 ticks.
-    """
-    import tracemalloc
-
-    from subeps.firmware_py.eps import DATA_DIR, build_eps
-    from subeps.firmware_py.firmware import Firmware
-    from subeps.firmware_py.io import COMMAND_FIELDS, SENSOR_FIELDS
-    from subeps.sim.trim import trim_level
-    from subeps.sim.vehicle import load_vehicle
-
-    soe = DATA_DIR / "soe" / f"{args.vehicle}.json"
-    synthetic = Path(__file__).resolve().parents[1] / "tests/firmware/data/soe_synthetic.json"
-    soe_path = soe if soe.exists() else synthetic
-    v = load_vehicle(args.vehicle)
-    t = trim_level(v, 12.0, 100.0)
-    si = v.state_index
-    cmd_idx = [v.input_index[n] for n in COMMAND_FIELDS]
-    n_ticks = args.ticks
-    times = np.empty(n_ticks, dtype=np.int64)
-    fw = Firmware(args.vehicle, 20.0, eps=build_eps(args.vehicle, 0.05, soe_path=soe_path))
-    x, u = t.x.copy(), t.u.copy()
-    s = np.zeros(len(SENSOR_FIELDS))
-    fb = np.zeros(3)
-    orders = {0: dict(depth_m=280.0), 6000: dict(speed_kn=18.0), 12000: dict(heading_deg=90.0),
-              18000: dict(depth_m=60.0, speed_kn=8.0)}
-    perf = time.perf_counter_ns
-    import gc
-    import math
-    # as the firmware process does: the tick allocates nothing, so the cyclic collector has
-    # nothing to find and is switched off (its pauses would be the worst ticks)
-    gc.collect()
-    gc.freeze()
-    gc_was = gc.isenabled()
-    gc.disable()
-    for k in range(n_ticks):
-        if k % 24000 in orders:
-            fw.set_orders(**orders[k % 24000])
-        th, ph = x[si["theta_rad"]], x[si["phi_rad"]]
-        s[0] = x[si["z_m"]]
-        s[1] = (-x[0] * math.sin(th) + x[1] * math.cos(th) * math.sin(ph)
-                + x[2] * math.cos(th) * math.cos(ph))
-        s[2], s[3], s[4], s[5] = th, x[si["q_radps"]], ph, x[si["p_radps"]]
-        s[6] = (x[si["psi_rad"]] + math.pi) % (2 * math.pi) - math.pi
-        s[7], s[8], s[9] = x[si["r_radps"]], x[0], x[si["shaft_rpm"]]
-        fb[0], fb[1], fb[2] = x[12], x[13], x[14]
-        now = k * 0.05
-        t0 = perf()
-        fw.tick(now, s, now, fb)
-        times[k] = perf() - t0
-        u[cmd_idx] = fw.cmd
-        v.step_inplace(x, u, 0.05, 1)
-    if gc_was:
-        gc.enable()
-    us = times[1000:] / 1000.0
-    tracemalloc.start()
-    base = tracemalloc.get_traced_memory()[0]
-    n_alloc = 10_000
-    for k in range(n_ticks, n_ticks + n_alloc):
-        now = k * 0.05
-        fw.tick(now, s, now, fb)
-    growth = tracemalloc.get_traced_memory()[0] - base
-    tracemalloc.stop()
-    pct = {p: float(np.percentile(us, p)) for p in (50, 99, 99.9)}
-    return {
-        "tick_us_p50": {"min": pct[50], "median": pct[50], "max": pct[50], "repeats": 1},
-        "tick_us_p99": {"min": pct[99], "median": pct[99], "max": pct[99], "repeats": 1},
-        "tick_us_p99_9": {"min": pct[99.9], "median": pct[99.9], "max": pct[99.9],
-                          "repeats": 1},
-        "tick_us_max": {"min": float(us.max()), "median": float(us.max()),
-                        "max": float(us.max()), "repeats": 1},
-        "ticks_timed": int(us.size),
-        "traced_bytes_growth_over_10000_ticks": int(growth),
-        "bytes_per_tick": growth / n_alloc,
-        "soe_table": str(soe_path),
-        "internal_errors": fw.internal_errors,
-        "targets": {"tick_us_p99": 250, "tick_us_max": 1000, "allocations_per_tick": 0},
-    }
-
-
-BENCHMARKS = {"plant": bench_plant, "firmware": bench_firmware}
+BENCHMARKS = {"plant": bench_plant}
 
 
 def _print(name: str, results: dict, baseline: dict | None) -> None:
@@ -195,27 +112,37 @@ def run(args: argparse.Namespace) -> int:
     results["machine"] = {"platform": platform.platform(), "python": platform.python_version(),
                           "cpu_count": __import__("os").cpu_count()}
     baseline = json.loads(Path(args.baseline).read_text()) if args.baseline else None
+    if "table" in results:
+        print(results["table"])
     _print(args.which, results, baseline)
-    out = Path(args.out or f"bench/results/{args.which}.json")
+    name = results.get("results_name", args.which)
+    out = Path(args.out).with_suffix(".json") if args.out else Path(f"bench/results/{name}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n")
     print(f"  wrote {out}")
-    return 0
+    # a benchmark gate (subeps bench firmware --budget): non-zero when a figure exceeds it
+    return 0 if results.get("gate", {}).get("passed", True) else 1
 
 
 def register(sub) -> None:
     p = sub.add_parser("bench", help="benchmarks: plant, firmware, soe, sil, campaign",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("which", choices=sorted(set(BENCHMARKS) | set(EXTERNAL)))
-    p.add_argument("--ticks", type=int, default=100_000, help="firmware ticks to time")
     p.add_argument("--vehicle", default="suboff70")
+    p.add_argument("--rate", type=float, default=20.0, help="firmware: tick rate [Hz]")
+    p.add_argument("--budget", default=None,
+                   help="firmware: timing budget file (default firmware_py/data/"
+                   "budget_VEHICLE.toml); exit 1 when a p99 exceeds it")
+    p.add_argument("--paths", default=None,
+                   help="firmware: worst paths to fly, comma-separated (default: all)")
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--steps", type=int, default=20_000, help="single-vehicle steps per repeat")
     p.add_argument("--batch-vehicle-steps", type=float, default=200_000,
                    help="vehicle-steps per batch repeat")
     p.add_argument("--runs", type=int, default=10, help="campaign: runs per repeat")
     p.add_argument("--duration", type=float, default=None,
-                   help="campaign: seconds per run (default: the campaign spec's)")
+                   help="campaign: seconds per run (default: the campaign spec's); firmware: "
+                   "seconds of the ordinary flight (default 300)")
     p.add_argument("--seed", type=int, default=0, help="campaign: seed of the runs")
     p.add_argument("--baseline", help="an earlier results JSON to compare medians with")
     p.add_argument("--out", help="results file (default bench/results/WHICH.json)")

@@ -1,9 +1,9 @@
 """The EPS's Python front end for the tests, and representative instances of the EPS blocks
 and their per-tick kernels.
 
-Shared by the estimator tests, the allocation test and the timing script
-(``python tests/firmware/timing.py``) so that they measure the same thing: a channel with a
-4-input, 8-hidden network, a quantised network, a solver, a limiter, and the whole EPS.
+Shared by the estimator tests and the allocation test so that they exercise the same thing: a
+channel with a 4-input, 8-hidden network, a quantised network, a solver, a limiter, and the
+whole EPS. (The tick's timing per stage is `subeps bench firmware`'s.)
 Kernels are called on record *views* (``a[0]``), as the firmware's compiled tick calls them.
 """
 
