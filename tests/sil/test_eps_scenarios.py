@@ -1,17 +1,13 @@
 """The bundled EPS scenarios (in-process link, fast): with the EPS the boat stays inside the SOE,
-without it the same order takes it out. Skipped while the EPS or its SOE table is absent."""
+without it the same order takes it out. A firmware asked for its EPS either has it or does not
+start (tests/sil/test_eps_required.py), so nothing here is skipped."""
 
 from __future__ import annotations
 
 import pytest
 
-from subeps.hil.firmware_process import build_eps_or_reason
 from subeps.hil.scenario import load_scenario
 from subeps.hil.sil import run_sil
-
-EPS, NOTE = build_eps_or_reason(load_scenario("depth_change_eps"))
-needs_eps = pytest.mark.skipif(EPS is None, reason=NOTE)
-
 
 # The robust SOE of issue 13 (firmware_py/data/soe/suboff70.json, 200 samples) bounds 12-14 kn
 # at 212-220 m, not ~295 m, and falls to 46 m at 15 kn: the scenario's 250 m order lies outside
@@ -23,7 +19,6 @@ ROBUST_SOE_GAP = pytest.mark.xfail(reason="scenario and EPS speed margin tuned t
                                    strict=False)
 
 
-@needs_eps
 @ROBUST_SOE_GAP
 def test_depth_change_with_and_without_eps(tmp_path) -> None:
     on = run_sil(load_scenario("depth_change_eps").with_link("inproc"), tmp_path / "on",
@@ -45,7 +40,6 @@ def test_depth_change_with_and_without_eps(tmp_path) -> None:
     assert off["eps_orders"] == {}
 
 
-@needs_eps
 @ROBUST_SOE_GAP
 def test_overspeed_at_depth_is_limited(tmp_path) -> None:
     s = run_sil(load_scenario("overspeed_at_depth").with_link("inproc"), tmp_path,
