@@ -76,7 +76,8 @@ and each step takes off only 30 % of the distance, so from the far end of the ra
 reaches its cap (the upper and lower solves' priors differ by up to ±0.25 in it: still inside
 0.4 < |s| < 1)."""
 ONLINE_SHARE = 0.9
-"""The preloaded online unit's amplitude, as a share of the channel's online_limit."""
+"""The preloaded online unit's amplitude, as a share of the bound on the channel's online part
+at the present speed (``online_bound``: online_limit, or less at low speed)."""
 PROJECTION_OVER = 1.5
 """The network path preloads the weights this far beyond their norm balls."""
 
@@ -216,8 +217,8 @@ def _settle_kernel(es, ep, y_lim: float) -> float:
 
 @nb.njit(nogil=True, error_model="numpy")
 def _solve_from(es, ep, y_lim: float, start: float, lower: bool) -> int:
-    """The upper (lower) solve of ``y_lim`` warm-started at ``start``: its iteration count,
-    times −1 if it converged (a scratch estimator state)."""
+    """The upper (lower) solve of ``y_lim`` warm-started at ``start`` on a scratch estimator
+    state, scored by its cost: twice its iteration count, plus 1 if it did not converge."""
     sv = es.lower if lower else es.upper
     sv.u_lim = start
     sv.converged = True
@@ -225,7 +226,7 @@ def _solve_from(es, ep, y_lim: float, start: float, lower: bool) -> int:
         estimator.lower_limit_command(es, ep, y_lim, y_lim)
     else:
         estimator.upper_limit_command(es, ep, y_lim, y_lim)
-    return -sv.iterations if sv.converged else sv.iterations
+    return 2 * sv.iterations + (0 if sv.converged else 1)
 
 
 def _settle(es, ep, y_lim: float) -> float:
@@ -244,14 +245,17 @@ def _solves(e, ch: str) -> tuple[str, ...]:
 def _design_unit(es, ep, solves: list[tuple[float, float]]) -> None:
     """Online weights of one channel: one hidden unit A·tanh(k·(x_u − line(x_y))) whose centre
     follows the line through the solves' (y_lim, u*) points (normalised inputs), with the slope
-    in the order that makes the fixed-point map's slope :data:`TRIM_SLOPE` there — or as near
-    as the update law's norm ball ‖V‖ ≤ v_max allows (the projection would undo more; a slope
-    of magnitude ≳ 0.4 already holds every solve at its cap)."""
+    in the order that makes the fixed-point map's slope :data:`TRIM_SLOPE` there. A is
+    :data:`ONLINE_SHARE` of the online part's bound where k inside the update law's norm ball
+    ‖V‖ ≤ v_max gives that slope; where it does not (the bound is small at low speed), k is the
+    ball's and A as large as the slope needs (‖W‖ ≤ w_max): Δ̂₁ is then clipped at its bound
+    outside a narrower sloped band, which still spans many solver tolerances (the projection
+    would undo any larger k)."""
     on = ep["model"]["online"]
     off, inv = on["input_offset"], on["inv_scale"]
     m = es["model"]["online"]
     b0 = float(es["b0"])
-    amp = ONLINE_SHARE * float(ep["model"]["online_limit"])
+    amp = ONLINE_SHARE * float(es["model"]["online_bound"])
     h = 0.05 * amp / max(abs(b0), 1e-12)
     prior = np.mean([(_delta_at_trim(es, ep, y, u + h) - _delta_at_trim(es, ep, y, u - h))
                      / (2 * h) for y, u in solves])
@@ -262,6 +266,8 @@ def _design_unit(es, ep, solves: list[tuple[float, float]]) -> None:
     q = (xu[0] - line * xy[0]) / float(on["bias_v"])
     k_max = 0.99 * float(on["v_max"]) / math.sqrt(1.0 + line * line + q * q)
     k = min(max(slope / (amp * inv[2]), 0.0), k_max)
+    if k == k_max:
+        amp = min(slope / (k * inv[2]), 0.99 * float(on["w_max"]))
     m["V"][:] = 0.0
     m["W"][:] = 0.0
     m["V"][3, 0] = k
