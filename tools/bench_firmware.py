@@ -240,12 +240,12 @@ def table(r: dict) -> str:
              f"{Path(r['budget_file']).name} (tick {r['tick_budget_us']:g} µs = "
              f"{100 * r['tick_share']:g} % of the period), {r['repeats']} repeats, "
              f"{r['ordinary_ticks']} ordinary ticks + worst paths; median [min–max] µs",
-             f"{'stage':<23}{'budget':>8}  {'p50':<21}{'p99':<21}{'max':<25}"
-             f"{'worst-path p99':<21}{'worst-path max':<25}{'headroom':>8}  worst path"]
+             f"{'stage':<23}{'budget':>8}  {'p50':<22}{'p99':<22}{'max':<26}"
+             f"{'worst-path p99':<22}{'worst-path max':<26}{'headroom':>8}  worst path"]
     for name, row in r["stages"].items():
-        lines.append(f"{name:<23}{row['budget_us']:>8g}  {_cell(row['p50_us']):<21}"
-                     f"{_cell(row['p99_us']):<21}{_cell(row['max_us']):<25}"
-                     f"{_cell(row['worst_p99_us']):<21}{_cell(row['worst_max_us']):<25}"
+        lines.append(f"{name:<23}{row['budget_us']:>8g}  {_cell(row['p50_us']):<22}"
+                     f"{_cell(row['p99_us']):<22}{_cell(row['max_us']):<26}"
+                     f"{_cell(row['worst_p99_us']):<22}{_cell(row['worst_max_us']):<26}"
                      f"{row['headroom_pct']:>7.0f}%  {row['worst_path']}")
     a, pc = r["allocations"], r["probe_cost_per_mark_ns"]
     lines += [f"allocations: {a['bytes_per_tick']:g} traced bytes per tick over {a['ticks']} "
