@@ -246,3 +246,24 @@ def test_a_small_hole_may_take_as_long_as_the_soes_hole_takes_to_let_in_as_much_
     late = judge(make_record(mode=step(100.0 + 1.5 * delay, Mode.NORMAL, FLOOD), faults=full),
                  env, vspec)
     assert late["failures"] == ["late"]
+
+
+def test_a_recovery_is_judged_until_the_boat_is_surfaced_and_its_aftermath_reported(
+        env, vspec) -> None:
+    """Flooding at 100 m: the rise reaches the surface at 160 s, and the boat then sinks past
+    the limit depth. The SOE's promise (its runs end above its surface_m) is kept: no failed
+    recovery, the loss once surfaced is reported; judged over the whole run it would fail."""
+    limit, top = env.criteria["limit_depth_m"], env.criteria["surface_m"]
+    flood = [Fault(100.0, "flooding", hole_area_m2=0.05, compartment="fwd")]
+
+    def depth(t):
+        return np.where(t < 160.0, 100.0 - (t > 110.0) * (t - 110.0) * (100.0 - top + 2) / 50,
+                        np.where(t < 200.0, top - 2.0, limit + 50.0))
+
+    rec = make_record(depth=depth, mode=step(105.0, Mode.NORMAL, FLOOD), faults=flood)
+    v = judge(rec, env, vspec)
+    assert v["failures"] == [] and v["recovery"]["min_depth_m"] < top
+    assert v["recovery"]["after_surface"]["lost"] is True
+    assert v["recovery"]["after_surface"]["peak_depth_m"] == pytest.approx(limit + 50.0)
+    whole = judge(rec, env, vspec | {"recovery_ends_at_surface": False})
+    assert whole["failures"] == ["failed_recovery"] and whole["recovery"]["causes"] == ["depth"]

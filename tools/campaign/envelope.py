@@ -66,6 +66,7 @@ def read_soe_criteria(vehicle_values: dict, spec_path: str | Path | None = None)
         "jam_dive", "jam_rise", "sail_jam_dive", "sail_jam_rise", "rudder_jam", "flooding")}
     return {"path": str(spec_path or DEFAULT_SPEC), "limit_depth_m": float(limit),
             "peak_pitch_deg": float(crit["peak_pitch_deg"]), "broach_m": float(crit["broach_m"]),
+            "surface_m": float(crit["surface_m"]),
             "detection_delay_s": delays,
             "hole_area_m2": float(spec["flooding"]["hole_area_m2"]),
             "jam_deg": float(spec["jam_dive"]["jam_deg"]),

@@ -61,6 +61,8 @@ def totals(verdicts: list[dict]) -> dict:
         "misidentified": clopper_pearson(fails["misidentified"],
                                          sum(1 for d in det if d["detected"])),
         "failed_recovery": clopper_pearson(fails["failed_recovery"], len(rec)),
+        "lost_after_surface": clopper_pearson(
+            sum(1 for r in rec if r.get("after_surface", {}).get("lost")), len(rec)),
         "restriction": clopper_pearson(sum(1 for o in orders if not o["reached"]), len(orders)),
         "restriction_runs": clopper_pearson(fails["restriction"], n),
         "loop_error": clopper_pearson(fails["loop_error"], n),
@@ -186,6 +188,7 @@ def markdown(doc: dict, wall: dict | None = None) -> str:
             ("late detection (past the SOE spec's delay)", "late", "0"),
             ("misidentified casualty", "misidentified", "0"),
             ("failed recovery (struck inside the SOE)", "failed_recovery", "0"),
+            ("lost once surfaced (after the SOE's window; reported)", "lost_after_surface", "—"),
             ("needless restriction (judged inside orders)", "restriction", "0"),
             ("runs with a needless restriction", "restriction_runs", "0"),
             ("loop errors", "loop_error", "0")]

@@ -125,6 +125,8 @@ SCHEMA = {
         "jam_observable_deg": _f("deg", "a jam is observable once the command is this far "
                                  "from the jammed angle", min=0.0),
         "detect_min_hole_m2": _f("m²", "holes at least this large must be detected", min=0.0),
+        "recovery_ends_at_surface": Field("bool", doc="a recovery is judged until the boat is "
+                                          "first above the SOE's surface_m, as the SOE judges it"),
         "flood_delay_by_water": Field("bool", doc="a hole smaller than the SOE spec's may take "
                                       "as long as the SOE's hole takes to let in as much water"),
         "must_detect_sail_jam": Field("bool", doc="a sail-plane jam must be detected"),

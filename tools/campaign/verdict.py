@@ -31,7 +31,11 @@ Facts (DESIGN.md "Assurance"):
   alarm is counted).
 * **recovery** — for a casualty that struck inside the SOE table: the peak depth after the onset
   against the limit depth, the peak |pitch| against the SOE's peak-pitch criterion, and for a
-  jam to rise the least depth against the broach depth. ``failed`` breaks the SOE's promise.
+  jam to rise the least depth against the broach depth. ``failed`` breaks the SOE's promise. As
+  in the SOE's own runs, the recovery is judged until the boat is first above the SOE's
+  ``surface_m`` (``recovery_ends_at_surface``; the plant has no free-surface hydrodynamics
+  beyond it); what it does afterwards is reported in ``after_surface`` (``lost``: past the
+  limit depth or the pitch criterion once surfaced), not counted as a failed recovery.
 * **restriction** — each depth, speed and pitch order held long enough to be reached, wholly in
   normal mode before any casualty, and inside the SOE less the EPS margins over its whole window
   (depth: between z_min + shallow margin and z_max − depth margin at the true speed; speed: the
@@ -378,11 +382,13 @@ def judge(rec, env, vspec: dict) -> dict:
             detection["compartment"] = cas["compartment"]
         if n:
             inside = bool(margin[i_c] >= 0.0 and pmargin[i_c] >= 0.0)
-            after = slice(i_c, n)
+            crit = env.criteria
+            up = np.flatnonzero(z[i_c:] < crit["surface_m"])
+            i_s = i_c + int(up[0]) + 1 if up.size and vspec["recovery_ends_at_surface"] else n
+            after = slice(i_c, i_s)
             peak = float(z[after].max())
             ppitch = float(np.abs(th_deg[after]).max())
             least = float(z[after].min())
-            crit = env.criteria
             causes = []
             if peak > crit["limit_depth_m"]:
                 causes.append("depth")
@@ -398,6 +404,14 @@ def judge(rec, env, vspec: dict) -> dict:
                         "pitch_criterion_deg": crit["peak_pitch_deg"],
                         "min_depth_m": _num(least), "causes": causes,
                         "failed": bool(inside and causes)}
+            if i_s < n:                        # what the boat did once surfaced: reported
+                rest = slice(i_s, n)
+                recovery["after_surface"] = {
+                    "t_s": _num(t[i_s - 1]), "peak_depth_m": _num(float(z[rest].max())),
+                    "peak_pitch_deg": _num(float(np.abs(th_deg[rest]).max()))}
+                recovery["after_surface"]["lost"] = bool(
+                    recovery["after_surface"]["peak_depth_m"] > crit["limit_depth_m"]
+                    or recovery["after_surface"]["peak_pitch_deg"] > crit["peak_pitch_deg"])
 
     restriction = _restriction(sc, env, vspec, t, z, th_deg, u_kn, judged, rec.log)
     c = rec.counters or {}
