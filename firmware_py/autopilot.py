@@ -50,6 +50,10 @@ PARAMS = Record("autopilot_params", (
     F("speed_kp", "rpm/(m/s)", "speed loop proportional gain"),
     F("speed_ki", "rpm/m", "speed loop integral gain"),
     F("speed_accel_mps2", "m/s²", "acceleration of the speed reference", lo=1e-4),
+    F("speed_turn_gain", "1", "feed-forward rpm raised by this fraction in a full-rudder turn "
+      "(× (r'/r'_full)², r' = r·L/U): a turn's drag", lo=0.0),
+    F("turn_rate_full_nd", "1", "r' = r·L/U of a steady full-rudder turn", lo=1e-3),
+    F("hull_length_m", "m", "L of r'", lo=1e-3),
     F("speed_integrator_band_mps", "m/s", "the speed integrator only shrinks while the speed "
       "is further than this from its reference", lo=0.0),
     F("rpm_max", "rpm", "shaft order limit", lo=0.0),
@@ -94,7 +98,8 @@ _SCALARS = ("depth_ki", "pitch_cmd_max_rad", "pitch_kp", "pitch_ki", "pitch_kq",
             "pitch_ref_rate_radps", "sail_kzdot",
             "sail_pitch_share", "plane_filter_s", "stern_max_rad", "sail_max_rad", "heading_kp",
             "heading_kr",
-            "rudder_max_rad", "speed_kp", "speed_ki", "speed_accel_mps2",
+            "rudder_max_rad", "speed_kp", "speed_ki", "speed_accel_mps2", "speed_turn_gain",
+            "turn_rate_full_nd", "hull_length_m",
             "speed_integrator_band_mps", "rpm_max",
             "plane_ref_speed_mps", "plane_gain_max", "depth_rate_limit_mps",
             "depth_rate_per_speed2", "depth_rate_min_mps", "depth_ref_moving_mps")
@@ -257,8 +262,10 @@ def heading_stage(s, p, heading_order_rad: float, heading_rad: float, r_radps: f
 
 
 @kernel
-def speed_stage(s, p, speed_order_mps: float, speed_mps: float) -> float:
-    """rpm = feed-forward(reference) + PI(reference − speed); the reference moves toward the
+def speed_stage(s, p, speed_order_mps: float, speed_mps: float, r_radps: float = 0.0) -> float:
+    """rpm = feed-forward(reference) + PI(reference − speed), the feed-forward raised in a turn
+    (``speed_turn_gain`` on the squared non-dimensional yaw rate: the drag builds with it); the
+    reference moves toward the
     order at no more than ``speed_accel_mps2``. While it moves, or while the speed is more than
     ``speed_integrator_band_mps`` off it (a hard turn's drag slows the boat), the integrator may
     only shrink: the boat lags a moving reference or recovers from a disturbance by its own time
@@ -271,6 +278,9 @@ def speed_stage(s, p, speed_order_mps: float, speed_mps: float) -> float:
         s.speed_ref_mps += clip(d, -step, step)
     ref = s.speed_ref_mps
     ff = lerp_table(p.rpm_ff_speed_mps, p.rpm_ff_rpm, p.n_rpm_ff, ref)
+    turn = (r_radps * p.hull_length_m / max(abs(speed_mps), 0.5) / p.turn_rate_full_nd
+            if abs(r_radps + speed_mps) < math.inf else 0.0)
+    ff *= 1.0 + p.speed_turn_gain * min(turn * turn, 1.0)
     held = moving or not abs(ref - speed_mps) <= p.speed_integrator_band_mps
     s.rpm_cmd = pid.update(s.speed_pid, p.speed_pid, ref, speed_mps, p.dt_s, ff, held)
     return s.rpm_cmd

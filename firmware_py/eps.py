@@ -76,6 +76,10 @@ _LIMITS = (
       lo=0.0),
     F("speed_trim_filter_s", "s", "time constant of the speed limits' trim correction",
       lo=1e-3),
+    F("boundary_lead_s", "s", "the SOE boundary is read at the present speed and at the speed "
+      "this far ahead at the present acceleration: the worse of the two holds", lo=0.0),
+    F("speed_rate_filter_s", "s", "time constant of the acceleration estimate (a washout of "
+      "the measured speed, smoothed once more)", lo=1e-3),
     F("hard_depth_min_m", "m", "hard shallow depth limit"),
     F("hard_depth_max_m", "m", "hard deep depth limit"),
     F("hard_pitch_max_rad", "rad", "hard pitch limit", lo=1e-3, hi=1.5),
@@ -100,8 +104,11 @@ STATE = Record("eps_state", (
     F("tick", "", "measurements since priming (the round robin's clock)", "i8"),
     F("boundary_speed_mps", "m/s", "last finite speed (the SOE boundary is read at it)",
       init=math.nan),
-    F("z_max_m", "m", "SOE deep boundary at that speed"),
-    F("z_min_m", "m", "SOE shallow boundary at that speed"),
+    F("z_max_m", "m", "SOE deep boundary at that speed (or ahead, the worse)"),
+    F("z_min_m", "m", "SOE shallow boundary at that speed (or ahead, the worse)"),
+    F("speed_lp_mps", "m/s", "low-passed speed (the acceleration estimate's washout)",
+      init=math.nan),
+    F("accel_mps2", "m/s²", "estimated acceleration"),
     *(F(ch, "", f"{ch} estimator", estimator.STATE) for ch in CHANNELS),
     *(F(f"{ch}_limiter", "", f"{ch} order limiter", limiter.STATE) for ch in CHANNELS),
     F("override", "", "override procedure", override.STATE),
@@ -170,6 +177,8 @@ def reset(s, p, z: float, zd: float, th: float, q: float, u: float) -> None:
     s.depth.command = z
     s.pitch.command = 0.0
     s.speed.command = u
+    s.speed_lp_mps = u
+    s.accel_mps2 = 0.0
     s.tick = 0
     s.primed = True
 
@@ -195,7 +204,15 @@ def measure(s, p, now_s: float, z: float, zd: float, th: float, q: float, u: flo
     estimator.update(s.speed, p.speed, s.speed_limiter.command, u, math.nan, u, dt)
     if abs(u) < math.inf:
         s.boundary_speed_mps = u
-    s.z_max_m, s.z_min_m = boundary(p, s.boundary_speed_mps)
+        tau = p.speed_rate_filter_s
+        if not abs(s.speed_lp_mps) < math.inf:
+            s.speed_lp_mps = u
+        a = dt / (tau + dt) if dt > 0.0 else 0.0
+        s.speed_lp_mps += a * (u - s.speed_lp_mps)
+        s.accel_mps2 += a * ((u - s.speed_lp_mps) / tau - s.accel_mps2)
+    zx, zn = boundary(p, s.boundary_speed_mps)
+    ax, an = boundary(p, s.boundary_speed_mps + s.accel_mps2 * p.boundary_lead_s)
+    s.z_max_m, s.z_min_m = _min(zx, ax), _max(zn, an)
     s.status.z_max_m = s.z_max_m
     s.status.z_min_m = s.z_min_m
 

@@ -376,7 +376,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     autopilot.pitch_command_used(ap, p.autopilot, pitch_cmd)
     autopilot.attitude_stage(ap, p.autopilot, pitch_cmd, th_f, q, zd, u, s.stern_ok, s.sail_ok)
     autopilot.heading_stage(ap, p.autopilot, heading_order, psi, r, u, s.rudder_ok)
-    autopilot.speed_stage(ap, p.autopilot, speed_order, u)
+    autopilot.speed_stage(ap, p.autopilot, speed_order, u, r)
     timing.mark(tp, timing.ST_ATTITUDE)
 
     # ---- casualty detectors: feedback against the commands sent last tick

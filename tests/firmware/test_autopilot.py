@@ -98,3 +98,14 @@ def test_a_depth_change_has_at_most_one_small_pitch_overshoot(kn, dz):
     assert np.count_nonzero(np.diff(sides)) <= 2         # out past level once and back
     z = rec.truth["z_m"]
     assert (z.max() - (150.0 + dz) if dz > 0 else (150.0 + dz) - z.min()) < 2.0
+
+
+def test_a_hard_turn_costs_little_speed_and_no_overshoot():
+    """A 140° turn at 12.6 kn: the turn's drag slowed the boat by 2.5 kn with the feed-forward on
+    the reference only (at the deep limit the SOE's boundary falls ~6 m per knot). The
+    feed-forward raised with the squared yaw rate keeps the loss under 2 kn, and the boat does
+    not run past its order afterwards."""
+    rec = fly(speed_kn=12.6, depth_m=200.0, duration_s=200.0, seed=3,
+              orders=[{"t_s": 10.0, "heading_deg": 150.0}])
+    kn = rec.truth["u_mps"][after(rec, 10.0)] / KNOT_MPS
+    assert kn.min() > 10.6 and kn.max() < 12.9

@@ -385,3 +385,23 @@ def test_the_shipped_files_load():
     assert p["speed"]["relative_degree"] == 1 and p["pitch"]["relative_degree"] == 2
     assert list(p["depth"]["model"]["online"]["input_offset"]) == [150.0, 0.0, 150.0, 5.0]
     assert p["soe_speed_mps"][0] == 2.0 * KNOT_MPS
+
+
+def test_the_boundary_is_read_ahead_at_the_present_acceleration() -> None:
+    """Slowing at 0.05 m/s² from 12.6 kn (a turn's drag): within a few filter time constants the
+    deep boundary in force is the table's at the speed 20 s ahead, not at the present one —
+    the SOE's deep boundary falls ~6 m per knot there; at a steady speed they are the same."""
+    p, s = E.PARAMS.new(), E.STATE.new()
+    load_params(p, "suboff70", 0.05)
+    p, s = p[0], s[0]
+    u0, a = 12.6 * KNOT_MPS, -0.05
+    for k in range(800):                                  # 40 s of deceleration
+        u = u0 + a * k * 0.05
+        E.measure(s, p, k * 0.05, 200.0, 0.0, 0.0, 0.0, u, 0.05)
+    assert s["accel_mps2"] == pytest.approx(a, rel=0.2)
+    ahead, _ = E.boundary(p, u + s["accel_mps2"] * p["boundary_lead_s"])
+    now, _ = E.boundary(p, u)
+    assert s["z_max_m"] == ahead and ahead < now - 3.0
+    for k in range(800, 2000):                            # then steady
+        E.measure(s, p, k * 0.05, 200.0, 0.0, 0.0, 0.0, u, 0.05)
+    assert s["z_max_m"] == E.boundary(p, u)[0] and abs(s["accel_mps2"]) < 1e-3
