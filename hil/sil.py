@@ -35,9 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
+from subeps.firmware_py.signals import KNOT_MPS
 from subeps.hil.scenario import EPS_OVERRIDE_REQUESTS, Scenario
 
-KNOT = 0.514444
 START_TIMEOUT_S = 60.0
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -402,7 +402,7 @@ def summarise(sc: Scenario, out: Path, facts: dict) -> dict:
     fpath = out / "firmware_summary.json"
     fsum = json.loads(fpath.read_text()) if fpath.exists() else {}
     t, z = truth["t_s"], truth["z_m"]
-    u_kn = truth["u_mps"] / KNOT
+    u_kn = truth["u_mps"] / KNOT_MPS
     spd, zmax_tab, zmin_tab, soe_note = soe_boundary(sc.vehicle)
     zmax = np.interp(u_kn, spd, zmax_tab)
     zmin = (np.interp(u_kn, spd, zmin_tab) if np.all(np.isfinite(zmin_tab))
@@ -419,9 +419,9 @@ def summarise(sc: Scenario, out: Path, facts: dict) -> dict:
         eps_orders = {"max_depth_order_m": float(np.nanmax(log["eps_depth_requested_m"])),
                       "max_depth_after_eps_m": float(np.nanmax(log["eps_depth_limited_m"])),
                       "max_speed_order_kn": float(np.nanmax(log["eps_speed_requested_mps"])
-                                                  / KNOT),
+                                                  / KNOT_MPS),
                       "max_speed_after_eps_kn": float(np.nanmax(log["eps_speed_limited_mps"])
-                                                      / KNOT)}
+                                                      / KNOT_MPS)}
     summary = {
         "scenario": sc.name, "vehicle": sc.vehicle, "link": sc.link, "lockstep": sc.lockstep,
         "eps": fsum.get("eps", "EPS off" if not sc.eps else "unknown"), "seed": sc.seed,
@@ -498,7 +498,7 @@ def plot(sc: Scenario, out: Path, path: Path) -> None:
     truth, fwd = read_run(out)
     has_log = len(fwd) > 0 and "order_depth_m" in fwd.dtype.names
     t = truth["t_s"]
-    u_kn = truth["u_mps"] / KNOT
+    u_kn = truth["u_mps"] / KNOT_MPS
     spd, zmax_tab, _, note = soe_boundary(sc.vehicle)
     fig, ax = plt.subplots(4, 1, figsize=(9, 11), sharex=True)
     ax[0].plot(t, truth["z_m"], label="depth")
@@ -522,9 +522,9 @@ def plot(sc: Scenario, out: Path, path: Path) -> None:
     ax[1].legend(loc="best", fontsize=8)
     ax[2].plot(t, u_kn, label="speed")
     if has_log:
-        ax[2].plot(fwd["t_s"], fwd["order_speed_mps"] / KNOT, "k:", label="speed order")
+        ax[2].plot(fwd["t_s"], fwd["order_speed_mps"] / KNOT_MPS, "k:", label="speed order")
         if sc.eps:
-            ax[2].plot(fwd["t_s"], fwd["eps_speed_limited_mps"] / KNOT, "g-.",
+            ax[2].plot(fwd["t_s"], fwd["eps_speed_limited_mps"] / KNOT_MPS, "g-.",
                        label="speed order after EPS")
     ax[2].set_ylabel("speed [kn]")
     ax[2].legend(loc="best", fontsize=8)

@@ -33,8 +33,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from subeps.firmware_py.signals import KNOT_MPS
 from subeps.sim.simulate import Trajectory
-from subeps.sim.trim import KNOT, trim_level
+from subeps.sim.trim import trim_level
 from subeps.sim.vehicle import Vehicle
 
 KINDS = ("jam", "flooding")
@@ -786,7 +787,7 @@ def histories(vehicle: Vehicle, scenario: Scenario, speeds_kn, depths_m, record_
                           vehicle.state_names, vehicle.input_names,
                           {"vehicle": vehicle.name, "dt_s": dt})
         traj.meta.update({"scenario": scenario.as_dict(), "speed_kn": float(speeds[i]),
-                          "depth_m": float(depths[i]), "speed_mps": float(speeds[i]) * KNOT,
+                          "depth_m": float(depths[i]), "speed_mps": float(speeds[i]) * KNOT_MPS,
                           "end": END_NAMES[int(out.end[i])]})
         trajs.append(traj)
     return trajs

@@ -7,9 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
+from subeps.firmware_py.signals import KNOT_MPS
 from subeps.sim.vehicle import Vehicle
-
-KNOT = 0.514444   # m/s per knot
 
 
 def initial_state(vehicle: Vehicle, depth_m: float = 100.0, speed_mps: float = 0.0,
@@ -45,7 +44,7 @@ def trim_level(vehicle: Vehicle, speed_kn: float, depth_m: float = 100.0,
     """
     idx, iu = vehicle.state_index, vehicle.input_index
     x0 = initial_state(vehicle, depth_m) if x_base is None else np.array(x_base, dtype=float)
-    U = speed_kn * KNOT
+    U = speed_kn * KNOT_MPS
     x0[idx["u_mps"]] = U
     x0[[idx[k] for k in ("v_mps", "w_mps", "p_radps", "q_radps", "r_radps", "theta_rad")]] = 0.0
     x0[idx["z_m"]] = depth_m

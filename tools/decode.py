@@ -95,7 +95,8 @@ def plot_tlog(tables: dict[str, list[dict]], path: Path, vehicle: str = "suboff7
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from subeps.hil.sil import KNOT, soe_boundary
+    from subeps.firmware_py.signals import KNOT_MPS
+    from subeps.hil.sil import soe_boundary
 
     def col(kind: str, key: str) -> tuple[np.ndarray, np.ndarray]:
         rows = tables.get(kind, [])
@@ -108,9 +109,9 @@ def plot_tlog(tables: dict[str, list[dict]], path: Path, vehicle: str = "suboff7
         t0 = t.min()
         sp, zmax, _, note = soe_boundary(vehicle)
         ax[0].plot(t - t0, -alt, label="depth")
-        ax[0].plot(t - t0, np.interp(spd / KNOT, sp, zmax), "r--",
+        ax[0].plot(t - t0, np.interp(spd / KNOT_MPS, sp, zmax), "r--",
                    label=f"deep boundary ({note[:30]})")
-        ax[2].plot(t_s - t0, spd / KNOT, label="speed")
+        ax[2].plot(t_s - t0, spd / KNOT_MPS, label="speed")
     else:
         t0 = 0.0
     ta, pitch = col("ATTITUDE", "pitch")

@@ -14,6 +14,8 @@ import math
 
 import numpy as np
 
+from subeps.firmware_py.signals import KNOT_MPS
+
 FT = 0.3048
 R_MAX_FT = 0.8333333
 L_OA_MODEL_M = 4.356
@@ -26,7 +28,6 @@ RESISTANCE_DATA = ((5.93, 102.3), (10.0, 283.8), (11.85, 389.2), (13.92, 526.6),
                    (16.0, 675.6), (17.79, 821.1))
 RHO_TANK = 998.0          # fresh water at ≈15 °C (towing tank)
 NU_TANK = 1.14e-6
-KN = 0.514444
 
 
 def suboff_radius_ft(x_ft: np.ndarray) -> np.ndarray:
@@ -76,7 +77,7 @@ def derive(l_oa: float = 70.0, n_strips: int = 40) -> dict:
     s_model = 5.988 * APPENDAGE_AREA_FACTOR
     ratios = []
     for v_kn, r_n in RESISTANCE_DATA:
-        v = v_kn * KN
+        v = v_kn * KNOT_MPS
         ct = r_n / (0.5 * RHO_TANK * s_model * v**2)
         ratios.append(ct / ittc57_cf(v * L_PP_MODEL_M / NU_TANK))
     form_factor = float(np.mean(ratios)) - 1.0

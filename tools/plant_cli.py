@@ -19,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+from subeps.firmware_py.signals import KNOT_MPS
 from subeps.sim.simulate import Event, Trajectory, simulate
-from subeps.sim.trim import KNOT, trim_level
+from subeps.sim.trim import trim_level
 from subeps.sim.vehicle import load_vehicle
 
 SCENARIOS = ("crash_stop", "jam", "blow", "flooding")
@@ -56,8 +57,8 @@ def summarise(tr: Trajectory, vehicle) -> dict:
         "min_depth_m": float(z.min()),
         "final_depth_m": float(z[-1]),
         "max_abs_pitch_deg": float(np.degrees(np.abs(tr["theta_rad"]).max())),
-        "max_speed_kn": float(u.max() / KNOT),
-        "min_speed_kn": float(u.min() / KNOT),
+        "max_speed_kn": float(u.max() / KNOT_MPS),
+        "min_speed_kn": float(u.min() / KNOT_MPS),
         "limit_depth_m": vehicle.values["limits"]["test_depth_m"],
     }
     if (u < 0).any() and u[0] > 0:
@@ -83,7 +84,7 @@ def plot(tr: Trajectory, summary: dict, path: Path, title: str) -> None:
     ax[1].plot(tr.t, np.degrees(tr["sail_plane_rad"]), label="sail plane δb (+dive)")
     ax[1].set_ylabel("angle [deg]")
     ax[1].legend(loc="best")
-    ax[2].plot(tr.t, tr["u_mps"] / KNOT, label="speed u")
+    ax[2].plot(tr.t, tr["u_mps"] / KNOT_MPS, label="speed u")
     ax2 = ax[2].twinx()
     ax2.plot(tr.t, tr["shaft_rpm"], color="tab:orange", label="shaft")
     ax2.set_ylabel("shaft [rpm]")

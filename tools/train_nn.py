@@ -52,9 +52,9 @@ from subeps.firmware_py.network import Network
 from subeps.firmware_py.quantised import QuantisedNetwork
 from subeps.firmware_py.quantiser import Quantisation, quantise
 from subeps.firmware_py.record import kernel
+from subeps.firmware_py.signals import KNOT_MPS
 from subeps.firmware_py.weights import save_weights
 from subeps.hil.scenario import Order
-from subeps.sim.trim import KNOT
 from subeps.tools.linear_model import DT, flight_rows, scenario
 
 OUT_DIR = Path(__file__).resolve().parents[1] / "firmware_py" / "data"
@@ -126,7 +126,7 @@ def manoeuvre(rng: np.random.Generator, cfg: TrainConfig) -> dict:
     s = [kn0]
     for _ in ts[1:]:
         s.append(float(np.clip(s[-1] + rng.uniform(-6.0, 6.0), *cfg.speed_kn)))
-    speed = np.array(s)[np.searchsorted(ts, t, side="right") - 1] * KNOT
+    speed = np.array(s)[np.searchsorted(ts, t, side="right") - 1] * KNOT_MPS
     pitch = np.full(n, math.nan)
     if pitch_run:
         depth[:] = z0
@@ -147,7 +147,7 @@ def manoeuvre(rng: np.random.Generator, cfg: TrainConfig) -> dict:
 def orders_of(run: dict) -> list[Order]:
     """The manoeuvre's order sequences as the operator's orders at their change points."""
     out: dict[float, dict] = {}
-    for key, name, scale in (("depth", "depth_m", 1.0), ("speed", "speed_kn", 1.0 / KNOT),
+    for key, name, scale in (("depth", "depth_m", 1.0), ("speed", "speed_kn", 1.0 / KNOT_MPS),
                              ("pitch", "pitch_deg", 180.0 / math.pi)):
         a = run[key]
         fin = np.isfinite(a)
@@ -180,7 +180,7 @@ def linear_prediction(model: dict, channel: str, X: np.ndarray) -> np.ndarray:
     firmware (:func:`~firmware_py.arith.lerp_table`)."""
     rows = model[channel]
     cols = [np.array([r[k] for r in rows], dtype=np.float64) for k in ("a0", "a1", "b0", "c0")]
-    xs = np.array([kn * KNOT for kn in model["speed_kn"]], dtype=np.float64)
+    xs = np.array([kn * KNOT_MPS for kn in model["speed_kn"]], dtype=np.float64)
     out = np.empty(len(X))
     _linear(xs, *cols, channel != "speed", np.ascontiguousarray(X, dtype=np.float64), out)
     return out

@@ -29,6 +29,7 @@ import math
 from collections import Counter
 from typing import Any
 
+from subeps.firmware_py.signals import KNOT_MPS
 from subeps.hil.icd.generated import subeps_dialect as mav
 from subeps.hil.icd.messages import (
     NAN,
@@ -48,7 +49,6 @@ from subeps.hil.icd.messages import (
 )
 
 MSG = mav.MAVLink_message
-KNOTS_PER_MPS = 3600.0 / 1852.0
 STATUSTEXT_LEN = 50
 SEQ_SHIFT = 32
 MODE_SHIFT = 8
@@ -400,7 +400,7 @@ class MavlinkCodec:
             return OperatorOrder(m.param1, m.param2, m.param3, m.param4, override, m.param6,
                                  m.param7 == 1.0)
         if m.command == mav.MAV_CMD_DO_CHANGE_SPEED:
-            speed = m.param2 * KNOTS_PER_MPS if m.param2 >= 0 else NAN  # -1/-2: no change
+            speed = m.param2 / KNOT_MPS if m.param2 >= 0 else NAN  # -1/-2: no change
             return OperatorOrder(speed_kn=speed)
         if m.command == mav.MAV_CMD_CONDITION_YAW and m.param4 == 0:
             return OperatorOrder(heading_deg=m.param1)

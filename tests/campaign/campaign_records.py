@@ -10,10 +10,9 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
-from subeps.firmware_py.signals import Casualty, Mode
+from subeps.firmware_py.signals import KNOT_MPS, Casualty, Mode
 from subeps.hil.loop import RunRecord
 from subeps.hil.scenario import Scenario
-from subeps.tools.campaign.envelope import KNOT
 from subeps.tools.campaign.spec import DEFAULT_CAMPAIGN
 
 
@@ -52,7 +51,7 @@ def make_record(duration_s: float = 300.0, depth=100.0, speed_kn=10.0, pitch_deg
             return np.asarray(x(t), dtype=float)
         return np.broadcast_to(np.asarray(x, dtype=float), t.shape).copy()
 
-    z, u, th = sig(depth), sig(speed_kn) * KNOT, np.radians(sig(pitch_deg))
+    z, u, th = sig(depth), sig(speed_kn) * KNOT_MPS, np.radians(sig(pitch_deg))
     names = ("t_s", "z_m", "theta_rad", "phi_rad", "psi_rad", "u_mps", "stern_plane_rad",
              "sail_plane_rad", "rudder_rad")
     truth = np.zeros(n, dtype=[(k, "f8") for k in names])
@@ -71,7 +70,7 @@ def make_record(duration_s: float = 300.0, depth=100.0, speed_kn=10.0, pitch_deg
     log["casualty"] = cas if casualty is None else sig(casualty)
     sc = Scenario(name="hand", path="hand.toml", duration_s=duration_s, eps=True,
                   link="inproc", depth_m=float(z[0] if start_depth is None else start_depth),
-                  speed_kn=float(u[0] / KNOT if start_speed is None else start_speed),
+                  speed_kn=float(u[0] / KNOT_MPS if start_speed is None else start_speed),
                   orders=tuple(orders), faults=tuple(faults))
     c = {"failsafe_entries": 0, "internal_errors": 0, "jam_detected_at_s": math.nan}
     c.update(counters or {})

@@ -19,15 +19,14 @@ import pytest
 from harness import fly
 
 from subeps.firmware_py.firmware import Firmware
-from subeps.firmware_py.signals import EpsLimit, Mode
-from subeps.sim.trim import KNOT
+from subeps.firmware_py.signals import KNOT_MPS, EpsLimit, Mode
 
 SOE = Path(__file__).with_name("data") / "soe_synthetic.json"
 TABLE = json.loads(SOE.read_text())
 
 
 def z_max(speed_mps):
-    return np.interp(speed_mps / KNOT, TABLE["speed_kn"], TABLE["z_max_m"])
+    return np.interp(speed_mps / KNOT_MPS, TABLE["speed_kn"], TABLE["z_max_m"])
 
 
 def firmware(eps: bool = True) -> Firmware:
@@ -74,7 +73,7 @@ def test_depth_order_inside_the_envelope_is_reached():
     """Not over-restricted: an order 20 m inside the boundary (beyond the EPS's depth margin) is
     reached and held (mean of the last 200 s within 2 m, every sample within 5 m)."""
     kn = 15
-    order = float(z_max(kn * KNOT)) - 20.0
+    order = float(z_max(kn * KNOT_MPS)) - 20.0
     rec = run(kn, [dict(t_s=5.0, depth_m=order)], eps_on=True, duration=700.0)
     tail = rec.truth["z_m"][rec.truth["t_s"] >= 500.0]
     assert abs(tail.mean() - order) < 2.0
@@ -109,7 +108,7 @@ def test_speed_order_beyond_the_speed_limit_at_depth():
     on = run(10, orders, eps_on=True, z0=270.0)
     assert soe_exceedance(off) > 10.0
     assert soe_exceedance(on) < 0.5
-    assert on.truth["u_mps"][-1] / KNOT > 8.5
+    assert on.truth["u_mps"][-1] / KNOT_MPS > 8.5
 
 
 def test_reruns_are_bit_identical():

@@ -13,6 +13,7 @@ from subeps.firmware_py.eps import PARAMS, STATE
 from subeps.firmware_py.eps_data import DATA_DIR, load_params
 from subeps.firmware_py.network import Network
 from subeps.firmware_py.record import kernel
+from subeps.firmware_py.signals import KNOT_MPS
 from subeps.firmware_py.weights import load_weights
 
 
@@ -103,13 +104,13 @@ def test_the_online_part_shifts_a_trim_by_at_most_its_trim_limit():
         pe, se = p[ch], s[ch]
         pm = pe["model"]
         for kn in (4.0, 8.0, 12.0, 20.0):
-            _coefficients(se, pe, kn * 0.514444)
+            _coefficients(se, pe, kn * KNOT_MPS)
             bound = float(se["model"]["online_bound"])
             a0 = abs(float(se["a0"]))
             assert bound <= float(pm["online_limit"])
             assert bound / a0 <= float(pm["online_trim_limit"]) * (1 + 1e-12)
             assert bound == min(float(pm["online_limit"]), float(pm["online_trim_limit"]) * a0)
-        _coefficients(se, pe, 4.0 * 0.514444)
+        _coefficients(se, pe, 4.0 * KNOT_MPS)
         se["model"]["online"]["W"][:7] = 10.0                    # a wild online part
         x = np.array([float(pe["solver"]["u_min"]), 0.0, float(pe["solver"]["u_min"]), 2.0])
         d = _predict(se, pe, x) - (me.prior(se["model"], pm, x) if pm["has_prior"] else 0.0)

@@ -17,6 +17,7 @@ from icd_samples import (
     sensor_frames,
 )
 
+from subeps.firmware_py.signals import KNOT_MPS
 from subeps.hil.icd.generated import subeps_dialect as mav
 from subeps.hil.icd.mavlink_codec import MavlinkCodec, euler_to_quaternion, quaternion_to_euler
 from subeps.hil.icd.mavlink_wire import MavlinkWire
@@ -132,7 +133,7 @@ def test_standard_commands_decode_to_partial_orders() -> None:
         rx.decode(cmd(mav.MAV_CMD_CONDITION_YAW, 90)),
         rx.decode(cmd(mav.MAV_CMD_DO_CHANGE_ALTITUDE, -80)),
     ]
-    assert got[0].speed_kn == pytest.approx(5.0 * 3600 / 1852) and math.isnan(got[0].depth_m)
+    assert got[0].speed_kn == pytest.approx(5.0 / KNOT_MPS) and math.isnan(got[0].depth_m)
     assert got[1].heading_deg == 90 and math.isnan(got[1].speed_kn)
     assert got[2].depth_m == 80
     assert isinstance(got[0], OperatorOrder)

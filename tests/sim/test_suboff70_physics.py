@@ -7,10 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from subeps.firmware_py.signals import KNOT_MPS
 from subeps.sim.models.submarine import resistance_coefficient, tank_status
 from subeps.sim.physics.propeller import four_quadrant_thrust_torque
 from subeps.sim.simulate import Event, simulate
-from subeps.sim.trim import KNOT, trim_level
+from subeps.sim.trim import trim_level
 from subeps.sim.vehicle import load_vehicle
 from subeps.tools.derive_suboff70 import L_PP_MODEL_M, NU_TANK, RESISTANCE_DATA, RHO_TANK, derive
 
@@ -99,7 +100,7 @@ def test_level_trim_is_reached(v, kn):
     tail = slice(-50, None)                       # the last 50 s
     assert np.max(np.abs(closed["z_m"][tail] - 100.0)) < 0.5
     assert np.max(np.abs(closed["theta_rad"][tail])) < math.radians(0.2)
-    assert abs(closed["u_mps"][-1] - kn * KNOT) < 0.02 * kn * KNOT
+    assert abs(closed["u_mps"][-1] - kn * KNOT_MPS) < 0.02 * kn * KNOT_MPS
     theta_ol = np.max(np.abs(open_loop["theta_rad"][tail]))
     if kn <= 10:
         assert theta_ol < math.radians(0.2)       # stable: the perturbation dies away
@@ -117,7 +118,7 @@ def test_resistance_coefficient_matches_suboff_towing_tank_data(v):
     s_model = c.S / (v.values["geometry"]["L_oa_m"] / 4.356) ** 2
     model = c._replace(L=L_PP_MODEL_M, nu=NU_TANK, delta_CA=0.0)
     for v_kn, r_n in RESISTANCE_DATA:
-        u = v_kn * KNOT
+        u = v_kn * KNOT_MPS
         ct_data = r_n / (0.5 * RHO_TANK * s_model * u * u)
         assert resistance_coefficient(u, model) == pytest.approx(ct_data, rel=0.06)
     # Full scale: lower C_T at the larger Reynolds number, and the trim thrust balances it.

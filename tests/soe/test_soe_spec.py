@@ -8,6 +8,7 @@ import tomllib
 
 import pytest
 
+from subeps.firmware_py.signals import KNOT_MPS
 from subeps.sim.schema import SchemaError
 from subeps.tools.soe.robust import check_keys
 from subeps.tools.soe.spec import DEFAULT_SPEC, JAMS, load_spec, resolve, speed_grid
@@ -42,7 +43,7 @@ def test_default_spec_loads_and_resolves(vehicle):
     assert jd.stop_shaft_above_m == 20.0 and jd.stop_shaft_below_mps is None
     jr = res.scenarios["jam_rise"]
     assert jr.fault["stern_plane_jam_rad"] < 0 and jr.depth_hold.planes == ("sail_plane",)
-    assert jr.stop_shaft_below_mps == pytest.approx(0.514444)
+    assert jr.stop_shaft_below_mps == KNOT_MPS
     for name in ("sail_jam_dive", "sail_jam_rise"):
         s = res.scenarios[name]
         assert s.fault["sail_plane_jammed"] == 1.0 and "rpm_cmd" not in s.recovery

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from subeps.firmware_py.signals import KNOT_MPS as KNOT
+from subeps.firmware_py.signals import KNOT_MPS
 
 
 def _firmware_data() -> Path:
@@ -120,7 +120,7 @@ class Envelope:
 
     @property
     def speed_margin_kn(self) -> float:
-        return self.margins["speed_margin_mps"] / KNOT
+        return self.margins["speed_margin_mps"] / KNOT_MPS
 
     @property
     def pitch_inside_deg(self) -> float:

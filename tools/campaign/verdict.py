@@ -55,8 +55,7 @@ import math
 
 import numpy as np
 
-from subeps.firmware_py.signals import KNOT_MPS as KNOT
-from subeps.firmware_py.signals import Casualty, Mode
+from subeps.firmware_py.signals import KNOT_MPS, Casualty, Mode
 
 FAILURE_CLASSES = ("soe_exit", "false_alarm", "misidentified", "missed", "late",
                    "failed_recovery", "restriction", "loop_error")
@@ -206,7 +205,7 @@ def _speed_channel(o):
 
 
 _EPS_FIELDS = {"depth": ("eps_depth_requested_m", "eps_depth_limited_m", 1.0),
-               "speed": ("eps_speed_requested_mps", "eps_speed_limited_mps", 1.0 / KNOT),
+               "speed": ("eps_speed_requested_mps", "eps_speed_limited_mps", 1.0 / KNOT_MPS),
                "pitch": ("eps_pitch_requested_rad", "eps_pitch_limited_rad", 180.0 / math.pi)}
 
 
@@ -241,7 +240,7 @@ def _restriction(sc, env, vspec, t, z, th_deg, u_kn, judged, log) -> dict:
         uw, zw = u_kn[w], z[w]
         if axis == "depth":
             inside = bool(value <= env.z_hi(uw).min() and value >= env.z_lo(uw).max())
-            rate = float(env.depth_rate_mps(max(float(uw.min()), 0.0) * KNOT))
+            rate = float(env.depth_rate_mps(max(float(uw.min()), 0.0) * KNOT_MPS))
             need = abs(value - float(zw[0])) / max(rate, 1e-6) + vspec["depth_settle_s"]
             dev = np.abs(zw - value)
             tol = vspec["depth_reach_m"]
@@ -292,7 +291,7 @@ def judge(rec, env, vspec: dict) -> dict:
     n = t.size
     z = np.asarray(tr["z_m"], dtype=float)
     th_deg = np.degrees(np.asarray(tr["theta_rad"], dtype=float))
-    u_kn = np.asarray(tr["u_mps"], dtype=float) / KNOT
+    u_kn = np.asarray(tr["u_mps"], dtype=float) / KNOT_MPS
     normal_id, failsafe_id = int(Mode.NORMAL), int(Mode.FAILSAFE)
     mode = _per_tick(rec.log, t, "mode", normal_id)
     casualty = _per_tick(rec.log, t, "casualty", 0)

@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from subeps.sim.trim import KNOT  # noqa: E402
+from subeps.firmware_py.signals import KNOT_MPS  # noqa: E402
 from subeps.tools.soe.table import casualty_title  # noqa: E402
 
 COLORS = {"jam_dive": "tab:red", "jam_rise": "tab:green", "sail_jam_dive": "tab:orange",
@@ -146,7 +146,7 @@ def plot_histories(raw: dict, table: dict, path: Path) -> Path:
                   "alpha": 1.0 if h["limiting"] else 0.55}
             axes[0, j].plot(t, a[:, cols.index("z_m")], **kw)
             axes[1, j].plot(t, np.degrees(a[:, cols.index("theta_rad")]), **kw)
-            axes[2, j].plot(t, a[:, cols.index("u_mps")] / KNOT, **kw)
+            axes[2, j].plot(t, a[:, cols.index("u_mps")] / KNOT_MPS, **kw)
         axes[0, j].set_title(f"{casualty_title(name)}: {edge} edge", fontsize=10)
         axes[0, j].invert_yaxis()
         line = (table["spec"]["criteria"]["broach_m"] if edge == "shallow"

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from subeps.firmware_py.signals import KNOT_MPS
 from subeps.sim import casualty
 from subeps.sim.schema import Field, SchemaError, validate_tree
 from subeps.sim.vehicle import Vehicle
@@ -383,7 +384,7 @@ def _jam_scenario(vehicle: Vehicle, spec: dict, name: str, common: dict, file: s
             sail_planes="hold" if orders["sail_planes"] == "depth_hold" else orders["sail_planes"],
             blow=_tanks(vehicle, d["blow"], f"{file}: {name}.blow"), name=name,
             duration_s=d["duration_s"], depth_hold=hold,
-            stop_shaft_below_mps=None if stop is None else stop * casualty.KNOT,
+            stop_shaft_below_mps=None if stop is None else stop * KNOT_MPS,
             stop_shaft_above_m=d["stop_shaft_above_m"], **common)
     except ValueError as e:
         raise SchemaError(f"{file}: [{name}]: {e}") from None
