@@ -182,9 +182,8 @@ def depth_stage(s, p, depth_order_m: float, depth_m: float, depth_rate_mps: floa
     """
     dt = p.dt_s
     if abs(speed_mps) < 1e300:
-        s.depth_filter.rate_limit = min(p.depth_rate_limit_mps,
-                                        max(p.depth_rate_min_mps,
-                                            p.depth_rate_per_speed2 * speed_mps * speed_mps))
+        s.depth_filter.rate_limit = clip(p.depth_rate_per_speed2 * speed_mps * speed_mps,
+                                         p.depth_rate_min_mps, p.depth_rate_limit_mps)
         kp = lerp_table(p.depth_gain_speed_mps, p.depth_kp, p.n_depth_gains, speed_mps)
         pid.set_gains(s.depth_pid, p.depth_pid, kp, p.depth_ki, 0.0)
     ref = prefilter.update(s.depth_filter, p.depth_filter, depth_order_m, dt)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 
+from subeps.firmware_py.arith import clip
 from subeps.firmware_py.record import F, Record, kernel
 
 JAM_PARAMS = Record("jam_detector_params", (
@@ -120,9 +121,9 @@ def jam_reset(s, feedback_rad: float) -> None:
 @kernel
 def jam_update(s, p, dt: float, cmd_rad: float, feedback_rad: float, feedback_ok: bool) -> bool:
     """Advance the servo model on the command and compare the feedback; returns ``detected``."""
-    target = min(max(cmd_rad, -p.servo_max_rad), p.servo_max_rad)
+    target = clip(cmd_rad, -p.servo_max_rad, p.servo_max_rad)
     rate = (target - s.model_rad) / p.servo_tau_s
-    rate = min(max(rate, -p.servo_rate_radps), p.servo_rate_radps)
+    rate = clip(rate, -p.servo_rate_radps, p.servo_rate_radps)
     if rate == rate:
         s.model_rad += rate * dt
     err = abs(feedback_rad - s.model_rad) if feedback_ok else 0.0

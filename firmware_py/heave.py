@@ -31,6 +31,7 @@ import json
 import math
 from pathlib import Path
 
+from subeps.firmware_py.arith import clip
 from subeps.firmware_py.record import F, ParameterError, Record, kernel
 
 DATA_DIR = Path(__file__).with_name("data")
@@ -148,8 +149,8 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
         s.w_last = w
     c = p.c
     wh = s.w_hat - s.w_offset_mps
-    ds = min(max(stern_rad, -p.stern_stall_rad), p.stern_stall_rad)
-    db = min(max(sail_rad, -p.sail_stall_rad), p.sail_stall_rad)
+    ds = clip(stern_rad, -p.stern_stall_rad, p.stern_stall_rad)
+    db = clip(sail_rad, -p.sail_stall_rad, p.sail_stall_rad)
     f = (c[0] * u * q + c[1] * u * wh + c[2] * wh * abs(wh)
          + (c[3] * ds + c[4] * db) * u * u + c[5] * q * abs(q)
          + c[6] * wh * abs(q) + c[7] * q * abs(wh) + c[8] * v * v + c[9] * r * r

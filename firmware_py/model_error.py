@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 
 from subeps.firmware_py import network, quantised
+from subeps.firmware_py.arith import clip, finite
 from subeps.firmware_py.record import F, Record, kernel
 
 INPUTS = ("y", "y_rate", "command", "speed")
@@ -52,9 +53,7 @@ STATE = Record("model_error_state", (
 @kernel
 def clip_delta(d: float, lim: float) -> float:
     """d limited to ±lim; a non-finite d counts as 0."""
-    if not abs(d) < math.inf:
-        return 0.0
-    return d if -lim <= d <= lim else (lim if d > 0.0 else -lim)
+    return clip(d, -lim, lim) if finite(d) else 0.0
 
 
 @kernel

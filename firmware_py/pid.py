@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 
+from subeps.firmware_py.arith import clip
 from subeps.firmware_py.record import F, Record, kernel
 
 PARAMS = Record("pid_params", (
@@ -64,7 +65,7 @@ def reset(s, p, integral: float) -> None:
     """Forget the history; start from the integral term ``integral`` (bumpless entry)."""
     s.integral = integral
     s.derivative = 0.0
-    s.output = min(max(integral, p.out_min), p.out_max)
+    s.output = clip(integral, p.out_min, p.out_max)
     s.saturated = 0
     s.primed = False
 

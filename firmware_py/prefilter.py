@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 
+from subeps.firmware_py.arith import clip
 from subeps.firmware_py.record import F, Record, kernel
 
 PARAMS = Record("prefilter_params", (
@@ -85,10 +86,10 @@ def update(s, p, command: float, dt: float) -> float:
     s.limited = False
     if abs(vn) > vmax or abs(a0) > amax or abs(vn - v) > amax * dt:
         s.limited = True
-        a = min(max(a0, -amax), amax)
-        vn = min(max(v + a * dt, -vmax), vmax)
+        a = clip(a0, -amax, amax)
+        vn = clip(v + a * dt, -vmax, vmax)
         xn = x + 0.5 * (v + vn) * dt
     s.position = xn
     s.rate = vn
-    s.acceleration = min(max(w2 * (command - xn) - d * vn, -amax), amax)
+    s.acceleration = clip(w2 * (command - xn) - d * vn, -amax, amax)
     return xn

@@ -114,8 +114,8 @@ class DepthHold:
     def demand(self, theta: np.ndarray, q: np.ndarray, z_error: np.ndarray,
                zdot: np.ndarray) -> np.ndarray:
         """Unclipped plane order per row (rad, positive = dive)."""
-        target = np.minimum(np.maximum(self.k_depth * z_error + self.k_rate * zdot,
-                                       -self.pitch_max_rad), self.pitch_max_rad)
+        target = np.clip(self.k_depth * z_error + self.k_rate * zdot, -self.pitch_max_rad,
+                         self.pitch_max_rad)
         return self.k_theta * (theta - target) + self.k_q * q
 
     def as_dict(self) -> dict:
@@ -595,10 +595,6 @@ def apply_inputs(vehicle: Vehicle, U: np.ndarray, inputs: dict[str, float]) -> N
         U[:, iu[k]] = v
 
 
-def _clip(a: np.ndarray, lim: float) -> np.ndarray:
-    return np.minimum(np.maximum(a, -lim), lim)
-
-
 def _crew(vehicle: Vehicle, s: Scenario, k: int, X: np.ndarray, U: np.ndarray,
           memory: dict[str, np.ndarray], marks: tuple[int, int, int, int] | None = None) -> None:
     """What the crew does at step k (a crew instant) to every row; ``memory`` holds per-row
@@ -617,13 +613,15 @@ def _crew(vehicle: Vehicle, s: Scenario, k: int, X: np.ndarray, U: np.ndarray,
     if hold is not None:
         demand = hold.k_theta * (theta - hold.pitch_rad) + hold.k_q * q
         for plane in hold.planes:
-            U[:, ui[f"{plane}_cmd_rad"]] = _clip(demand, vehicle.values[plane]["max_rad"])
+            U[:, ui[f"{plane}_cmd_rad"]] = np.clip(demand, -vehicle.values[plane]["max_rad"],
+                                                       vehicle.values[plane]["max_rad"])
     drh = s.depth_hold
     if drh is not None:
         demand = drh.demand(theta, q, X[:, si["z_m"]] - memory["z_rec_m"],
                             depth_rate(vehicle, X))
         for plane in drh.planes:
-            U[:, ui[f"{plane}_cmd_rad"]] = _clip(demand, vehicle.values[plane]["max_rad"])
+            U[:, ui[f"{plane}_cmd_rad"]] = np.clip(demand, -vehicle.values[plane]["max_rad"],
+                                                       vehicle.values[plane]["max_rad"])
     if s.stop_shaft_below_mps is not None:
         U[X[:, si["u_mps"]] < s.stop_shaft_below_mps, ui["rpm_cmd"]] = 0.0
     if s.stop_shaft_above_m is not None:

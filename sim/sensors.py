@@ -25,6 +25,7 @@ import numba as nb
 import numpy as np
 
 from subeps.sim.physics.ballast import bank_state, tank_air_volume
+from subeps.sim.physics.saturation import clip
 
 CHANNELS = ("depth_m", "roll_rad", "pitch_rad", "yaw_rad", "p_radps", "q_radps", "r_radps",
             "speed_mps", "stern_plane_rad", "sail_plane_rad", "rudder_rad", "shaft_rpm",
@@ -101,7 +102,7 @@ def measure(x, k, seed, src, sigma, bias, extra, stuck, dropout, last, tanks, ai
         m_bank, m_air = x[air0 + 2 * t], x[air0 + 2 * t + 1]
         v_air, _, _ = tank_air_volume(m_air, env[3], tanks[t, 3], tanks[t, 2], tanks[t, 0],
                                       tanks[t, 1], z, sth, cc, env[0], env[1], env[2])
-        frac = min(max((tanks[t, 3] - v_air) / tanks[t, 3], 0.0), 1.0)
+        frac = clip((tanks[t, 3] - v_air) / tanks[t, 3], 0.0, 1.0)
         if t == 0:
             out[I_MBT_FWD] = frac
         if t == n_t - 1:

@@ -40,6 +40,7 @@ import math
 import numba as nb
 import numpy as np
 
+from subeps.sim.physics.saturation import clip
 from subeps.sim.schema import F, Field
 
 # --------------------------------------------------------------------------------------------
@@ -225,11 +226,6 @@ def build_params(values: dict) -> np.ndarray:
 # Force groups (compiled; also callable from Python for tracing)
 
 @nb.njit(cache=True)
-def _sat(x, limit):
-    return min(max(x, -limit), limit)
-
-
-@nb.njit(cache=True)
 def _sign(x):
     return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
@@ -375,11 +371,11 @@ def _derivative(x, ui, p, u_c, v_c, w_c, out):
     u_r, v_r, w_r = u - u_c, v - v_c, w - w_c
 
     # forces see the saturated actuator states, never the commands
-    d_r = _sat(x[12], c.surface_max)
-    d_s = _sat(x[13], c.surface_max)
-    d_bp = _sat(x[14], c.surface_max)
-    d_bs = _sat(x[15], c.surface_max)
-    n_rpm = _sat(x[16], c.n_max)
+    d_r = clip(x[12], -c.surface_max, c.surface_max)
+    d_s = clip(x[13], -c.surface_max, c.surface_max)
+    d_bp = clip(x[14], -c.surface_max, c.surface_max)
+    d_bs = clip(x[15], -c.surface_max, c.surface_max)
+    n_rpm = clip(x[16], -c.n_max, c.n_max)
 
     # the propeller works against the ground surge speed u, not u_r (as in the reference)
     prop, X_prop, Ct, epsilon = propulsion(c, u, n_rpm)
@@ -463,7 +459,7 @@ def check_input(params, x, u) -> None:
                          "advance ratio prop = k_prop*n/(u + u_min) is undefined")
     if math.cos(x[10]) == 0.0:
         raise ValueError("npsauv: pitch θ = ±90° makes the Euler-angle kinematics singular")
-    n_rpm = min(max(x[16], -c["n_max"]), c["n_max"])
+    n_rpm = clip(x[16], -c["n_max"], c["n_max"])
     prop, _, Ct, _ = propulsion(c, x[0], n_rpm)
     if Ct < -1.0:
         raise ValueError(
@@ -503,7 +499,7 @@ def forces_breakdown(params, x, ui, Vc: float = 0.0, betaVc: float = 0.0,
     u, v, w, p, q, r = x[:6]
     u_r, v_r, w_r = u - u_c, v - v_c, w - w_c
     lim = np.array([c["surface_max"]] * 4 + [c["n_max"]])
-    act = np.minimum(np.maximum(x[12:17], -lim), lim)
+    act = np.clip(x[12:17], -lim, lim)
     prop, X_prop, Ct, epsilon = propulsion(c, u, act[4])
     return {
         "U": math.sqrt(u * u + v * v + w * w),

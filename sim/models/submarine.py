@@ -35,6 +35,7 @@ from subeps.sim.physics.ballast import (
 from subeps.sim.physics.kinematics import euler_kinematics
 from subeps.sim.physics.linalg import solve6
 from subeps.sim.physics.propeller import four_quadrant_thrust_torque, shaft_acceleration
+from subeps.sim.physics.saturation import clip
 from subeps.sim.schema import F, Field
 
 # ---------------------------------------------------------------------------------------------
@@ -258,22 +259,17 @@ def build_params(values: dict):
 # ---------------------------------------------------------------------------------------------
 
 @nb.njit(cache=True, inline="always")
-def _clip(v, lo, hi):
-    return lo if v < lo else (hi if v > hi else v)
-
-
-@nb.njit(cache=True, inline="always")
 def servo_rate(delta, cmd, jammed, jam_angle, max_rad, rate, tau):
     """Position-limited, rate-limited first-order servo; a jam drives it to the jam angle."""
     target = jam_angle if jammed > 0.5 else cmd
-    target = _clip(target, -max_rad, max_rad)
-    return _clip((target - delta) / tau, -rate, rate)
+    target = clip(target, -max_rad, max_rad)
+    return clip((target - delta) / tau, -rate, rate)
 
 
 @nb.njit(cache=True, inline="always")
 def stalled(delta, stall):
     """Effective plane angle: lift grows linearly up to the stall angle, then holds."""
-    return _clip(delta, -stall, stall)
+    return clip(delta, -stall, stall)
 
 
 @nb.njit(cache=True, fastmath={"reassoc", "contract"})
@@ -370,7 +366,7 @@ def dynamics(x, ui, p, out, scratch):
     out[13] = servo_rate(d_b, ui[1], ui[i_jam + 2], ui[i_jam + 3], c.b_max, c.b_rate, c.b_tau)
     out[14] = servo_rate(d_r, ui[2], ui[i_jam + 4], ui[i_jam + 5], c.r_max, c.r_rate, c.r_tau)
     n_rps = rpm / 60.0
-    n_cmd = _clip(ui[3], -c.rpm_max, c.rpm_max) / 60.0
+    n_cmd = clip(ui[3], -c.rpm_max, c.rpm_max) / 60.0
     # wake and thrust deduction describe a propeller behind a hull making headway
     w_wake = c.w_wake if u > 0.0 else 0.0
     t_ded = c.t_ded if u > 0.0 else 0.0
@@ -395,7 +391,7 @@ def dynamics(x, ui, p, out, scratch):
         m_air = x[N_BODY + 2 * k + 1]
         V_air, p_air, dry = tank_air_volume(m_air, c.T_sea, V, h, xt, zb, z, sth, cc, rho, g,
                                             c.p_atm)
-        blow = _clip(ui[i_blow + k], 0.0, 1.0)
+        blow = clip(ui[i_blow + k], 0.0, 1.0)
         mdot_blow = 0.0
         if blow > 0.0:
             p_b, T_b = bank_state(m_bank, tanks[k, T_MB0], tanks[k, T_PB0], tanks[k, T_TB0],
@@ -405,7 +401,7 @@ def dynamics(x, ui, p, out, scratch):
         h_air = h * V_air / V if V > 0.0 else 0.0
         rho_air = p_air / (R_AIR * c.T_sea)
         dp_vent = rho * g * h_air * max(cc, 0.0)
-        vent = _clip(ui[i_vent + k], 0.0, 1.0)
+        vent = clip(ui[i_vent + k], 0.0, 1.0)
         mdot_vent = (tanks[k, T_VENT] * vent * math.sqrt(2.0 * rho_air * dp_vent)
                      if (m_air > 0.0 and vent > 0.0) else 0.0)
         mdot_escape = 0.0
@@ -575,7 +571,7 @@ def tank_status(params, x: np.ndarray, ui: np.ndarray) -> list[dict]:
                                             c.rho, c.g, c.p_atm)
         p_b, T_b = bank_state(m_bank, tanks[k, T_MB0], tanks[k, T_PB0], tanks[k, T_TB0],
                               tanks[k, T_N])
-        blow = min(max(float(ui[4 + k]), 0.0), 1.0)
+        blow = clip(float(ui[4 + k]), 0.0, 1.0)
         mdot, choked = valve_mass_flow(tanks[k, T_CVA] * blow, p_b, T_b, p_air)
         out.append({"bank_pressure_pa": p_b, "bank_temperature_K": T_b,
                     "tank_pressure_pa": p_air, "air_volume_m3": V_air,
