@@ -16,7 +16,7 @@ clock (time is an input) and never raise:
 * ``model_error``     the EPS's model error Δ̂: quantised prior + online network
 * ``dynamic_trim``    the dynamic-trim limit solver (fixed-point iteration)
 * ``estimator``       limit-parameter estimator (linear model + compensator + Δ̂)
-* ``limiter``         command limiting with rate limits, hysteresis and protection tiers
+* ``limiter``         command limiting with rate limits and hysteresis
 * ``override``        the operator's override of the soft limits
 * ``eps``             the envelope protection: the channels, their limits and the status
 """

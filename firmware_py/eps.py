@@ -305,7 +305,7 @@ def limit_speed(s, p, order_mps: float, z: float, u: float, dt: float) -> float:
         u_hi = p.hard_speed_max_mps
         u_lo = 0.0
     cmd = limiter.update(s.speed_limiter, p.speed_limiter, order_mps, u_lo, _max(u_hi, u_lo),
-                         dt, False)
+                         dt)
     st = s.status
     st.speed_hi_mps = s.speed_hi_mps
     st.speed_lo_mps = s.speed_lo_mps
@@ -343,8 +343,7 @@ def limit_depth(s, p, order_m: float, z: float, u: float, dt: float) -> float:
     if _engaged(s):
         u_hi = p.hard_depth_max_m
         u_lo = p.hard_depth_min_m
-    cmd = limiter.update(s.depth_limiter, p.depth_limiter, order_m, u_lo, _max(u_hi, u_lo), dt,
-                         False)
+    cmd = limiter.update(s.depth_limiter, p.depth_limiter, order_m, u_lo, _max(u_hi, u_lo), dt)
     st = s.status
     st.depth_hi_m = s.depth_hi_m
     st.depth_lo_m = s.depth_lo_m
@@ -397,8 +396,7 @@ def limit_pitch(s, p, cmd_rad: float, th: float, u: float, dt: float) -> float:
     if _engaged(s):
         u_hi = p.hard_pitch_max_rad
         u_lo = -p.hard_pitch_max_rad
-    out = limiter.update(s.pitch_limiter, p.pitch_limiter, cmd_rad, u_lo, _max(u_hi, u_lo), dt,
-                         False)
+    out = limiter.update(s.pitch_limiter, p.pitch_limiter, cmd_rad, u_lo, _max(u_hi, u_lo), dt)
     st = s.status
     st.pitch_hi_rad = s.pitch_hi_rad
     st.pitch_lo_rad = s.pitch_lo_rad

@@ -214,8 +214,8 @@ def load_params(p, vehicle: str = "suboff70", dt: float = 0.05, *,
             pm["prior"] = q.p
         pl = p[f"{ch}_limiter"]
         fill(limiter.PARAMS, pl, _table(t, "limiter", f"{file}: [{ch}]"), file, f"{ch}.limiter.",
-             skip=("u_min", "u_max", "hard"))
-        pl["u_min"], pl["u_max"], pl["hard"] = u_min, u_max, True
+             skip=("u_min", "u_max"))
+        pl["u_min"], pl["u_max"] = u_min, u_max
     fill(override.PARAMS, p["override"], _table(cfg, "override", file), file, "override.")
     override.check(p["override"], file)
     return _load_soe(p, vehicle, soe_path, soe_boundary)

@@ -9,12 +9,12 @@ autopilot's order to them:
 * the *active-limit* flag has hysteresis: it rises when the request crosses a limit and falls
   only when the request is back inside by ``hysteresis``, so a noisy request sitting on the
   boundary does not make the flag (and the operator's cue, and the intervention count) chatter;
-* protection tier, as in aircraft envelope protection: ADVISORY when the request is within
-  ``advisory_margin`` of a limit, SOFT when it is clipped by a limit the operator may override
-  by a deliberate action (``override``; then only the physical range ``[u_min, u_max]``
-  applies), HARD when it is clipped by a limit that is never exceeded;
+* the request's margin to the nearer limit (negative beyond it), for the EPS status;
 * an intervention counter (rising edges of the active flag) and a count of limited ticks, for
   the EPS status.
+
+Which limits are in force (the SOE's soft ones, or the hard ones while the operator's override
+is engaged) is the caller's choice: :mod:`eps` passes them as ``lo``/``hi``.
 
 A non-finite request holds the last command; non-finite limits keep the last valid ones;
 crossed limits (no admissible command) collapse to their midpoint; each of these counts a
@@ -27,21 +27,12 @@ import math
 
 from subeps.firmware_py.record import F, Record, kernel
 
-TIER_NONE = 0
-TIER_ADVISORY = 1
-TIER_SOFT = 2
-TIER_HARD = 3
-TIER_NAMES = ("none", "advisory", "soft", "hard")
-
 PARAMS = Record("limiter_params", (
     F("u_min", "u", "lower end of the order's physical range"),
     F("u_max", "u", "upper end of the order's physical range"),
     F("rate_limit", "u/s", "bound on the rate of the limited command", lo=1e-300),
     F("hysteresis", "u", "how far inside a limit the request must be to clear the flag",
       lo=0.0),
-    F("advisory_margin", "u", "distance to a limit within which the tier is ADVISORY",
-      lo=0.0),
-    F("hard", "", "the limits are hard (never exceeded) rather than soft", "?", init=True),
 ), "Constants of one channel's command limiter.")
 
 STATE = Record("limiter_state", (
@@ -50,11 +41,8 @@ STATE = Record("limiter_state", (
     F("hi", "u", "upper limit in force"),
     F("active", "", "a limit holds the request", "?"),
     F("side", "", "+1 clipped at the upper limit, −1 at the lower, 0 inactive", "i8"),
-    F("advisory", "", "the request is near a limit", "?"),
-    F("tier", "", "TIER_NAMES index", "i8"),
     F("margin", "u", "request's distance to the nearer limit (negative beyond)",
       init=math.inf),
-    F("overridden", "", "a soft limit is being overridden", "?"),
     F("interventions", "", "rising edges of the active flag", "i8"),
     F("limited_ticks", "", "ticks with the flag up", "i8"),
     F("faults", "", "non-finite requests or limits, crossed limits", "i8"),
@@ -71,7 +59,7 @@ def reset(s, p, command: float) -> None:
 
 
 @kernel
-def update(s, p, request: float, lo: float, hi: float, dt: float, override: bool) -> float:
+def update(s, p, request: float, lo: float, hi: float, dt: float) -> float:
     """Limit ``request`` to ``[lo, hi]`` for one tick of ``dt`` s; return the command."""
     command = s.command
     if not abs(request) < math.inf:
@@ -117,24 +105,10 @@ def update(s, p, request: float, lo: float, hi: float, dt: float, override: bool
     if request - lo < margin:
         margin = request - lo
     s.margin = margin
-    if s.advisory:
-        advisory = margin < p.advisory_margin + h
-    else:
-        advisory = margin < p.advisory_margin
-    s.advisory = advisory
-
-    overridden = override and not p.hard and active
-    s.overridden = overridden
-    if overridden:
-        lo = umin
-        hi = umax
     target = request if request < hi else hi
     target = target if target > lo else lo
     if active:
         s.limited_ticks += 1
-        s.tier = TIER_HARD if p.hard else TIER_SOFT
-    else:
-        s.tier = TIER_ADVISORY if advisory else TIER_NONE
 
     if not abs(command) < math.inf:
         # started on a bad value: the limited request, at once (a rate from nowhere is none)

@@ -67,10 +67,9 @@
     <enum name="SUBEPS_FAILSAFE" bitmask="true">
       <description>Failsafe and casualty conditions the firmware is acting on.</description>
       <entry value="1" name="SUBEPS_FAILSAFE_SENSOR_STALE"><description>Sensor frames late or missing.</description></entry>
-      <entry value="2" name="SUBEPS_FAILSAFE_SENSOR_INVALID"><description>Required sensor group invalid.</description></entry>
+      <entry value="2" name="SUBEPS_FAILSAFE_SENSOR_INVALID"><description>A sensor field failed validation (non-finite, outside its plausible range, a jump, stuck); its last good value is held.</description></entry>
       <entry value="4" name="SUBEPS_FAILSAFE_INTERNAL_ERROR"><description>The firmware caught an internal error (a non-finite command) and commands the safe state.</description></entry>
       <entry value="8" name="SUBEPS_FAILSAFE_ACTUATOR_DISAGREE"><description>Actuator position disagrees with command.</description></entry>
-      <entry value="16" name="SUBEPS_FAILSAFE_OUT_OF_RANGE"><description>Measurement out of its plausible range.</description></entry>
       <entry value="32" name="SUBEPS_FAILSAFE_JAM_DETECTED"><description>Plane jam detected.</description></entry>
       <entry value="64" name="SUBEPS_FAILSAFE_FLOODING_DETECTED"><description>Flooding detected.</description></entry>
       <entry value="128" name="SUBEPS_FAILSAFE_EPS_OVERRIDDEN"><description>Operator has overridden envelope protection.</description></entry>

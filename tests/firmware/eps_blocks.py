@@ -189,10 +189,9 @@ def per_tick_calls() -> dict[str, tuple[Callable[[], object], int]]:
         lambda: model_error.step(se["model"], pe["model"], x, 0.01, 0.02), 1)
 
     lp, ls = limiter.PARAMS.new()[0], limiter.STATE.new()[0]
-    fill(limiter.PARAMS, lp, dict(u_min=-0.5, u_max=0.5, rate_limit=0.05, hysteresis=0.01,
-                                  advisory_margin=0.05), "test", skip=("hard",))
-    calls["limiter.update"] = (lambda: limiter.update(ls, lp, 0.36, -0.35, 0.35, 0.02, False),
-                               0)
+    fill(limiter.PARAMS, lp, dict(u_min=-0.5, u_max=0.5, rate_limit=0.05, hysteresis=0.01),
+         "test")
+    calls["limiter.update"] = (lambda: limiter.update(ls, lp, 0.36, -0.35, 0.35, 0.02), 0)
 
     ep, es = PARAMS.new(), STATE.new()
     load_params(ep, "suboff70", 0.05)

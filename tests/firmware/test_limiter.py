@@ -1,4 +1,4 @@
-"""Command limiting: bounds after the rate-limited transient, rate limits, hysteresis, tiers."""
+"""Command limiting: bounds after the rate-limited transient, rate limits, hysteresis, margin."""
 
 import math
 
@@ -8,34 +8,28 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from subeps.firmware_py import limiter
-from subeps.firmware_py.limiter import TIER_ADVISORY, TIER_HARD, TIER_NONE, TIER_SOFT
 from subeps.firmware_py.record import fill
 
 
 class Limiter:
     """Test-side front end of one limiter's records."""
 
-    def __init__(self, *, u_min, u_max, rate_limit, hysteresis, advisory_margin=0.0,
-                 hard=True, initial=None):
+    def __init__(self, *, u_min, u_max, rate_limit, hysteresis, initial=None):
         self.p, self.s = limiter.PARAMS.new()[0], limiter.STATE.new()[0]
         fill(limiter.PARAMS, self.p, dict(u_min=u_min, u_max=u_max, rate_limit=rate_limit,
-                                          hysteresis=hysteresis,
-                                          advisory_margin=advisory_margin), "test",
-             skip=("hard",))
-        self.p["hard"] = hard
+                                          hysteresis=hysteresis), "test")
         start = 0.5 * (u_min + u_max) if initial is None else initial
         limiter.reset(self.s, self.p, start)
 
-    def update(self, request, lo, hi, dt, override=False) -> float:
-        return limiter.update(self.s, self.p, request, lo, hi, dt, override)
+    def update(self, request, lo, hi, dt) -> float:
+        return limiter.update(self.s, self.p, request, lo, hi, dt)
 
     def __getattr__(self, name):
         return self.s[name].item()
 
 
 def pitch_limiter(**kw) -> Limiter:
-    args = dict(u_min=-0.5, u_max=0.5, rate_limit=0.05, hysteresis=0.02, advisory_margin=0.05,
-                initial=0.0)
+    args = dict(u_min=-0.5, u_max=0.5, rate_limit=0.05, hysteresis=0.02, initial=0.0)
     args.update(kw)
     return Limiter(**args)
 
@@ -89,20 +83,15 @@ def test_hysteresis_stops_the_active_flag_chattering(hysteresis, max_interventio
     assert not lim.active and lim.side == 0
 
 
-def test_tiers_soft_override_and_hard():
-    hard = pitch_limiter(hard=True)
-    assert hard.update(0.0, -0.3, 0.3, 0.05) is not None and hard.tier == TIER_NONE
-    hard.update(0.27, -0.3, 0.3, 0.05)
-    assert hard.tier == TIER_ADVISORY and not hard.active
-    hard.update(0.4, -0.3, 0.3, 0.05, override=True)
-    assert hard.tier == TIER_HARD and hard.active and not hard.overridden
-    assert hard.margin == pytest.approx(-0.1)
-
-    soft = pitch_limiter(hard=False, rate_limit=100.0)
-    assert soft.update(0.4, -0.3, 0.3, 0.05) == pytest.approx(0.3) and soft.tier == TIER_SOFT
-    assert soft.update(0.4, -0.3, 0.3, 0.05, override=True) == pytest.approx(0.4)
-    assert soft.overridden
-    assert soft.update(0.9, -0.3, 0.3, 0.05, override=True) == pytest.approx(0.5)  # u_max
+def test_margin_is_the_requests_distance_to_the_nearer_limit():
+    lim = pitch_limiter(rate_limit=100.0)
+    lim.update(0.27, -0.3, 0.3, 0.05)
+    assert lim.margin == pytest.approx(0.03) and not lim.active
+    lim.update(-0.2, -0.3, 0.3, 0.05)
+    assert lim.margin == pytest.approx(0.1)
+    assert lim.update(0.4, -0.3, 0.3, 0.05) == pytest.approx(0.3)
+    assert lim.active and lim.margin == pytest.approx(-0.1)        # negative beyond it
+    assert lim.update(0.9, -0.3, 0.7, 0.05) == pytest.approx(0.5)  # the physical range holds
 
 
 def test_lower_side_and_switching_sides():
@@ -129,7 +118,7 @@ def test_each_channel_clips_at_both_limits():
     mk = dict(rate_limit=1e3, hysteresis=0.0)
     depth = Limiter(u_min=0, u_max=400, **mk)
     pitch = Limiter(u_min=-0.5, u_max=0.5, **mk)
-    speed = Limiter(u_min=-5, u_max=12, hard=False, **mk)
+    speed = Limiter(u_min=-5, u_max=12, **mk)
     assert depth.update(300.0, 20.0, 250.0, 1.0) == 250.0
     assert pitch.update(0.0, -0.3, 0.3, 1.0) == 0.0
     assert speed.update(11.0, -4.0, 10.0, 1.0) == 10.0
