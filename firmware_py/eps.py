@@ -49,11 +49,16 @@ from subeps.firmware_py.signals import (
     LIMIT_SPEED_HI,
     LIMIT_SPEED_LO,
     OVERRIDE_ENGAGED,
+    EpsChannel,
 )
 
-CHANNELS = ("depth", "pitch", "speed")
+ROUND_ROBIN = (EpsChannel.DEPTH, EpsChannel.PITCH, EpsChannel.SPEED)
+"""The channels in the order of their round-robin slots (tick % 3), of their records' fields
+and of the per-channel settings of the NN trainer."""
+CHANNELS = tuple(c.name.lower() for c in ROUND_ROBIN)
+_DEPTH, _PITCH, _SPEED = (ROUND_ROBIN.index(c) for c in (EpsChannel.DEPTH, EpsChannel.PITCH,
+                                                          EpsChannel.SPEED))
 MAX_SOE_ROWS = 64
-_DEPTH, _PITCH, _SPEED = 0, 1, 2          # round-robin slots (tick % 3)
 
 STATUS = Record("eps_status", tuple(F(g.name, g.unit, g.doc, g.dtype)
                                     for g in EPS_STATUS.signals), EPS_STATUS.doc)

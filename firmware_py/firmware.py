@@ -78,6 +78,7 @@ from subeps.firmware_py.signals import (
     SENSOR,
     SNS,
     Casualty,
+    MavResult,
     Mode,
 )
 
@@ -581,7 +582,7 @@ class Firmware:
     def request_override(self, kind: int, now_s: float, authenticated: bool) -> tuple[int, str]:
         """An operator's EPS override request (outside the tick): (MAV_RESULT, log text)."""
         if not self.eps_enabled:
-            return 3, "EPS override: no EPS running (unsupported)"
+            return int(MavResult.UNSUPPORTED), "EPS override: no EPS running (unsupported)"
         return eps.override_request(self.s["eps"], self.p["eps"], kind, now_s, authenticated)
 
     def acknowledge(self, now_s: float) -> tuple[bool, str]:

@@ -34,13 +34,16 @@ from subeps.firmware_py.signals import (
     OVERRIDE_ENGAGED,
     OVERRIDE_IDLE,
     EpsOverride,
+    MavResult,
+    OverrideState,
 )
 
-STATE_NAMES = ("off", "armed", "engaged")
-"""Names of the :class:`~signals.OverrideState` values in logs and counters."""
+STATE_NAMES = tuple(s.name.lower() for s in OverrideState)
+"""Names of the :class:`~signals.OverrideState` values in events, logs and counters."""
 
-# Results (MAV_RESULT codes, sent back in the CommandAck).
-ACCEPTED, TEMPORARILY_REJECTED, DENIED, IN_PROGRESS = 0, 1, 2, 5
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, IN_PROGRESS = (
+    int(r) for r in (MavResult.ACCEPTED, MavResult.TEMPORARILY_REJECTED, MavResult.DENIED,
+                     MavResult.IN_PROGRESS))
 
 PARAMS = Record("override_params", (
     F("confirm_min_s", "s", "a confirm sooner than this after the arm is not deliberate",

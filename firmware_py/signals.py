@@ -96,6 +96,17 @@ class EpsOverride(IntEnum):
     RELEASE = 2
 
 
+class MavResult(IntEnum):
+    """Result of an operator command, sent back in COMMAND_ACK (MAVLink common MAV_RESULT)."""
+
+    ACCEPTED = 0
+    TEMPORARILY_REJECTED = 1
+    DENIED = 2
+    UNSUPPORTED = 3
+    FAILED = 4
+    IN_PROGRESS = 5
+
+
 class OverrideState(IntEnum):
     """State of the EPS override procedure (:mod:`subeps.firmware_py.override`)."""
 

@@ -22,12 +22,12 @@ import math
 
 import numpy as np
 
+from subeps.firmware_py.signals import COMMAND
 from subeps.hil.icd.messages import ActuatorFrame, SensorFrame, SensorValid
 from subeps.hil.scenario import SENSOR_FAULTS, TIME_TOL_S, Scenario
 
 STALE_HOLD_S = 0.5
-CMD_NAMES = ("stern_plane_cmd_rad", "sail_plane_cmd_rad", "rudder_cmd_rad", "rpm_cmd",
-             "blow_fwd", "blow_aft", "vent_fwd", "vent_aft")
+CMD_NAMES = COMMAND.names
 """The actuator frame's commands, in the order of ``last_cmd``."""
 N_SURFACES = 3          # the first three commands are the control surfaces
 

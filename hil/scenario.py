@@ -40,6 +40,8 @@ from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
 
+from subeps.firmware_py.signals import EpsOverride
+
 LINKS = ("mavlink", "can", "inproc")
 FAULT_KINDS = ("stern_plane_jam", "sail_plane_jam", "rudder_jam", "flooding", "sensor_dropout",
                "sensor_bias", "sensor_stuck", "link_loss")
@@ -57,7 +59,9 @@ _TOP = {"vehicle": str, "duration_s": float, "eps": bool, "link": str, "seed": i
 _INITIAL = {"depth_m": float, "speed_kn": float, "heading_deg": float}
 _ORDER = {"t_s": float, "depth_m": float, "speed_kn": float, "heading_deg": float,
           "pitch_deg": float, "eps_override": str, "acknowledge": bool}
-EPS_OVERRIDE_REQUESTS = {"": 0, "engage": 1, "release": 2}
+EPS_OVERRIDE_REQUESTS = {"": int(EpsOverride.UNCHANGED),
+                         **{r.name.lower(): int(r) for r in EpsOverride
+                            if r is not EpsOverride.UNCHANGED}}
 """A scenario order's ``eps_override`` as the ICD's SUBEPS_EPS_OVERRIDE value."""
 _FAULT = {"t_s": float, "kind": str, "angle_deg": float, "hole_area_m2": float,
           "compartment": str, "channel": str, "duration_s": float, "value": float}

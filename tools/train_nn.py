@@ -48,6 +48,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from subeps.firmware_py.arith import lerp_table
+from subeps.firmware_py.eps import CHANNELS
 from subeps.firmware_py.network import Network
 from subeps.firmware_py.quantised import QuantisedNetwork
 from subeps.firmware_py.quantiser import Quantisation, quantise
@@ -58,7 +59,6 @@ from subeps.hil.scenario import Order
 from subeps.tools.linear_model import DT, flight_rows, scenario
 
 OUT_DIR = Path(__file__).resolve().parents[1] / "firmware_py" / "data"
-CHANNELS = ("depth", "pitch", "speed")
 HOLDOUT_OFFSET = 1000        # held-out runs use seed + HOLDOUT_OFFSET
 
 

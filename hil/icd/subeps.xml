@@ -119,7 +119,7 @@
       <field type="uint8_t" name="converged" enum="SUBEPS_EPS_CHANNEL" display="bitmask">Channels whose fixed-point iteration converged.</field>
       <field type="uint8_t" name="iterations">Largest fixed-point iteration count used this tick.</field>
       <field type="float" name="speed_margin" units="m/s">Speed distance to the nearest speed limit; negative beyond it.</field>
-      <field type="float" name="depth_margin" units="m">Depth distance to the nearest depth limit; negative beyond it.</field>
+      <field type="float" name="depth_margin" units="m">Depth distance to the deep limit (the SOE's deep boundary less the EPS margin); negative beyond it.</field>
       <field type="float" name="pitch_margin" units="rad">Pitch distance to the nearest pitch limit; negative beyond it.</field>
       <field type="float" name="trim_speed" units="m/s">Predicted dynamic-trim speed.</field>
       <field type="float" name="trim_depth" units="m">Predicted dynamic-trim depth.</field>

@@ -17,7 +17,7 @@ from numba.core.runtime import _nrt_python, rtsys
 from subeps.firmware_py import eps as E
 from subeps.firmware_py import eps_data
 from subeps.firmware_py.dynamic_trim import MAX_ITERATIONS
-from subeps.firmware_py.eps import STATUS
+from subeps.firmware_py.eps import CHANNELS, STATUS
 from subeps.firmware_py.eps_data import load_params
 from subeps.firmware_py.record import ParameterError
 from subeps.firmware_py.signals import EPS_STATUS, KNOT_MPS, EpsChannel, EpsLimit, EpsOverride
@@ -98,7 +98,7 @@ def test_every_status_field_means_what_the_icd_says(linear):
     assert st["trim_speed_mps"] == pytest.approx(float(e.s["speed"]["command"]))
     # every solve converged on the first tick; iterations: the largest count of the tick
     assert st["converged"] == EpsChannel.ALL
-    counts = [int(e.s[c][s]["iterations"]) for c in ("depth", "pitch", "speed")
+    counts = [int(e.s[c][s]["iterations"]) for c in CHANNELS
               for s in ("upper", "lower") if c != "speed" or s == "upper"]
     assert st["iterations"] == max(counts) and st["iterations"] >= 2
     assert st["interventions"] == 0
@@ -190,7 +190,7 @@ def test_round_robin_solves_one_channel_a_tick(linear):
     e = linear()
     tick(e, 0, 100.0, KN15, speed=KN15, depth=120.0, pitch=0.0)
     for k in range(1, 10):
-        before = {c: e.s[c]["upper"].tobytes() for c in ("depth", "pitch", "speed")}
+        before = {c: e.s[c]["upper"].tobytes() for c in CHANNELS}
         # a different depth each tick, so a solve would show in the solver's state
         tick(e, k, 100.0 + k, KN15 + 0.1 * k, speed=KN15, depth=120.0, pitch=0.0)
         changed = [c for c in before if e.s[c]["upper"].tobytes() != before[c]]
@@ -260,8 +260,8 @@ def test_bad_inputs_never_raise_and_keep_the_commands_finite():
         cmds = (e.limit_speed(so, z, u, dt), e.limit_depth(do, z, u, dt),
                 e.guard_pitch_order(pc, z), e.limit_pitch(pc, th, u, dt))
         assert all(math.isfinite(c) for c in cmds), (k, v, cmds)
-    faults = sum(int(e.s[c]["faults"]) for c in ("depth", "pitch", "speed"))
-    faults += sum(int(e.s[f"{c}_limiter"]["faults"]) for c in ("depth", "pitch", "speed"))
+    faults = sum(int(e.s[c]["faults"]) for c in CHANNELS)
+    faults += sum(int(e.s[f"{c}_limiter"]["faults"]) for c in CHANNELS)
     assert faults > 100
 
 

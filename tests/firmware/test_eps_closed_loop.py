@@ -140,7 +140,7 @@ def test_override_releases_the_soft_limits_but_not_the_hard_ones():
     assert not st["eps_active_limits"] & EpsLimit.OVERRIDE
     assert st["eps_depth_limited_m"] == pytest.approx(st["eps_depth_hi_m"], abs=1.0)
     c = rec.counters["eps_override"]
-    assert c["engagements"] == 1 and c["releases"] == 1 and c["state"] == "off"
+    assert c["engagements"] == 1 and c["releases"] == 1 and c["state"] == "idle"
 
 
 def test_a_pitch_order_under_the_override_still_respects_the_test_depth():

@@ -9,7 +9,7 @@ import pytest
 
 from subeps.firmware_py import estimator
 from subeps.firmware_py import model_error as me
-from subeps.firmware_py.eps import PARAMS, STATE
+from subeps.firmware_py.eps import CHANNELS, PARAMS, STATE
 from subeps.firmware_py.eps_data import DATA_DIR, load_params
 from subeps.firmware_py.network import Network
 from subeps.firmware_py.record import kernel
@@ -57,7 +57,7 @@ def test_model_error_is_its_parts(prior):
     p, s = PARAMS.new()[0], STATE.new()[0]
     load_params(p, "suboff70", 0.05, prior=prior)
     rng = np.random.default_rng(3)
-    for ch in ("depth", "pitch", "speed"):
+    for ch in CHANNELS:
         pe, se = p[ch], s[ch]
         pm = pe["model"]
         q = load_weights(DATA_DIR / f"nn_suboff70_{ch}.json") if prior else None
@@ -100,7 +100,7 @@ def test_the_online_part_shifts_a_trim_by_at_most_its_trim_limit():
     it moves, Δ̂₁/a₀, stays within ``online_trim_limit``; at speed ``online_limit`` holds."""
     p, s = PARAMS.new()[0], STATE.new()[0]
     load_params(p, "suboff70", 0.05)
-    for ch in ("depth", "pitch", "speed"):
+    for ch in CHANNELS:
         pe, se = p[ch], s[ch]
         pm = pe["model"]
         for kn in (4.0, 8.0, 12.0, 20.0):
@@ -121,7 +121,7 @@ def test_prior_is_zero_at_a_trim_and_clipped():
     p, s = PARAMS.new()[0], STATE.new()[0]
     load_params(p, "suboff70", 0.05)
     rng = np.random.default_rng(1)
-    for ch in ("depth", "pitch", "speed"):
+    for ch in CHANNELS:
         pe, se = p[ch], s[ch]
         lo, hi = float(pe["solver"]["u_min"]), float(pe["solver"]["u_max"])
         for _ in range(100):

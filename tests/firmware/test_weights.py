@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from reference_network import quantised_outputs
 
+from subeps.firmware_py.eps import CHANNELS
 from subeps.firmware_py.network import Network
 from subeps.firmware_py.quantised import QuantisedNetwork
 from subeps.firmware_py.quantiser import quantise
@@ -87,7 +88,6 @@ def test_tampered_or_foreign_weights_are_refused(tmp_path, trained):
 
 # ---------------------------------------------------------------- the committed files
 DATA = Path(__file__).resolve().parents[2] / "firmware_py" / "data"
-CHANNELS = ("depth", "pitch", "speed")
 
 
 def files(channel: str) -> tuple[Path, Path]:

@@ -9,6 +9,7 @@ import math
 import xml.etree.ElementTree as ET
 
 import cantools
+import numpy as np
 import pytest
 
 from subeps.firmware_py import signals as S
@@ -69,10 +70,35 @@ def test_dialect_eps_status_fields_are_the_status_signals():
         if not sig.wire:
             continue
         base = sig.name[: len(sig.name) - len(suffix[sig.unit])] if suffix[sig.unit] else sig.name
-        if base.startswith("trim_"):
-            base = base                      # trim_speed, trim_depth, trim_pitch
         assert base in xml, f"{sig.name}: no dialect field {base!r}"
         assert xml[base] == sig.unit, f"{sig.name}: dialect unit {xml[base]!r} ≠ {sig.unit!r}"
+
+
+HIL_STATE_SENSOR_FIELDS = ("depth_m", "roll_rad", "pitch_rad", "yaw_rad", "p_radps", "q_radps",
+                           "r_radps")
+"""The sensor fields HIL_STATE_QUATERNION carries (altitude, attitude, body rates)."""
+HIL_PLANT_ALIAS = {"u": "speed_mps"}
+"""SUBEPS_HIL_PLANT names its surge speed with the body-frame symbol u, beside v and w."""
+
+
+def test_dialect_hil_plant_fields_are_the_other_sensor_signals():
+    """SUBEPS_HIL_PLANT carries every sensor field HIL_STATE_QUATERNION lacks, each once, by
+    the schema's name less its unit suffix, in the schema's unit."""
+    xml = _xml_fields("SUBEPS_HIL_PLANT")
+    framing = {"time_usec", "seq", "valid_flags", "flood_alarm"}
+    suffix = {"m/s": "_mps", "rad": "_rad", "bar": "_bar", "1": "_frac", "rpm": ""}
+    carried = {}
+    for field, unit in xml.items():
+        if field in framing:
+            continue
+        candidates = [sig for sig in S.SENSOR.signals
+                      if HIL_PLANT_ALIAS.get(field) == sig.name or sig.name == field
+                      or sig.unit in suffix and sig.name == field + suffix[sig.unit]]
+        assert len(candidates) == 1, f"SUBEPS_HIL_PLANT.{field}: no single schema signal"
+        sig = candidates[0]
+        assert unit == UNIT[sig.unit], f"{field}: dialect unit {unit!r} ≠ {sig.unit!r}"
+        carried[sig.name] = field
+    assert sorted([*carried, *HIL_STATE_SENSOR_FIELDS]) == sorted(S.SENSOR.names)
 
 
 def test_dbc_signals_are_the_schema_fields_with_their_units_and_ranges():
@@ -94,8 +120,11 @@ def test_dbc_signals_are_the_schema_fields_with_their_units_and_ranges():
     carried = {s.name: s for f in groups[M.ActuatorFrame] for s in f.signals}
     for sig in S.COMMAND.signals:
         assert (carried[sig.name].unit or "") == UNIT[sig.unit], sig.name
-    carried = {s.name for f in groups[M.EpsStatus] for s in f.signals}
-    assert set(S.EPS_STATUS.wire_names) <= carried
+    carried = {s.name: s for f in groups[M.EpsStatus] for s in f.signals}
+    for name in S.EPS_STATUS.wire_names:
+        sig = S.EPS_STATUS[name]
+        assert name in carried, f"{name}: not on the CAN bus"
+        assert (carried[name].unit or "") == UNIT[sig.unit], name
 
 
 def _distinct_frame() -> M.SensorFrame:
@@ -148,8 +177,60 @@ def _reparse(m):
     return rx.parse(tx.pack([m])[0])[0]
 
 
+def test_mav_results_are_the_common_dialects():
+    from subeps.hil.icd.generated import subeps_dialect as mav
+
+    for r in S.MavResult:
+        assert getattr(mav, f"MAV_RESULT_{r.name}") == r.value, r
+
+
 def test_the_log_header_is_the_schema():
     names = LOG.names
     assert all(f"order_{n}" in names for n in S.ORDER.names)
     assert all(n in names for n in S.COMMAND.names)
     assert all(f"eps_{n}" in names for n in S.EPS_STATUS.names)
+
+
+def _leaves(dtype: np.dtype, path: tuple = ()):
+    """(path, dtype, shape) of every scalar or sub-array field of a nested record type."""
+    for name in dtype.names:
+        sub = dtype.fields[name][0]
+        if sub.names:
+            yield from _leaves(sub, (*path, name))
+        else:
+            yield (*path, name), sub
+
+
+def test_log_row_fills_every_log_field_from_its_own_source():
+    """Give every numeric leaf of the firmware state its own value; then each LOG field of a
+    row holds a state value (none left at its initial value), no two fields hold the same one,
+    and the schema's groups land by name: order_X = orders[ORD.X], X = cmd[CMD.X], eps_X =
+    eps.status.X."""
+    from subeps.firmware_py.firmware import STATE, log_row
+
+    state = STATE.new()
+    k = 0
+    for path, dt in _leaves(state.dtype):
+        view = state
+        for name in path:
+            view = view[name]
+        base = dt.subdtype[0] if dt.subdtype else dt
+        if base.kind not in "fi" or base.itemsize < 8:
+            continue
+        n = int(np.prod(dt.shape)) if dt.shape else 1
+        vals = np.arange(k + 1, k + 1 + n, dtype=float) + (0.5 if base.kind == "f" else 0.0)
+        view[...] = vals.reshape(view.shape)
+        k += n
+    row = LOG.new()
+    log_row(state, row[0], -7.25)
+    got = {n: float(row[0][n]) for n in LOG.names}
+    assert got.pop("t_s") == -7.25
+    assert all(v != 0.0 for v in got.values()), [n for n, v in got.items() if v == 0.0]
+    assert len(set(got.values())) == len(got), "two log fields copy the same state field"
+    st = state[0]
+    for i, n in enumerate(S.ORDER.names):
+        assert got[f"order_{n}"] == st["orders"][i], n
+    for i, n in enumerate(S.COMMAND.names):
+        assert got[n] == st["cmd"][i], n
+    for n in S.EPS_STATUS.names:
+        assert got[f"eps_{n}"] == st["eps"]["status"][n], n
