@@ -29,17 +29,25 @@ from __future__ import annotations
 
 import json
 import math
+from collections import namedtuple
 from pathlib import Path
 
 from subeps.firmware_py.arith import clip
 from subeps.firmware_py.record import F, ParameterError, Record, kernel
 
 DATA_DIR = Path(__file__).with_name("data")
-N_REGRESSORS = 14
+REGRESSORS = ("u*q", "u*w", "w*|w|", "u^2*stern_plane*", "u^2*sail_plane*", "q*|q|",
+              "w*|q|", "q*|w|", "v^2", "r^2", "v*r", "v*p", "p*r", "qdot")
+"""The heave model's regressors φ, in the order of its coefficients ``c`` and of the data file's
+``regressors`` (``tools/heave_model.py`` fits them; δ* is the plane angle clipped at stall)."""
+N_REGRESSORS = len(REGRESSORS)
+TERM = namedtuple("HeaveTerm", ("u_q", "u_w", "w_absw", "uu_stern", "uu_sail", "q_absq",
+                                "w_absq", "q_absw", "v_v", "r_r", "v_r", "v_p", "p_r",
+                                "qdot"))(*range(N_REGRESSORS))
+"""Named positions in ``c`` of the regressors (``c[TERM.u_q]`` is the u·q coefficient)."""
 
 PARAMS = Record("heave_params", (
-    F("c", "", "heave model coefficients (u·q, u·w, w|w|, u²δs*, u²δb*, q|q|, w|q|, q|w|, "
-      "v², r², v·r, v·p, p·r, q̇)", shape=(N_REGRESSORS,)),
+    F("c", "", "heave model coefficients of the REGRESSORS", shape=(N_REGRESSORS,)),
     F("stern_stall_rad", "rad", "stern-plane stall angle: its lift stops growing", lo=0.0),
     F("sail_stall_rad", "rad", "sail-plane stall angle", lo=0.0),
     F("tonnes_per_mps2", "t/(m/s²)", "heave inertia (m − Z_ẇ)/g in tonnes", lo=0.0),
@@ -84,6 +92,9 @@ def load_params(p, vehicle: str = "suboff70", bandwidth_radps: float = 0.5,
         raise ParameterError(f"{f}: need schema 5, {N_REGRESSORS} coefficients c and a "
                              "positive heave_inertia_kg (re-run python -m "
                              "subeps.tools.heave_model)")
+    if tuple(m.get("regressors", ())) != REGRESSORS:
+        raise ParameterError(f"{f}: regressors must be {list(REGRESSORS)} in this order (the "
+                             f"order of c), not {m.get('regressors')}")
     p["c"][:] = [float(a) for a in m["c"]]
     p["stern_stall_rad"] = float(m["stern_stall_rad"])
     p["sail_stall_rad"] = float(m["sail_stall_rad"])
@@ -151,17 +162,18 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
     wh = s.w_hat - s.w_offset_mps
     ds = clip(stern_rad, -p.stern_stall_rad, p.stern_stall_rad)
     db = clip(sail_rad, -p.sail_stall_rad, p.sail_stall_rad)
-    f = (c[0] * u * q + c[1] * u * wh + c[2] * wh * abs(wh)
-         + (c[3] * ds + c[4] * db) * u * u + c[5] * q * abs(q)
-         + c[6] * wh * abs(q) + c[7] * q * abs(wh) + c[8] * v * v + c[9] * r * r
-         + c[10] * v * r + c[11] * v * p_roll + c[12] * p_roll * r)
+    f = (c[TERM.u_q] * u * q + c[TERM.u_w] * u * wh + c[TERM.w_absw] * wh * abs(wh)
+         + (c[TERM.uu_stern] * ds + c[TERM.uu_sail] * db) * u * u + c[TERM.q_absq] * q * abs(q)
+         + c[TERM.w_absq] * wh * abs(q) + c[TERM.q_absw] * q * abs(wh) + c[TERM.v_v] * v * v
+         + c[TERM.r_r] * r * r + c[TERM.v_r] * v * r + c[TERM.v_p] * v * p_roll
+         + c[TERM.p_r] * p_roll * r)
     dq = q - s.q_prev                         # the q̇ term, integrated: c·Δq this tick
     s.q_prev = q
     e = 0.0 if coast else w - s.w_hat
     s.innovation_mps += dt / (p.innovation_filter_s + dt) * (e - s.innovation_mps)
     s.inconsistent = abs(s.innovation_mps) > p.innovation_max_mps
     om = p.bandwidth_radps
-    s.w_hat += dt * (f + s.d_hat + 3.0 * om * e) + c[13] * dq
+    s.w_hat += dt * (f + s.d_hat + 3.0 * om * e) + c[TERM.qdot] * dq
     s.d_hat += dt * (s.r_hat + 3.0 * om * om * e)
     s.r_hat += dt * om * om * om * e
     s.heaviness_t = s.d_hat * p.tonnes_per_mps2

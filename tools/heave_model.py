@@ -34,13 +34,12 @@ from pathlib import Path
 
 import numpy as np
 
+from subeps.firmware_py.heave import REGRESSORS
 from subeps.hil.loop import run
 from subeps.hil.scenario import Order, Scenario
 from subeps.sim.vehicle import load_vehicle
 
 OUT_DIR = Path(__file__).resolve().parents[1] / "firmware_py" / "data"
-REGRESSORS = ("u*q", "u*w", "w*|w|", "u^2*stern_plane*", "u^2*sail_plane*", "q*|q|",
-              "w*|q|", "q*|w|", "v^2", "r^2", "v*r", "v*p", "p*r", "qdot")
 SPEEDS_KN = (3.0, 5.0, 8.0, 12.0, 16.0, 20.0)
 RATE_HZ = 20.0
 MIN_DEPTH_M = 20.0   # near the surface the hull emerges: the flood detector does not judge there

@@ -23,6 +23,7 @@ import hashlib
 import json
 import math
 import sys
+from collections import namedtuple
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +38,8 @@ DT = 1.0 / RATE_HZ
 ROW = ("t_s", "z_m", "zdot_mps", "theta_rad", "q_radps", "u_mps", "depth_order_m",
        "pitch_cmd_rad", "speed_order_mps", "pitch_order")
 """Columns of :func:`flight_rows` (``pitch_order`` is 1 where a pitch order flies the boat)."""
+COL = namedtuple("FlightColumn", ROW)(*range(len(ROW)))
+"""Named positions of the :data:`ROW` columns (``rows[:, COL.z_m]``)."""
 
 
 def scenario(vehicle: str, name: str, speed_kn: float, depth_m: float, duration_s: float,
@@ -92,16 +95,19 @@ def identify(vehicle: str = "suboff70") -> dict:
         # depth: ±15 m steps
         d = fly("depth", 360.0, [Order(20.0, depth_m=165.0), Order(160.0, depth_m=135.0),
                                  Order(300.0, depth_m=150.0)])
-        depth = _fit(d[:, 1], d[:, 2], np.gradient(d[:, 2], DT), d[:, 6], 2)
+        depth = _fit(d[:, COL.z_m], d[:, COL.zdot_mps], np.gradient(d[:, COL.zdot_mps], DT),
+                     d[:, COL.depth_order_m], 2)
         # pitch: ±3° pitch orders
         p = fly("pitch", 90.0, [Order(10.0, pitch_deg=3.0), Order(40.0, pitch_deg=-3.0),
                                 Order(70.0, pitch_deg=0.0)])
-        keep = p[:, 9] == 1.0
-        pitch = _fit(p[keep, 3], p[keep, 4], np.gradient(p[:, 4], DT)[keep], p[keep, 7], 2)
+        keep = p[:, COL.pitch_order] == 1.0
+        pitch = _fit(p[keep, COL.theta_rad], p[keep, COL.q_radps],
+                     np.gradient(p[:, COL.q_radps], DT)[keep], p[keep, COL.pitch_cmd_rad], 2)
         # speed: ±1 kn steps
         s = fly("speed", 480.0, [Order(20.0, speed_kn=kn + 1.0), Order(220.0, speed_kn=kn - 1.0),
                                  Order(420.0, speed_kn=kn)])
-        speed = _fit(s[:, 5], None, np.gradient(s[:, 5], DT), s[:, 8], 1)
+        speed = _fit(s[:, COL.u_mps], None, np.gradient(s[:, COL.u_mps], DT),
+                     s[:, COL.speed_order_mps], 1)
         table["speed_kn"].append(kn)
         table["depth"].append(depth)
         table["pitch"].append(pitch)

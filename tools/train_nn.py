@@ -56,7 +56,7 @@ from subeps.firmware_py.record import kernel
 from subeps.firmware_py.signals import KNOT_MPS
 from subeps.firmware_py.weights import save_weights
 from subeps.hil.scenario import Order
-from subeps.tools.linear_model import DT, flight_rows, scenario
+from subeps.tools.linear_model import COL, DT, flight_rows, scenario
 
 OUT_DIR = Path(__file__).resolve().parents[1] / "firmware_py" / "data"
 HOLDOUT_OFFSET = 1000        # held-out runs use seed + HOLDOUT_OFFSET
@@ -193,17 +193,19 @@ def channel_data(rows: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     override); the first and last ticks (one-sided differences) and the first 5 s (start-up)
     are dropped.
     """
-    z, zd, th, q, U = rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4], rows[:, 5]
+    z, zd, th, q, U = (rows[:, c] for c in (COL.z_m, COL.zdot_mps, COL.theta_rad, COL.q_radps,
+                                              COL.u_mps))
     keep = np.zeros(len(rows), dtype=bool)
     keep[int(5.0 / DT):-1] = True
     zdd = np.gradient(zd, DT)
     thdd = np.gradient(q, DT)
     Ud = np.gradient(U, DT)
-    depth = keep & (rows[:, 9] == 0.0)
+    depth = keep & (rows[:, COL.pitch_order] == 0.0)
     return {
-        "depth": (np.column_stack([z, zd, rows[:, 6], U])[depth], zdd[depth]),
-        "pitch": (np.column_stack([th, q, rows[:, 7], U])[keep], thdd[keep]),
-        "speed": (np.column_stack([U, np.zeros_like(U), rows[:, 8], U])[keep], Ud[keep]),
+        "depth": (np.column_stack([z, zd, rows[:, COL.depth_order_m], U])[depth], zdd[depth]),
+        "pitch": (np.column_stack([th, q, rows[:, COL.pitch_cmd_rad], U])[keep], thdd[keep]),
+        "speed": (np.column_stack([U, np.zeros_like(U), rows[:, COL.speed_order_mps], U])[keep],
+                  Ud[keep]),
     }
 
 

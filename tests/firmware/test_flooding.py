@@ -52,6 +52,23 @@ def test_heave_model_file_is_of_the_vehicle_and_explains_the_manoeuvres():
     assert m["rms_residual_t"] < 1.0 and m["max_residual_steep_t"] < 4.0
 
 
+def test_a_heave_model_with_its_regressors_reordered_is_an_error(tmp_path):
+    """c is applied by position: a file whose regressors are in another order (or renamed) is
+    refused, naming the file and the key."""
+    from subeps.firmware_py.record import ParameterError
+
+    m = json.loads((heave.DATA_DIR / "heave_model_suboff70.json").read_text())
+    assert tuple(m["regressors"]) == heave.REGRESSORS
+    p = heave.PARAMS.new()[0]
+    heave.load_params(p, path=heave.DATA_DIR / "heave_model_suboff70.json")
+    assert p["c"][heave.TERM.qdot] == m["c"][m["regressors"].index("qdot")]
+    for regs in (m["regressors"][1:] + m["regressors"][:1], ["u*q"] * heave.N_REGRESSORS):
+        bad = tmp_path / "heave_model_bad.json"
+        bad.write_text(json.dumps({**m, "regressors": regs}))
+        with pytest.raises(ParameterError, match=r"heave_model_bad\.json: regressors must be"):
+            heave.load_params(heave.PARAMS.new()[0], path=bad)
+
+
 @pytest.mark.parametrize("kn,z0", [(4.0, 60.0), (8.0, 150.0), (16.0, 250.0)])
 def test_flooding_is_detected_early_and_the_estimate_is_the_water(kn, z0):
     """A 0.05 m² hole (the SOE's) is detected within the SOE's detection + reaction delay, with

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from subeps.firmware_py.firmware import LOG, Firmware, log_row
-from subeps.firmware_py.signals import OverrideState
+from subeps.firmware_py.signals import SENSOR, OverrideState
 from subeps.hil.firmware_node import FirmwareNode
 from subeps.hil.icd.mavlink_codec import MavlinkCodec
 from subeps.hil.icd.mavlink_wire import MavlinkWire
@@ -141,7 +141,7 @@ def test_unsigned_hil_udpin_follows_any_sender() -> None:
 
     def frame(k: int) -> SensorFrame:
         nan = float("nan")
-        return SensorFrame(k, k * 50_000, *([nan] * 15), valid_flags=0)
+        return SensorFrame(k, k * 50_000, **dict.fromkeys(SENSOR.names, nan), valid_flags=0)
 
     with MavlinkUdpLink(system_id=1) as fw, \
             MavlinkUdpLink(peer=fw.address, system_id=2) as plant, \

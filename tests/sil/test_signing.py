@@ -9,6 +9,7 @@ import os
 import pytest
 
 from subeps.firmware_py.firmware import Firmware
+from subeps.firmware_py.signals import ORD
 from subeps.hil.firmware_node import FirmwareNode
 from subeps.hil.firmware_process import gcs_signing
 from subeps.hil.icd.messages import CommandAck, OperatorOrder
@@ -55,14 +56,14 @@ def test_unsigned_order_rejected_signed_applied(short_scenario, tmp_path) -> Non
         assert not node.poll_gcs(0.5)
         assert node.orders.received == 0 and len(node.orders) == 0
         assert fw_gcs.stats.rejected["unsigned"] == 1
-        assert math.isnan(node.fw.orders[0])
+        assert math.isnan(node.fw.orders[ORD.depth_m])
         signed.send(OperatorOrder(depth_m=120.0))
         assert node.poll_gcs(0.5)
-        assert node.orders.received == 1 and math.isnan(node.fw.orders[0])   # queued
+        assert node.orders.received == 1 and math.isnan(node.fw.orders[ORD.depth_m])   # queued
         ack = signed.recv(1.0)                        # the signed GCS accepts the answer
         assert isinstance(ack, CommandAck) and ack.result == 0
         node.on_sensor(plant.sensor_frame(0))
-        assert node.fw.orders[0] == 120.0 and node.orders.applied == 1
+        assert node.fw.orders[ORD.depth_m] == 120.0 and node.orders.applied == 1
         assert node.summary()["gcs_rejected"] == {"unsigned": 1}
         assert node.summary()["gcs_signing"]
         assert unsigned.recv(0.2) is None             # nothing answers the unsigned sender
