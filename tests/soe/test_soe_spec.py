@@ -172,6 +172,30 @@ def test_limit_depth_can_be_set(tmp_path, vehicle):
     assert res.depth_grid()[-1] == 250.0
 
 
+@pytest.mark.parametrize("section,line,key", [
+    ("criteria", "limit_depth_m = 451.0", r"criteria\.limit_depth_m = 451 m is past suboff70's "
+                                          r"collapse depth \(limits\.collapse_depth_m = 450 m in "
+                                          r".*suboff70\.toml\)"),
+    ("limits", "speed_max_kn = 25.0", r"limits\.speed_max_kn = 25 kn is beyond suboff70's "
+                                      r"maximum speed \(limits\.speed_max_kn = 20 kn in "
+                                      r".*suboff70\.toml\)"),
+    ("speeds", "max_kn = 22.0", r"speeds\.max_kn = 22 kn is beyond suboff70's maximum speed"),
+])
+def test_a_spec_beyond_the_vehicle_is_an_error_naming_file_and_key(tmp_path, vehicle, section,
+                                                                   line, key):
+    text = _default_text()
+    if section == "speeds":
+        text = text.replace("max_kn = 20.0", line, 1)
+    else:
+        text = text.replace(f"[{section}]\n", f"[{section}]\n{line}\n", 1)
+    path = _write(tmp_path, text)
+    spec = load_spec(path)
+    with pytest.raises(SchemaError, match=re.escape(str(path)) + ": " + key):
+        resolve(spec, vehicle, str(path))
+    at_limit = text.replace("451.0", "450.0").replace("25.0", "20.0").replace("22.0", "20.0")
+    resolve(load_spec(_write(tmp_path, at_limit)), vehicle, str(path))   # the limit itself is ok
+
+
 def test_default_spec_is_valid_toml_with_version():
     raw = tomllib.loads(_default_text())
     assert raw["spec_version"] == 2

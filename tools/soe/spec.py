@@ -400,9 +400,20 @@ def compartments(spec: dict, vehicle: Vehicle, file: str = "spec") -> tuple[str,
 def resolve(spec: dict, vehicle: Vehicle, file: str = "spec") -> Resolved:
     """Check the spec against the vehicle and build its casualty scenarios."""
     crit, run, lim = spec["criteria"], spec["run"], spec["limits"]
+    vlim = vehicle.values["limits"]
     limit = crit["limit_depth_m"]
     if limit is None:
-        limit = float(vehicle.values["limits"]["test_depth_m"])
+        limit = float(vlim["test_depth_m"])
+    elif limit > vlim["collapse_depth_m"]:
+        raise SchemaError(f"{file}: criteria.limit_depth_m = {limit:g} m is past {vehicle.name}'s "
+                          f"collapse depth (limits.collapse_depth_m = "
+                          f"{vlim['collapse_depth_m']:g} m in {vehicle.path})")
+    for key, v in (("limits.speed_max_kn", lim["speed_max_kn"]),
+                   ("speeds.max_kn", spec["speeds"]["max_kn"])):
+        if v is not None and v > vlim["speed_max_kn"]:
+            raise SchemaError(f"{file}: {key} = {v:g} kn is beyond {vehicle.name}'s maximum "
+                              f"speed (limits.speed_max_kn = {vlim['speed_max_kn']:g} kn in "
+                              f"{vehicle.path})")
     if lim["floor_m"] >= limit:
         raise SchemaError(f"{file}: limits.floor_m ({lim['floor_m']}) must be shallower than "
                           f"the limit depth ({limit})")
@@ -411,7 +422,7 @@ def resolve(spec: dict, vehicle: Vehicle, file: str = "spec") -> Resolved:
                           "criteria.broach_m (the search starts at the floor)")
     vmax = lim["speed_max_kn"]
     if vmax is None:
-        vmax = float(vehicle.values["limits"]["speed_max_kn"])
+        vmax = float(vlim["speed_max_kn"])
     common = {"onset_s": run["onset_s"], "dt_s": run["dt_s"], "block_s": run["crew_period_s"]}
     scen: dict[str, casualty.Scenario] = {}
     judges: dict[str, Judge] = {}
