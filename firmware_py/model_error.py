@@ -1,8 +1,8 @@
 """The EPS's model error of one channel: Δ̂ = clip(Δ̂₀, ±prior_limit) + clip(Δ̂₁, ±bound), the
 online part's bound min(online_limit, online_trim_limit·|a₀|) at the present speed.
 
-The issue asks for a network that learns Δ online *and* for a quantised network in the
-firmware; the update law needs float weights, so the two roles are split (design choice):
+Δ̂ is learnt online and also comes from a quantised network in the firmware; the update law
+needs float weights, so the two roles are split:
 
 * Δ̂₀, the **offline-trained prior**, is a quantised network (:mod:`quantised`;
   ``firmware_py/data/nn_<vehicle>_<channel>.json``, made by ``tools/train_nn.py``). It does not

@@ -143,8 +143,8 @@ def test_bad_input_is_a_clear_error(tmp_path, capsys) -> None:
 
 @pytest.mark.slow
 def test_ten_thousand_run_campaign(tmp_path) -> None:
-    """The issue's campaign: 10,000 runs of the default spec (300 s each) on two processes
-    (about 3 h at today's ≈270 µs per tick; 30 min at the 50 µs budget)."""
+    """The full campaign: 10,000 runs of the default spec (300 s each) on two processes
+    (about 3 h at ≈270 µs per tick; 30 min at the 50 µs budget)."""
     out = tmp_path / "c10k"
     doc, interrupted = cli.campaign("suboff70", 10_000, 1, out, workers=2, progress=False,
                                     quiet=True)

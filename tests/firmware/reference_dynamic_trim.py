@@ -1,8 +1,8 @@
 """Reference dynamic-trim solver in plain Python, to check the compiled one bit for bit.
 
-This is the firmware's solver as it was before it was compiled (``fixed_point.DynamicTrimSolver``
-of the pre-port firmware), kept here unchanged: ``firmware_py/dynamic_trim.py`` must give the
-same floats for every Δ̂ (tests/firmware/test_dynamic_trim.py).
+A plain-Python fixed-point iteration, written apart from the compiled kernel and kept
+unchanged: ``firmware_py/dynamic_trim.py`` must give the same floats for every Δ̂
+(tests/firmware/test_dynamic_trim.py).
 """
 
 from __future__ import annotations

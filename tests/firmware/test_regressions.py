@@ -1,4 +1,4 @@
-"""Each failure class of the firmware-safety issue has a regression scenario in hil/scenarios
+"""Each known failure class of the firmware has a regression scenario in hil/scenarios
 (``regress_*.toml``): flown in process through the one closed-loop runner, judged by the
 campaign's verdict (no SOE exit, no false alarm, no missed, late or misidentified detection, no
 failed recovery, no loop error), plus what the class is about. ``subeps sil --scenario FILE``

@@ -154,8 +154,8 @@ def test_every_sensor_and_command_field_crosses_each_link_by_name(wire):
 
 @pytest.mark.parametrize("codec", [MavlinkCodec, CanCodec])
 def test_eps_status_bits_cross_the_links_in_the_schema_order(codec):
-    """speed 1, depth 2, pitch 4 on both ends (a mapping table once sent them in the firmware's
-    depth-pitch-speed order)."""
+    """speed 1, depth 2, pitch 4 on both ends, whatever order the firmware keeps its channels in
+    (depth, pitch, speed)."""
     st = M.EpsStatus(1, 50_000, active_limits=int(S.EpsLimit.DEPTH_HI | S.EpsLimit.OVERRIDE),
                      converged=int(S.EpsChannel.SPEED | S.EpsChannel.PITCH), iterations=9,
                      **{n: 0.5 for n in S.EPS_STATUS.wire_names

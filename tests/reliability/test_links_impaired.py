@@ -161,10 +161,11 @@ def test_lockstep_blackout(tmp_path, direction, frames) -> None:
 
 
 @rows(area="Regression", row="8 s actuator-link outage (lockstep, down) during a depth change",
-      expected="no casualty detected (was JAM_RECOVERY, a false crash stop + blow, at 9.65 s)")
+      expected="no casualty detected (the failure: JAM_RECOVERY, a false crash stop + blow, "
+               "at 9.65 s)")
 def test_actuator_link_outage_is_not_a_jam(tmp_path) -> None:
-    """8 s without actuator frames (t = 3…11 s), then the link returns: once JAM_RECOVERY at
-    t = 9.65 s and the boat blown ~5 m up after the link was back."""
+    """8 s without actuator frames (t = 3…11 s), then the link returns; the failure guarded
+    against: JAM_RECOVERY at t = 9.65 s, the boat blown ~5 m up after the link is back."""
     r = run_impaired(scenario_text(20.0, orders=[{"t_s": 1.0, "depth_m": 110.0}]), tmp_path,
                      down=Impairment(blackouts=((60, 160),)), timeout_s=60.0)
     assert r.plant_rc == 0 and r.firmware_rcs == [0]

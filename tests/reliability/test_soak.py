@@ -131,13 +131,13 @@ def test_soak_2h(tmp_path) -> None:
 
 
 @pytest.mark.reliability(area="Regression", row="0.78 s link loss during a 13 kn dive (2 h "
-                         "soak, seed 22, t = 359.89 s)", expected="no flooding detected (was a "
-                         "false emergency blow at 377.9 s)")
+                         "soak, seed 22, t = 359.89 s)", expected="no flooding detected (the "
+                         "failure: a false emergency blow at 377.9 s)")
 def test_short_link_loss_during_a_dive_is_not_flooding(tmp_path) -> None:
     """The first 400 s of the 2 h soak (seed 22), in process: a 0.78 s link loss at t = 359.89 s
     while the boat dives at ~1.7 m/s towards a 194 m order at 13 kn gives FAILSAFE 360.4 →
-    NORMAL 360.7 and then FLOOD_RECOVERY (emergency blow) at 377.9 s; without that one fault
-    there is no flooding detection."""
+    NORMAL 360.7; the failure guarded against: FLOOD_RECOVERY (a false emergency blow) at
+    377.9 s, and without that one fault no flooding detection."""
     from subeps.hil.scenario import load_scenario
     from subeps.hil.sil import run_sil
 

@@ -9,13 +9,13 @@ import pytest
 from subeps.hil.scenario import load_scenario
 from subeps.hil.sil import run_sil
 
-# The robust SOE of issue 13 (firmware_py/data/soe/suboff70.json, 200 samples) bounds 12-14 kn
+# The robust SOE (firmware_py/data/soe/suboff70.json, 200 samples) bounds 12-14 kn
 # at 212-220 m, not ~295 m, and falls to 46 m at 15 kn: the scenario's 250 m order lies outside
 # it, and the EPS's 1 kn speed margin is overrun at that cliff (14.16 kn at 207 m: 15 m outside).
-# The scenarios and the EPS speed margin are to be retuned to the new table (see the SOE
-# branch's report); until then these two document the gap instead of failing the suite.
+# The two scenarios are tuned to a schema-1 SOE: they document the gap as expected failures
+# instead of failing the suite, until they and the EPS speed margin are tuned to the robust one.
 ROBUST_SOE_GAP = pytest.mark.xfail(reason="scenario and EPS speed margin tuned to the schema-1 "
-                                          "SOE; retune to the robust SOE (issue 13)",
+                                          "SOE; retune to the robust SOE",
                                    strict=False)
 
 

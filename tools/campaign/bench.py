@@ -4,7 +4,7 @@ Flies ``--runs`` campaign runs (default spec, ``--duration`` s each, seed ``--se
 process, ``--repeats`` times, after one warm-up run (JIT caches, file reads). Per repeat:
 µs per closed-loop tick (firmware tick + plant step + sensor model + the runner's records +
 the verdict), the verdict's share of it, and runs per second scaled to the campaign's 300 s
-runs. The budget (issue 10): ≤ 50 µs per tick per core, i.e. 10,000 runs of 300 s at 20 Hz in
+runs. The budget: ≤ 50 µs per tick per core, i.e. 10,000 runs of 300 s at 20 Hz in
 30 minutes on 2 cores.
 """
 
