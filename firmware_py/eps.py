@@ -56,6 +56,7 @@ ROUND_ROBIN = (EpsChannel.DEPTH, EpsChannel.PITCH, EpsChannel.SPEED)
 """The channels in the order of their round-robin slots (tick % 3), of their records' fields
 and of the per-channel settings of the NN trainer."""
 CHANNELS = tuple(c.name.lower() for c in ROUND_ROBIN)
+N_SLOTS = len(ROUND_ROBIN)
 _DEPTH, _PITCH, _SPEED = (ROUND_ROBIN.index(c) for c in (EpsChannel.DEPTH, EpsChannel.PITCH,
                                                           EpsChannel.SPEED))
 MAX_SOE_ROWS = 64
@@ -149,7 +150,7 @@ def _due(s, slot: int) -> bool:
     Limits move with speed and Δ̂, both slow against the tick: refreshing each channel at a
     third of the tick rate bounds the worst tick to one channel's two solves.
     """
-    return s.tick <= 1 or s.tick % 3 == slot
+    return s.tick <= 1 or s.tick % N_SLOTS == slot
 
 
 @kernel
@@ -289,8 +290,9 @@ def limit_speed(s, p, order_mps: float, z: float, u: float, dt: float) -> float:
     if _due(s, _SPEED):
         # the dynamic-trim correction of the table's speed limits, smoothed: the speed loop
         # is slow (a₀ ≈ −0.05/s), so Δ̂ reaches the solution magnified by 1/|a₀| (a
-        # 0.025 m/s² swing is 1 kn); never beyond the limit (the loop settles on its order)
-        k = _min(1.0, 3.0 * dt / p.speed_trim_filter_s)
+        # 0.025 m/s² swing is 1 kn); never beyond the limit (the loop settles on its order);
+        # the channel is solved every N_SLOTS ticks
+        k = _min(1.0, N_SLOTS * dt / p.speed_trim_filter_s)
         up = _min(estimator.upper_limit_command(s.speed, p.speed, hi, hi) - hi, 0.0)
         n_it = s.speed.upper.iterations
         ok = s.speed.upper.converged

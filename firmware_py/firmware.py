@@ -490,8 +490,11 @@ def load_params(vehicle: str = "suboff70", rate_hz: float = 20.0, *, eps_enabled
     hv = _table(raw, "heave_observer", str(f))
     keys = ("bandwidth_radps", "w_step_mps", "innovation_max_mps", "innovation_filter_s",
             "coast_s")
-    if set(hv) != set(keys):
-        raise ParameterError(f"{f}: [heave_observer] needs exactly {', '.join(keys)}")
+    guards = ("tilt_min_cos", "plane_max_rad")
+    if set(hv) != {*keys, *guards}:
+        raise ParameterError(f"{f}: [heave_observer] needs exactly {', '.join(keys + guards)}")
+    fill(Record("heave_guards", tuple(heave.PARAMS.field(k) for k in guards)), p["heave"],
+         {k: hv[k] for k in guards}, str(f), "heave_observer.")
     if flood_detection:
         heave.load_params(p["heave"], vehicle, *(float(hv[k]) for k in keys),
                           path=data_dir / f"heave_model_{vehicle}.json")

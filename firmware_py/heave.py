@@ -59,6 +59,10 @@ PARAMS = Record("heave_params", (
     F("innovation_filter_s", "s", "smoothing of the innovation", lo=0.0),
     F("coast_s", "s", "the INS/DVL lost for up to this: the observer coasts on its model",
       lo=0.0),
+    F("tilt_min_cos", "1", "cosθ·cosφ at or below this: outside the heave model, the update is "
+      "dropped", lo=0.0),
+    F("plane_max_rad", "rad", "a plane feedback at or beyond this is implausible: the update is "
+      "dropped", lo=0.0),
 ))
 
 STATE = Record("heave_state", (
@@ -129,7 +133,8 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
     go on by the model alone, and once w is back the observer takes it up afresh (``age_s`` from
     0: the flood detector waits for it to settle) with the sensor's offset as it was."""
     cp = math.cos(pitch) * math.cos(roll)
-    if not (cp > 0.5 and abs(stern_rad) < 1.0 and abs(sail_rad) < 1.0
+    if not (cp > p.tilt_min_cos and abs(stern_rad) < p.plane_max_rad
+            and abs(sail_rad) < p.plane_max_rad
             and abs(u + w + q + cp + v + r + p_roll) < math.inf):
         s.rejected += 1
         reset(s)

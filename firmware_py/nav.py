@@ -54,6 +54,7 @@ PARAMS = Record("nav_params", (
     F("heave_accel_mps2", "m/s²", "random walk of c: heave acceleration σ", lo=1e-9),
     F("dvl_bias_drift", "m/s/√s", "random walk of the DVL bias", lo=0.0),
     F("dvl_bias_init_mps", "m/s", "σ of the DVL bias at start", lo=0.0),
+    F("heave_init_mps", "m/s", "σ of c at start (the heave velocity is not known)", lo=0.0),
     F("rate_filter_s", "s", "time constant of the pitch-rate filter", lo=0.0),
     F("pitch_filter_s", "s", "complementary filter: time constant of the pitch correction",
       lo=1e-3),
@@ -65,6 +66,8 @@ PARAMS = Record("nav_params", (
     F("attitude_innovation_filter_s", "s", "smoothing of the pitch innovation θ_m − θ̂", lo=0.0),
     F("attitude_innovation_max_rad", "rad", "the smoothed pitch innovation beyond this: the gyro "
       "and the INS pitch disagree", lo=0.0),
+    F("w_from_c_min_cos", "1", "without the DVL, w = ĉ/(cosθ·cosφ) only while cosθ·cosφ exceeds "
+      "this (else NaN: near vertical the division magnifies ĉ's error)", lo=0.0),
 ))
 
 STATE = Record("nav_state", (
@@ -107,7 +110,7 @@ def reset(s, p, z: float, q: float) -> None:
         for j in range(3):
             s.P[i, j] = 0.0
     s.P[0, 0] = p.depth_noise_m ** 2
-    s.P[1, 1] = 0.25            # (0.5 m/s)²: the heave velocity at start is not known
+    s.P[1, 1] = p.heave_init_mps ** 2
     s.P[2, 2] = p.dvl_bias_init_mps ** 2
     s.q_last = q
     s.q_bias_radps = 0.0
@@ -214,7 +217,7 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
         s.dvl_updates += 1
         s.w_mps = w_dvl
     else:
-        s.w_mps = s.c_mps / cc if cc > 0.1 else math.nan
+        s.w_mps = s.c_mps / cc if cc > p.w_from_c_min_cos else math.nan
     s.w_switched = from_dvl != s.w_from_dvl
     s.w_from_dvl = from_dvl
     s.dvl_lost_s = 0.0 if from_dvl else s.dvl_lost_s + dt

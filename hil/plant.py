@@ -27,6 +27,9 @@ from subeps.hil.icd.messages import ActuatorFrame, SensorFrame, SensorValid
 from subeps.hil.scenario import SENSOR_FAULTS, TIME_TOL_S, Scenario
 
 STALE_HOLD_S = 0.5
+"""How long the plant's actuators hold the last command without a fresh one (s): a stand-in
+for the actuator electronics' watchdog, 10 ticks at 20 Hz (a lost frame or two is ridden
+through, a lost link zeroes the surfaces within half a second)."""
 CMD_NAMES = COMMAND.names
 """The actuator frame's commands, in the order of ``last_cmd``."""
 N_SURFACES = 3          # the first three commands are the control surfaces

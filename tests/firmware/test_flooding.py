@@ -28,8 +28,8 @@ def _hole(area: float = 0.05, compartment: str = "mid") -> dict:
 
 def test_a_gap_in_the_plane_feedback_is_not_flooding():
     """Feedback lost for 20 s at 5 kn while the heave velocity changes by 0.1 m/s: the observer
-    starts afresh after the gap instead of reading the change as a step of heaviness (it read
-    22.8 t and tripped the detector before)."""
+    starts afresh after the gap instead of reading the change as a step of heaviness (read as
+    one, it is 22.8 t and trips the detector)."""
     fw = Firmware("suboff70", 20, eps=False)
     p, s = fw.p["heave"], heave.STATE.new()[0]
     for _ in range(400):
@@ -44,6 +44,24 @@ def test_a_gap_in_the_plane_feedback_is_not_flooding():
             peak = max(peak, float(s["heaviness_t"]))
     assert s["rejected"] == 400 and peak < 8.0, peak
 
+
+
+def test_the_observers_guards_are_the_data_files():
+    """An update beyond casualty_suboff70.toml's [heave_observer] tilt_min_cos (cosθ·cosφ) or
+    plane_max_rad is dropped; inside them it is taken."""
+    fw = Firmware("suboff70", 20, eps=False)
+    p = fw.p["heave"]
+    assert float(p["tilt_min_cos"]) == 0.5 and float(p["plane_max_rad"]) == 1.0
+
+    def taken(pitch: float, plane: float) -> bool:
+        s = heave.STATE.new()[0]
+        return bool(heave.update(s, p, 0.05, 5.0, 0.0, pitch, 0.0, 0.0, plane, 0.0, 0.0, 0.0,
+                                 0.0))
+
+    assert taken(math.radians(59.0), 0.0) and not taken(math.radians(61.0), 0.0)
+    assert taken(0.0, 0.99) and not taken(0.0, 1.0)
+    p["tilt_min_cos"] = math.cos(math.radians(30.0))
+    assert not taken(math.radians(31.0), 0.0)
 
 def test_heave_model_file_is_of_the_vehicle_and_explains_the_manoeuvres():
     m = json.loads((heave.DATA_DIR / "heave_model_suboff70.json").read_text())
