@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from subeps.firmware_py.record import F, Record, kernel
+from subeps.firmware_py.record import F, Record, kernel, row_outputs
 
 MAX_INPUTS = 4
 MAX_HIDDEN = 16
@@ -335,10 +335,7 @@ class Network:
 
     def outputs(self, X: np.ndarray) -> np.ndarray:
         """ν of each row of X (allocates; tools)."""
-        X = np.ascontiguousarray(np.atleast_2d(X), dtype=np.float64)
-        out = np.empty(len(X))
-        _outputs_a(self.state, self.params, X, out)
-        return out
+        return row_outputs(_outputs_a, self.state, self.params, X)
 
     def weight_norms(self) -> tuple[float, float]:
         """(‖W‖, ‖V‖_F), for monitoring (allocates)."""

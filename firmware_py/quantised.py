@@ -28,7 +28,7 @@ import math
 import numpy as np
 
 from subeps.firmware_py.network import MAX_HIDDEN, MAX_INPUTS
-from subeps.firmware_py.record import F, Record, kernel
+from subeps.firmware_py.record import F, Record, kernel, row_outputs
 
 INPUT_FRACTION_BITS = 14  # x_n ∈ [−1, 1] over the box → Q1.14 in int16 (±2 box before clamping)
 Z_FRACTION_BITS = 12  # pre-activation z in int16, Q3.12: [−8, 8)
@@ -237,10 +237,7 @@ class QuantisedNetwork:
 
     def outputs(self, X: np.ndarray) -> np.ndarray:
         """Quantised ν of each row of X (allocates; tools)."""
-        X = np.ascontiguousarray(np.atleast_2d(X), dtype=np.float64)
-        out = np.empty(len(X))
-        _outputs_a(self.state, self.params, X, out)
-        return out
+        return row_outputs(_outputs_a, self.state, self.params, X)
 
 
 @kernel

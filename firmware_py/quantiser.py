@@ -62,6 +62,21 @@ def _box(v, n: int, name: str) -> np.ndarray:
     return a
 
 
+def _int8_layer(weights: np.ndarray, bias: np.ndarray, fraction_bits: int,
+                input_max: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Weights as int8 at scale 2^e and the bias (integers, still float) at 2^(e + fraction_bits),
+    for the largest e at which the worst accumulation, Σ|w|·``input_max`` + |b| per output,
+    fits an int32."""
+    e = power_of_two_exponent(float(np.abs(weights).max()))
+    while True:
+        wq = np.clip(np.floor(weights * 2.0**e + 0.5), -127, 127).astype(np.int8)
+        b = np.floor(bias * 2.0**(e + fraction_bits) + 0.5)
+        worst = np.abs(wq.astype(np.int64)).sum(axis=0) * input_max + np.abs(b)
+        if np.all(worst <= INT32_MAX):
+            return wq, b, e
+        e -= 1
+
+
 def quantise(net: Network, box_lo, box_hi, *, check_samples: int = 4096,
              seed: int = 0) -> Quantisation:
     """Quantise ``net`` for inputs in the box ``[box_lo, box_hi]`` and bound the error.
@@ -94,24 +109,11 @@ def quantise(net: Network, box_lo, box_hi, *, check_samples: int = 4096,
     # fold the network's own normalisation and the box into layer 1: z = β + V′ᵀx̂
     Vf = V[1:] * (h / scale)[:, None]
     beta = net.bias_v * V[0] + ((m - offset) / scale) @ V[1:]
-    e_v = power_of_two_exponent(float(np.abs(Vf).max()))
-    while True:
-        Vq = np.clip(np.floor(Vf * 2.0**e_v + 0.5), -127, 127).astype(np.int8)
-        b1 = np.floor(beta * 2.0**(e_v + INPUT_FRACTION_BITS) + 0.5)
-        worst = np.abs(Vq.astype(np.int64)).sum(axis=0) * 32768 + np.abs(b1)
-        if np.all(worst <= INT32_MAX):
-            break
-        e_v -= 1
+    # layer 1 accumulates int16 inputs (|x̂| ≤ 32768), layer 2 tanh outputs clamped to ±32767
+    Vq, b1, e_v = _int8_layer(Vf, beta, INPUT_FRACTION_BITS, -int(np.iinfo(np.int16).min))
     Wf = W[1:]
     b2f = net.bias_w * W[0]
-    e_w = power_of_two_exponent(float(np.abs(Wf).max()))
-    while True:
-        Wq = np.clip(np.floor(Wf * 2.0**e_w + 0.5), -127, 127).astype(np.int8)
-        b2 = np.floor(b2f * 2.0**(e_w + SIGMA_FRACTION_BITS) + 0.5)
-        worst = np.abs(Wq.astype(np.int64)).sum(axis=0) * 32767 + np.abs(b2)
-        if np.all(worst <= INT32_MAX):
-            break
-        e_w -= 1
+    Wq, b2, e_w = _int8_layer(Wf, b2f, SIGMA_FRACTION_BITS, int(np.iinfo(np.int16).max))
     gain = 2.0**INPUT_FRACTION_BITS / h
     q = QuantisedNetwork(m, gain, Vq, b1.astype(np.int32), e_v, Wq, b2.astype(np.int32), e_w,
                          tanh_table(), box_lo=lo, box_hi=hi)

@@ -180,3 +180,12 @@ def fill(record: Record, r, table: Mapping, file: str, prefix: str = "",
             raise ParameterError(f"{file}: {prefix}{name} = {v:g} {f.unit}: outside "
                                  f"[{f.lo:g}, {f.hi:g}]")
         r[name] = v
+
+
+def row_outputs(outputs_a, state: np.ndarray, params: np.ndarray, X) -> np.ndarray:
+    """One output per row of ``X`` from a block's compiled ``outputs_a(state, params, X, out)``
+    on its 1-element record arrays (allocates: tools and checks, not the tick)."""
+    X = np.ascontiguousarray(np.atleast_2d(X), dtype=np.float64)
+    out = np.empty(len(X))
+    outputs_a(state, params, X, out)
+    return out

@@ -671,7 +671,8 @@ def _simulate(vehicle: Vehicle, scenario: Scenario, X0: np.ndarray, U0: np.ndarr
     n = X.shape[0]
     si = vehicle.state_index
     iz, ith, iph = si["z_m"], si["theta_rad"], si["phi_rad"]
-    track = vehicle.integrator.batch_track3
+    track = vehicle.integrator.batch_track
+    tracked = np.array([iz, ith, iph], dtype=np.int64)
     ext = np.empty((n, 8))
     ext[:, 0] = ext[:, 2] = X[:, iz]
     ext[:, 1] = ext[:, 3] = 0.0
@@ -715,14 +716,14 @@ def _simulate(vehicle: Vehicle, scenario: Scenario, X0: np.ndarray, U0: np.ndarr
                     break
         _crew(vehicle, scenario, k, X, U, memory, marks)
         if rec is None:
-            track(X, U, vehicle.params, dt, k_next - k, k * dt, iz, ith, iph, ext)
+            track(X, U, vehicle.params, dt, k_next - k, k * dt, tracked, ext)
             continue
         for j, i in enumerate(rows):           # the input held from this sample on
             rec["u"][i][-1] = U[j].copy()
         j = k
         while j < k_next:
             m = min(k_next - j, record_every - j % record_every)
-            track(X, U, vehicle.params, dt, m, j * dt, iz, ith, iph, ext)
+            track(X, U, vehicle.params, dt, m, j * dt, tracked, ext)
             j += m
             for r, i in enumerate(rows):
                 rec["t"][i].append(j * dt)

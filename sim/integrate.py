@@ -32,17 +32,16 @@ class Integrator(NamedTuple):
     ``steps(x, u, p, dt, n, work)``: advance x in place by n steps; ``work`` is a
     (5 + ceil(SCRATCH / n_state), n_state) scratch array (see :func:`work_array`).
     ``batch(X, U, p, dt, n)``: advance every row of X in place by n steps with the matching row
-    of U (threads over rows). ``batch_track(X, U, p, dt, n, t0, i_a, i_b, ext)`` does the same
-    and keeps, per row, the extrema of states i_a and i_b after every step in ``ext`` (N, 6):
-    max a, time of max a, min a, time of min a, max b, min b. ``batch_track3(X, U, p, dt, n, t0,
-    i_a, i_b, i_c, ext)`` also keeps max c and min c in columns 6 and 7 of ext (N, 8). The
-    tracking only reads the states: every trajectory is the same as ``batch``'s.
+    of U (threads over rows). ``batch_track(X, U, p, dt, n, t0, idx, ext)`` does the same
+    and keeps, per row, the extrema of the states ``idx`` (int64, the first one timed) after
+    every step in ``ext`` (N, 2 + 2·len(idx)): max, time of max, min, time of min of the first,
+    then max and min of each other one. The tracking only reads the states: every trajectory
+    is the same as ``batch``'s.
     """
 
     steps: object
     batch: object
     batch_track: object
-    batch_track3: object
 
 
 def make_integrator(f) -> Integrator:
@@ -81,51 +80,26 @@ def make_integrator(f) -> Integrator:
             rk4_steps(X[j], U[j], p, dt, n, work)
 
     @nb.njit(cache=False, nogil=True)
-    def rk4_rows_track(X, U, p, dt, n, t0, i_a, i_b, ext, lo, hi):
+    def rk4_rows_track(X, U, p, dt, n, t0, idx, ext, lo, hi):
         m = X.shape[1]
         work = np.empty((5 + (SCRATCH + m - 1) // m, m))
         for j in range(lo, hi):
             x = X[j]
             for k in range(n):
                 rk4_steps(x, U[j], p, dt, 1, work)
-                a = x[i_a]
-                b = x[i_b]
+                a = x[idx[0]]
                 if a > ext[j, 0]:
                     ext[j, 0] = a
                     ext[j, 1] = t0 + (k + 1) * dt
                 if a < ext[j, 2]:
                     ext[j, 2] = a
                     ext[j, 3] = t0 + (k + 1) * dt
-                if b > ext[j, 4]:
-                    ext[j, 4] = b
-                if b < ext[j, 5]:
-                    ext[j, 5] = b
-
-    @nb.njit(cache=False, nogil=True)
-    def rk4_rows_track3(X, U, p, dt, n, t0, i_a, i_b, i_c, ext, lo, hi):
-        m = X.shape[1]
-        work = np.empty((5 + (SCRATCH + m - 1) // m, m))
-        for j in range(lo, hi):
-            x = X[j]
-            for k in range(n):
-                rk4_steps(x, U[j], p, dt, 1, work)
-                a = x[i_a]
-                b = x[i_b]
-                c = x[i_c]
-                if a > ext[j, 0]:
-                    ext[j, 0] = a
-                    ext[j, 1] = t0 + (k + 1) * dt
-                if a < ext[j, 2]:
-                    ext[j, 2] = a
-                    ext[j, 3] = t0 + (k + 1) * dt
-                if b > ext[j, 4]:
-                    ext[j, 4] = b
-                if b < ext[j, 5]:
-                    ext[j, 5] = b
-                if c > ext[j, 6]:
-                    ext[j, 6] = c
-                if c < ext[j, 7]:
-                    ext[j, 7] = c
+                for c in range(1, idx.shape[0]):
+                    b = x[idx[c]]
+                    if b > ext[j, 2 + 2 * c]:
+                        ext[j, 2 + 2 * c] = b
+                    if b < ext[j, 3 + 2 * c]:
+                        ext[j, 3 + 2 * c] = b
 
     def _split(kernel, rows, *args):
         if rows < 2 * _MIN_ROWS_PER_THREAD or _THREADS == 1:
@@ -140,13 +114,10 @@ def make_integrator(f) -> Integrator:
     def rk4_batch(X, U, p, dt, n):
         _split(rk4_rows, X.shape[0], X, U, p, dt, n)
 
-    def rk4_batch_track(X, U, p, dt, n, t0, i_a, i_b, ext):
-        _split(rk4_rows_track, X.shape[0], X, U, p, dt, n, t0, i_a, i_b, ext)
+    def rk4_batch_track(X, U, p, dt, n, t0, idx, ext):
+        _split(rk4_rows_track, X.shape[0], X, U, p, dt, n, t0, idx, ext)
 
-    def rk4_batch_track3(X, U, p, dt, n, t0, i_a, i_b, i_c, ext):
-        _split(rk4_rows_track3, X.shape[0], X, U, p, dt, n, t0, i_a, i_b, i_c, ext)
-
-    return Integrator(rk4_steps, rk4_batch, rk4_batch_track, rk4_batch_track3)
+    return Integrator(rk4_steps, rk4_batch, rk4_batch_track)
 
 
 _THREADS = max(1, min(os.cpu_count() or 1, int(os.environ.get("SUBEPS_THREADS", "0") or 0)

@@ -151,8 +151,8 @@ class Vehicle:
         ``ext`` (N, 6) holds max a, time of max a, min a, time of min a, max b, min b; start it
         with :func:`new_extrema`. Used by the SOE sweeps to record peak depth and pitch.
         """
-        self.integrator.batch_track(X, U, self.params, float(dt), int(n), float(t0),
-                                    self.state_index[a], self.state_index[b], ext)
+        idx = np.array([self.state_index[a], self.state_index[b]], dtype=np.int64)
+        self.integrator.batch_track(X, U, self.params, float(dt), int(n), float(t0), idx, ext)
 
     def zero_state(self) -> np.ndarray:
         return np.zeros(self.n_state)

@@ -305,16 +305,29 @@ class MavlinkCodec:
             return None
         return decoder(self, m, (m.get_srcSystem(), m.get_srcComponent()))
 
-    def _decode_hil_state(self, m: MSG, src: Source) -> None:
-        if src in self._hil_state:
+    def _hold_first(self, held: dict[Source, MSG], m: MSG, src: Source) -> None:
+        """Keep the first message of a pair from ``src``; one still waiting made no pair."""
+        if src in held:
             self.rejected["incomplete"] += 1
-        self._hil_state[src] = m
+        held[src] = m
         return None
 
-    def _decode_hil_plant(self, m: MSG, src: Source) -> SensorFrame | None:
-        s = self._hil_state.pop(src, None)
-        if s is None or s.time_usec != m.time_usec:
+    def _take_first(self, held: dict[Source, MSG], src: Source,
+                    time_usec: int | None = None) -> MSG | None:
+        """The held first message of the pair from ``src`` (stamped ``time_usec`` if given);
+        None, counted as incomplete, if there is none."""
+        first = held.pop(src, None)
+        if first is None or (time_usec is not None and first.time_usec != time_usec):
             self.rejected["incomplete"] += 1
+            return None
+        return first
+
+    def _decode_hil_state(self, m: MSG, src: Source) -> None:
+        return self._hold_first(self._hil_state, m, src)
+
+    def _decode_hil_plant(self, m: MSG, src: Source) -> SensorFrame | None:
+        s = self._take_first(self._hil_state, src, m.time_usec)
+        if s is None:
             return None
         roll, pitch, yaw = quaternion_to_euler(list(s.attitude_quaternion))
         frame = SensorFrame(
@@ -416,15 +429,11 @@ class MavlinkCodec:
         return Heartbeat(m.type, m.custom_mode, m.system_status)
 
     def _decode_attitude(self, m: MSG, src: Source) -> None:
-        if src in self._attitude:
-            self.rejected["incomplete"] += 1
-        self._attitude[src] = m
-        return None
+        return self._hold_first(self._attitude, m, src)
 
     def _decode_vfr_hud(self, m: MSG, src: Source) -> VehicleTelemetry | None:
-        a = self._attitude.pop(src, None)
+        a = self._take_first(self._attitude, src)
         if a is None:
-            self.rejected["incomplete"] += 1
             return None
         return VehicleTelemetry(
             time_usec=a.time_boot_ms * 1000,

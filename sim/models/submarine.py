@@ -272,6 +272,14 @@ def stalled(delta, stall):
     return clip(delta, -stall, stall)
 
 
+@nb.njit(cache=True, inline="always")
+def add_point_mass(m, mx, mz, Ix, Iy, Iz, Ixz, w, x, z):
+    """The mass properties (m, m·x_G, m·z_G, I_x, I_y, I_z, I_xz) with a point mass ``w`` at
+    body (x, 0, z) added: the water in a tank or a flooded compartment."""
+    return (m + w, mx + w * x, mz + w * z, Ix + w * z * z, Iy + w * (x * x + z * z),
+            Iz + w * x * x, Ixz + w * x * z)
+
+
 @nb.njit(cache=True, fastmath={"reassoc", "contract"})
 def crossflow_forces(v, w, q, r, strips, rho, C_d):
     """Feldman crossflow-drag strip integral: (Y, Z, M, N) in N and N·m.
@@ -411,15 +419,9 @@ def dynamics(x, ui, p, out, scratch):
         out[N_BODY + 2 * k] = -mdot_blow
         out[N_BODY + 2 * k + 1] = mdot_blow - mdot_vent - mdot_escape
         V_water = V - V_air
-        mw = rho * V_water
         zw = zb - 0.5 * h * V_water / V if V > 0.0 else zb
-        m += mw
-        mx += mw * xt
-        mz += mw * zw
-        Ix += mw * zw * zw
-        Iy += mw * (xt * xt + zw * zw)
-        Iz += mw * xt * xt
-        Ixz += mw * xt * zw
+        m, mx, mz, Ix, Iy, Iz, Ixz = add_point_mass(m, mx, mz, Ix, Iy, Iz, Ixz, rho * V_water,
+                                                    xt, zw)
     for k in range(n_c):
         xc, zc, V_free, Cd = comps[k, C_X], comps[k, C_Z], comps[k, C_VFREE], comps[k, C_CD]
         V_f = x[N_BODY + 2 * n_t + k]
@@ -427,14 +429,8 @@ def dynamics(x, ui, p, out, scratch):
         dp = (sea_pressure(z - xc * sth + zc * cc, rho, g, c.p_atm)
               - compartment_pressure(V_f, V_free, c.p_atm))
         out[N_BODY + 2 * n_t + k] = orifice_flow(Cd * area, dp, rho, c.p_reg) if area > 0 else 0.0
-        mw = rho * V_f
-        m += mw
-        mx += mw * xc
-        mz += mw * zc
-        Ix += mw * zc * zc
-        Iy += mw * (xc * xc + zc * zc)
-        Iz += mw * xc * xc
-        Ixz += mw * xc * zc
+        m, mx, mz, Ix, Iy, Iz, Ixz = add_point_mass(m, mx, mz, Ix, Iy, Iz, Ixz, rho * V_f, xc,
+                                                    zc)
     x_G = mx / m
     y_G = 0.0
     z_G = mz / m
