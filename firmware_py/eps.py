@@ -49,11 +49,17 @@ from subeps.firmware_py.signals import (
     LIMIT_SPEED_HI,
     LIMIT_SPEED_LO,
     OVERRIDE_ENGAGED,
+    EpsChannel,
 )
 
-CHANNELS = ("depth", "pitch", "speed")
+ROUND_ROBIN = (EpsChannel.DEPTH, EpsChannel.PITCH, EpsChannel.SPEED)
+"""The channels in the order of their round-robin slots (tick % 3), of their records' fields
+and of the per-channel settings of the NN trainer."""
+CHANNELS = tuple(c.name.lower() for c in ROUND_ROBIN)
+N_SLOTS = len(ROUND_ROBIN)
+_DEPTH, _PITCH, _SPEED = (ROUND_ROBIN.index(c) for c in (EpsChannel.DEPTH, EpsChannel.PITCH,
+                                                          EpsChannel.SPEED))
 MAX_SOE_ROWS = 64
-_DEPTH, _PITCH, _SPEED = 0, 1, 2          # round-robin slots (tick % 3)
 
 STATUS = Record("eps_status", tuple(F(g.name, g.unit, g.doc, g.dtype)
                                     for g in EPS_STATUS.signals), EPS_STATUS.doc)
@@ -151,7 +157,7 @@ def _due(s, slot: int) -> bool:
     Limits move with speed and Δ̂, both slow against the tick: refreshing each channel at a
     third of the tick rate bounds the worst tick to one channel's two solves.
     """
-    return s.tick <= 1 or s.tick % 3 == slot
+    return s.tick <= 1 or s.tick % N_SLOTS == slot
 
 
 @kernel
@@ -301,8 +307,9 @@ def limit_speed(s, p, order_mps: float, z: float, u: float, dt: float) -> float:
     if _due(s, _SPEED):
         # the dynamic-trim correction of the table's speed limits, smoothed: the speed loop
         # is slow (a₀ ≈ −0.05/s), so Δ̂ reaches the solution magnified by 1/|a₀| (a
-        # 0.025 m/s² swing is 1 kn); never beyond the limit (the loop settles on its order)
-        k = _min(1.0, 3.0 * dt / p.speed_trim_filter_s)
+        # 0.025 m/s² swing is 1 kn); never beyond the limit (the loop settles on its order);
+        # the channel is solved every N_SLOTS ticks
+        k = _min(1.0, N_SLOTS * dt / p.speed_trim_filter_s)
         up = _min(estimator.upper_limit_command(s.speed, p.speed, hi, hi) - hi, 0.0)
         n_it = s.speed.upper.iterations
         ok = s.speed.upper.converged
@@ -322,7 +329,7 @@ def limit_speed(s, p, order_mps: float, z: float, u: float, dt: float) -> float:
         u_hi = p.hard_speed_max_mps
         u_lo = 0.0
     cmd = limiter.update(s.speed_limiter, p.speed_limiter, order_mps, u_lo, _max(u_hi, u_lo),
-                         dt, False)
+                         dt)
     st = s.status
     st.speed_hi_mps = s.speed_hi_mps
     st.speed_lo_mps = s.speed_lo_mps
@@ -360,8 +367,7 @@ def limit_depth(s, p, order_m: float, z: float, u: float, dt: float) -> float:
     if _engaged(s):
         u_hi = p.hard_depth_max_m
         u_lo = p.hard_depth_min_m
-    cmd = limiter.update(s.depth_limiter, p.depth_limiter, order_m, u_lo, _max(u_hi, u_lo), dt,
-                         False)
+    cmd = limiter.update(s.depth_limiter, p.depth_limiter, order_m, u_lo, _max(u_hi, u_lo), dt)
     st = s.status
     st.depth_hi_m = s.depth_hi_m
     st.depth_lo_m = s.depth_lo_m
@@ -414,8 +420,7 @@ def limit_pitch(s, p, cmd_rad: float, th: float, u: float, dt: float) -> float:
     if _engaged(s):
         u_hi = p.hard_pitch_max_rad
         u_lo = -p.hard_pitch_max_rad
-    out = limiter.update(s.pitch_limiter, p.pitch_limiter, cmd_rad, u_lo, _max(u_hi, u_lo), dt,
-                         False)
+    out = limiter.update(s.pitch_limiter, p.pitch_limiter, cmd_rad, u_lo, _max(u_hi, u_lo), dt)
     st = s.status
     st.pitch_hi_rad = s.pitch_hi_rad
     st.pitch_lo_rad = s.pitch_lo_rad

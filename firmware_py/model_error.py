@@ -1,8 +1,8 @@
 """The EPS's model error of one channel: Δ̂ = clip(Δ̂₀, ±prior_limit) + clip(Δ̂₁, ±bound), the
 online part's bound min(online_limit, online_trim_limit·|a₀|) at the present speed.
 
-The issue asks for a network that learns Δ online *and* for a quantised network in the
-firmware; the update law needs float weights, so the two roles are split (design choice):
+Δ̂ is learnt online and also comes from a quantised network in the firmware; the update law
+needs float weights, so the two roles are split:
 
 * Δ̂₀, the **offline-trained prior**, is a quantised network (:mod:`quantised`;
   ``firmware_py/data/nn_<vehicle>_<channel>.json``, made by ``tools/train_nn.py``). It does not
@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 
 from subeps.firmware_py import network, quantised
+from subeps.firmware_py.arith import clip, finite
 from subeps.firmware_py.record import F, Record, kernel
 
 INPUTS = ("y", "y_rate", "command", "speed")
@@ -52,9 +53,7 @@ STATE = Record("model_error_state", (
 @kernel
 def clip_delta(d: float, lim: float) -> float:
     """d limited to ±lim; a non-finite d counts as 0."""
-    if not abs(d) < math.inf:
-        return 0.0
-    return d if -lim <= d <= lim else (lim if d > 0.0 else -lim)
+    return clip(d, -lim, lim) if finite(d) else 0.0
 
 
 @kernel

@@ -83,7 +83,6 @@ class Failsafe(IntFlag):
     SENSOR_INVALID = 2
     INTERNAL_ERROR = 4
     ACTUATOR_DISAGREE = 8
-    OUT_OF_RANGE = 16
     JAM_DETECTED = 32
     FLOODING_DETECTED = 64
     EPS_OVERRIDDEN = 128
@@ -95,6 +94,17 @@ class EpsOverride(IntEnum):
     UNCHANGED = 0
     ENGAGE = 1
     RELEASE = 2
+
+
+class MavResult(IntEnum):
+    """Result of an operator command, sent back in COMMAND_ACK (MAVLink common MAV_RESULT)."""
+
+    ACCEPTED = 0
+    TEMPORARILY_REJECTED = 1
+    DENIED = 2
+    UNSUPPORTED = 3
+    FAILED = 4
+    IN_PROGRESS = 5
 
 
 class OverrideState(IntEnum):
@@ -164,7 +174,6 @@ FS_SENSOR_STALE = int(Failsafe.SENSOR_STALE)
 FS_SENSOR_INVALID = int(Failsafe.SENSOR_INVALID)
 FS_INTERNAL_ERROR = int(Failsafe.INTERNAL_ERROR)
 FS_ACTUATOR_DISAGREE = int(Failsafe.ACTUATOR_DISAGREE)
-FS_OUT_OF_RANGE = int(Failsafe.OUT_OF_RANGE)
 FS_JAM_DETECTED = int(Failsafe.JAM_DETECTED)
 FS_FLOODING_DETECTED = int(Failsafe.FLOODING_DETECTED)
 FS_EPS_OVERRIDDEN = int(Failsafe.EPS_OVERRIDDEN)

@@ -33,8 +33,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from subeps.firmware_py.signals import KNOT_MPS
 from subeps.sim.simulate import Trajectory
-from subeps.sim.trim import KNOT, trim_level
+from subeps.sim.trim import trim_level
 from subeps.sim.vehicle import Vehicle
 
 KINDS = ("jam", "flooding")
@@ -113,8 +114,8 @@ class DepthHold:
     def demand(self, theta: np.ndarray, q: np.ndarray, z_error: np.ndarray,
                zdot: np.ndarray) -> np.ndarray:
         """Unclipped plane order per row (rad, positive = dive)."""
-        target = np.minimum(np.maximum(self.k_depth * z_error + self.k_rate * zdot,
-                                       -self.pitch_max_rad), self.pitch_max_rad)
+        target = np.clip(self.k_depth * z_error + self.k_rate * zdot, -self.pitch_max_rad,
+                         self.pitch_max_rad)
         return self.k_theta * (theta - target) + self.k_q * q
 
     def as_dict(self) -> dict:
@@ -594,10 +595,6 @@ def apply_inputs(vehicle: Vehicle, U: np.ndarray, inputs: dict[str, float]) -> N
         U[:, iu[k]] = v
 
 
-def _clip(a: np.ndarray, lim: float) -> np.ndarray:
-    return np.minimum(np.maximum(a, -lim), lim)
-
-
 def _crew(vehicle: Vehicle, s: Scenario, k: int, X: np.ndarray, U: np.ndarray,
           memory: dict[str, np.ndarray], marks: tuple[int, int, int, int] | None = None) -> None:
     """What the crew does at step k (a crew instant) to every row; ``memory`` holds per-row
@@ -616,13 +613,15 @@ def _crew(vehicle: Vehicle, s: Scenario, k: int, X: np.ndarray, U: np.ndarray,
     if hold is not None:
         demand = hold.k_theta * (theta - hold.pitch_rad) + hold.k_q * q
         for plane in hold.planes:
-            U[:, ui[f"{plane}_cmd_rad"]] = _clip(demand, vehicle.values[plane]["max_rad"])
+            U[:, ui[f"{plane}_cmd_rad"]] = np.clip(demand, -vehicle.values[plane]["max_rad"],
+                                                       vehicle.values[plane]["max_rad"])
     drh = s.depth_hold
     if drh is not None:
         demand = drh.demand(theta, q, X[:, si["z_m"]] - memory["z_rec_m"],
                             depth_rate(vehicle, X))
         for plane in drh.planes:
-            U[:, ui[f"{plane}_cmd_rad"]] = _clip(demand, vehicle.values[plane]["max_rad"])
+            U[:, ui[f"{plane}_cmd_rad"]] = np.clip(demand, -vehicle.values[plane]["max_rad"],
+                                                       vehicle.values[plane]["max_rad"])
     if s.stop_shaft_below_mps is not None:
         U[X[:, si["u_mps"]] < s.stop_shaft_below_mps, ui["rpm_cmd"]] = 0.0
     if s.stop_shaft_above_m is not None:
@@ -672,7 +671,8 @@ def _simulate(vehicle: Vehicle, scenario: Scenario, X0: np.ndarray, U0: np.ndarr
     n = X.shape[0]
     si = vehicle.state_index
     iz, ith, iph = si["z_m"], si["theta_rad"], si["phi_rad"]
-    track = vehicle.integrator.batch_track3
+    track = vehicle.integrator.batch_track
+    tracked = np.array([iz, ith, iph], dtype=np.int64)
     ext = np.empty((n, 8))
     ext[:, 0] = ext[:, 2] = X[:, iz]
     ext[:, 1] = ext[:, 3] = 0.0
@@ -716,14 +716,14 @@ def _simulate(vehicle: Vehicle, scenario: Scenario, X0: np.ndarray, U0: np.ndarr
                     break
         _crew(vehicle, scenario, k, X, U, memory, marks)
         if rec is None:
-            track(X, U, vehicle.params, dt, k_next - k, k * dt, iz, ith, iph, ext)
+            track(X, U, vehicle.params, dt, k_next - k, k * dt, tracked, ext)
             continue
         for j, i in enumerate(rows):           # the input held from this sample on
             rec["u"][i][-1] = U[j].copy()
         j = k
         while j < k_next:
             m = min(k_next - j, record_every - j % record_every)
-            track(X, U, vehicle.params, dt, m, j * dt, iz, ith, iph, ext)
+            track(X, U, vehicle.params, dt, m, j * dt, tracked, ext)
             j += m
             for r, i in enumerate(rows):
                 rec["t"][i].append(j * dt)
@@ -786,7 +786,7 @@ def histories(vehicle: Vehicle, scenario: Scenario, speeds_kn, depths_m, record_
                           vehicle.state_names, vehicle.input_names,
                           {"vehicle": vehicle.name, "dt_s": dt})
         traj.meta.update({"scenario": scenario.as_dict(), "speed_kn": float(speeds[i]),
-                          "depth_m": float(depths[i]), "speed_mps": float(speeds[i]) * KNOT,
+                          "depth_m": float(depths[i]), "speed_mps": float(speeds[i]) * KNOT_MPS,
                           "end": END_NAMES[int(out.end[i])]})
         trajs.append(traj)
     return trajs

@@ -29,6 +29,7 @@ import math
 from collections import Counter
 from typing import Any
 
+from subeps.firmware_py.signals import KNOT_MPS
 from subeps.hil.icd.generated import subeps_dialect as mav
 from subeps.hil.icd.messages import (
     NAN,
@@ -48,7 +49,6 @@ from subeps.hil.icd.messages import (
 )
 
 MSG = mav.MAVLink_message
-KNOTS_PER_MPS = 3600.0 / 1852.0
 STATUSTEXT_LEN = 50
 SEQ_SHIFT = 32
 MODE_SHIFT = 8
@@ -305,16 +305,29 @@ class MavlinkCodec:
             return None
         return decoder(self, m, (m.get_srcSystem(), m.get_srcComponent()))
 
-    def _decode_hil_state(self, m: MSG, src: Source) -> None:
-        if src in self._hil_state:
+    def _hold_first(self, held: dict[Source, MSG], m: MSG, src: Source) -> None:
+        """Keep the first message of a pair from ``src``; one still waiting made no pair."""
+        if src in held:
             self.rejected["incomplete"] += 1
-        self._hil_state[src] = m
+        held[src] = m
         return None
 
-    def _decode_hil_plant(self, m: MSG, src: Source) -> SensorFrame | None:
-        s = self._hil_state.pop(src, None)
-        if s is None or s.time_usec != m.time_usec:
+    def _take_first(self, held: dict[Source, MSG], src: Source,
+                    time_usec: int | None = None) -> MSG | None:
+        """The held first message of the pair from ``src`` (stamped ``time_usec`` if given);
+        None, counted as incomplete, if there is none."""
+        first = held.pop(src, None)
+        if first is None or (time_usec is not None and first.time_usec != time_usec):
             self.rejected["incomplete"] += 1
+            return None
+        return first
+
+    def _decode_hil_state(self, m: MSG, src: Source) -> None:
+        return self._hold_first(self._hil_state, m, src)
+
+    def _decode_hil_plant(self, m: MSG, src: Source) -> SensorFrame | None:
+        s = self._take_first(self._hil_state, src, m.time_usec)
+        if s is None:
             return None
         roll, pitch, yaw = quaternion_to_euler(list(s.attitude_quaternion))
         frame = SensorFrame(
@@ -400,7 +413,7 @@ class MavlinkCodec:
             return OperatorOrder(m.param1, m.param2, m.param3, m.param4, override, m.param6,
                                  m.param7 == 1.0)
         if m.command == mav.MAV_CMD_DO_CHANGE_SPEED:
-            speed = m.param2 * KNOTS_PER_MPS if m.param2 >= 0 else NAN  # -1/-2: no change
+            speed = m.param2 / KNOT_MPS if m.param2 >= 0 else NAN  # -1/-2: no change
             return OperatorOrder(speed_kn=speed)
         if m.command == mav.MAV_CMD_CONDITION_YAW and m.param4 == 0:
             return OperatorOrder(heading_deg=m.param1)
@@ -416,15 +429,11 @@ class MavlinkCodec:
         return Heartbeat(m.type, m.custom_mode, m.system_status)
 
     def _decode_attitude(self, m: MSG, src: Source) -> None:
-        if src in self._attitude:
-            self.rejected["incomplete"] += 1
-        self._attitude[src] = m
-        return None
+        return self._hold_first(self._attitude, m, src)
 
     def _decode_vfr_hud(self, m: MSG, src: Source) -> VehicleTelemetry | None:
-        a = self._attitude.pop(src, None)
+        a = self._take_first(self._attitude, src)
         if a is None:
-            self.rejected["incomplete"] += 1
             return None
         return VehicleTelemetry(
             time_usec=a.time_boot_ms * 1000,

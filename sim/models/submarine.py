@@ -35,6 +35,7 @@ from subeps.sim.physics.ballast import (
 from subeps.sim.physics.kinematics import euler_kinematics
 from subeps.sim.physics.linalg import solve6
 from subeps.sim.physics.propeller import four_quadrant_thrust_torque, shaft_acceleration
+from subeps.sim.physics.saturation import clip
 from subeps.sim.schema import F, Field
 
 # ---------------------------------------------------------------------------------------------
@@ -258,22 +259,25 @@ def build_params(values: dict):
 # ---------------------------------------------------------------------------------------------
 
 @nb.njit(cache=True, inline="always")
-def _clip(v, lo, hi):
-    return lo if v < lo else (hi if v > hi else v)
-
-
-@nb.njit(cache=True, inline="always")
 def servo_rate(delta, cmd, jammed, jam_angle, max_rad, rate, tau):
     """Position-limited, rate-limited first-order servo; a jam drives it to the jam angle."""
     target = jam_angle if jammed > 0.5 else cmd
-    target = _clip(target, -max_rad, max_rad)
-    return _clip((target - delta) / tau, -rate, rate)
+    target = clip(target, -max_rad, max_rad)
+    return clip((target - delta) / tau, -rate, rate)
 
 
 @nb.njit(cache=True, inline="always")
 def stalled(delta, stall):
     """Effective plane angle: lift grows linearly up to the stall angle, then holds."""
-    return _clip(delta, -stall, stall)
+    return clip(delta, -stall, stall)
+
+
+@nb.njit(cache=True, inline="always")
+def add_point_mass(m, mx, mz, Ix, Iy, Iz, Ixz, w, x, z):
+    """The mass properties (m, m·x_G, m·z_G, I_x, I_y, I_z, I_xz) with a point mass ``w`` at
+    body (x, 0, z) added: the water in a tank or a flooded compartment."""
+    return (m + w, mx + w * x, mz + w * z, Ix + w * z * z, Iy + w * (x * x + z * z),
+            Iz + w * x * x, Ixz + w * x * z)
 
 
 @nb.njit(cache=True, fastmath={"reassoc", "contract"})
@@ -370,7 +374,7 @@ def dynamics(x, ui, p, out, scratch):
     out[13] = servo_rate(d_b, ui[1], ui[i_jam + 2], ui[i_jam + 3], c.b_max, c.b_rate, c.b_tau)
     out[14] = servo_rate(d_r, ui[2], ui[i_jam + 4], ui[i_jam + 5], c.r_max, c.r_rate, c.r_tau)
     n_rps = rpm / 60.0
-    n_cmd = _clip(ui[3], -c.rpm_max, c.rpm_max) / 60.0
+    n_cmd = clip(ui[3], -c.rpm_max, c.rpm_max) / 60.0
     # wake and thrust deduction describe a propeller behind a hull making headway
     w_wake = c.w_wake if u > 0.0 else 0.0
     t_ded = c.t_ded if u > 0.0 else 0.0
@@ -395,7 +399,7 @@ def dynamics(x, ui, p, out, scratch):
         m_air = x[N_BODY + 2 * k + 1]
         V_air, p_air, dry = tank_air_volume(m_air, c.T_sea, V, h, xt, zb, z, sth, cc, rho, g,
                                             c.p_atm)
-        blow = _clip(ui[i_blow + k], 0.0, 1.0)
+        blow = clip(ui[i_blow + k], 0.0, 1.0)
         mdot_blow = 0.0
         if blow > 0.0:
             p_b, T_b = bank_state(m_bank, tanks[k, T_MB0], tanks[k, T_PB0], tanks[k, T_TB0],
@@ -405,7 +409,7 @@ def dynamics(x, ui, p, out, scratch):
         h_air = h * V_air / V if V > 0.0 else 0.0
         rho_air = p_air / (R_AIR * c.T_sea)
         dp_vent = rho * g * h_air * max(cc, 0.0)
-        vent = _clip(ui[i_vent + k], 0.0, 1.0)
+        vent = clip(ui[i_vent + k], 0.0, 1.0)
         mdot_vent = (tanks[k, T_VENT] * vent * math.sqrt(2.0 * rho_air * dp_vent)
                      if (m_air > 0.0 and vent > 0.0) else 0.0)
         mdot_escape = 0.0
@@ -415,15 +419,9 @@ def dynamics(x, ui, p, out, scratch):
         out[N_BODY + 2 * k] = -mdot_blow
         out[N_BODY + 2 * k + 1] = mdot_blow - mdot_vent - mdot_escape
         V_water = V - V_air
-        mw = rho * V_water
         zw = zb - 0.5 * h * V_water / V if V > 0.0 else zb
-        m += mw
-        mx += mw * xt
-        mz += mw * zw
-        Ix += mw * zw * zw
-        Iy += mw * (xt * xt + zw * zw)
-        Iz += mw * xt * xt
-        Ixz += mw * xt * zw
+        m, mx, mz, Ix, Iy, Iz, Ixz = add_point_mass(m, mx, mz, Ix, Iy, Iz, Ixz, rho * V_water,
+                                                    xt, zw)
     for k in range(n_c):
         xc, zc, V_free, Cd = comps[k, C_X], comps[k, C_Z], comps[k, C_VFREE], comps[k, C_CD]
         V_f = x[N_BODY + 2 * n_t + k]
@@ -431,14 +429,8 @@ def dynamics(x, ui, p, out, scratch):
         dp = (sea_pressure(z - xc * sth + zc * cc, rho, g, c.p_atm)
               - compartment_pressure(V_f, V_free, c.p_atm))
         out[N_BODY + 2 * n_t + k] = orifice_flow(Cd * area, dp, rho, c.p_reg) if area > 0 else 0.0
-        mw = rho * V_f
-        m += mw
-        mx += mw * xc
-        mz += mw * zc
-        Ix += mw * zc * zc
-        Iy += mw * (xc * xc + zc * zc)
-        Iz += mw * xc * xc
-        Ixz += mw * xc * zc
+        m, mx, mz, Ix, Iy, Iz, Ixz = add_point_mass(m, mx, mz, Ix, Iy, Iz, Ixz, rho * V_f, xc,
+                                                    zc)
     x_G = mx / m
     y_G = 0.0
     z_G = mz / m
@@ -575,7 +567,7 @@ def tank_status(params, x: np.ndarray, ui: np.ndarray) -> list[dict]:
                                             c.rho, c.g, c.p_atm)
         p_b, T_b = bank_state(m_bank, tanks[k, T_MB0], tanks[k, T_PB0], tanks[k, T_TB0],
                               tanks[k, T_N])
-        blow = min(max(float(ui[4 + k]), 0.0), 1.0)
+        blow = clip(float(ui[4 + k]), 0.0, 1.0)
         mdot, choked = valve_mass_flow(tanks[k, T_CVA] * blow, p_b, T_b, p_air)
         out.append({"bank_pressure_pa": p_b, "bank_temperature_K": T_b,
                     "tank_pressure_pa": p_air, "air_volume_m3": V_air,

@@ -9,10 +9,11 @@ import pytest
 
 from subeps.firmware_py import estimator
 from subeps.firmware_py import model_error as me
-from subeps.firmware_py.eps import PARAMS, STATE
+from subeps.firmware_py.eps import CHANNELS, PARAMS, STATE
 from subeps.firmware_py.eps_data import DATA_DIR, load_params
 from subeps.firmware_py.network import Network
 from subeps.firmware_py.record import kernel
+from subeps.firmware_py.signals import KNOT_MPS
 from subeps.firmware_py.weights import load_weights
 
 
@@ -56,7 +57,7 @@ def test_model_error_is_its_parts(prior):
     p, s = PARAMS.new()[0], STATE.new()[0]
     load_params(p, "suboff70", 0.05, prior=prior)
     rng = np.random.default_rng(3)
-    for ch in ("depth", "pitch", "speed"):
+    for ch in CHANNELS:
         pe, se = p[ch], s[ch]
         pm = pe["model"]
         q = load_weights(DATA_DIR / f"nn_suboff70_{ch}.json") if prior else None
@@ -99,17 +100,17 @@ def test_the_online_part_shifts_a_trim_by_at_most_its_trim_limit():
     it moves, Δ̂₁/a₀, stays within ``online_trim_limit``; at speed ``online_limit`` holds."""
     p, s = PARAMS.new()[0], STATE.new()[0]
     load_params(p, "suboff70", 0.05)
-    for ch in ("depth", "pitch", "speed"):
+    for ch in CHANNELS:
         pe, se = p[ch], s[ch]
         pm = pe["model"]
         for kn in (4.0, 8.0, 12.0, 20.0):
-            _coefficients(se, pe, kn * 0.514444)
+            _coefficients(se, pe, kn * KNOT_MPS)
             bound = float(se["model"]["online_bound"])
             a0 = abs(float(se["a0"]))
             assert bound <= float(pm["online_limit"])
             assert bound / a0 <= float(pm["online_trim_limit"]) * (1 + 1e-12)
             assert bound == min(float(pm["online_limit"]), float(pm["online_trim_limit"]) * a0)
-        _coefficients(se, pe, 4.0 * 0.514444)
+        _coefficients(se, pe, 4.0 * KNOT_MPS)
         se["model"]["online"]["W"][:7] = 10.0                    # a wild online part
         x = np.array([float(pe["solver"]["u_min"]), 0.0, float(pe["solver"]["u_min"]), 2.0])
         d = _predict(se, pe, x) - (me.prior(se["model"], pm, x) if pm["has_prior"] else 0.0)
@@ -120,7 +121,7 @@ def test_prior_is_zero_at_a_trim_and_clipped():
     p, s = PARAMS.new()[0], STATE.new()[0]
     load_params(p, "suboff70", 0.05)
     rng = np.random.default_rng(1)
-    for ch in ("depth", "pitch", "speed"):
+    for ch in CHANNELS:
         pe, se = p[ch], s[ch]
         lo, hi = float(pe["solver"]["u_min"]), float(pe["solver"]["u_max"])
         for _ in range(100):

@@ -8,6 +8,7 @@ import tomllib
 
 import pytest
 
+from subeps.firmware_py.signals import KNOT_MPS
 from subeps.sim.schema import SchemaError
 from subeps.tools.soe.robust import check_keys
 from subeps.tools.soe.spec import DEFAULT_SPEC, JAMS, load_spec, resolve, speed_grid
@@ -42,7 +43,7 @@ def test_default_spec_loads_and_resolves(vehicle):
     assert jd.stop_shaft_above_m == 20.0 and jd.stop_shaft_below_mps is None
     jr = res.scenarios["jam_rise"]
     assert jr.fault["stern_plane_jam_rad"] < 0 and jr.depth_hold.planes == ("sail_plane",)
-    assert jr.stop_shaft_below_mps == pytest.approx(0.514444)
+    assert jr.stop_shaft_below_mps == KNOT_MPS
     for name in ("sail_jam_dive", "sail_jam_rise"):
         s = res.scenarios[name]
         assert s.fault["sail_plane_jammed"] == 1.0 and "rpm_cmd" not in s.recovery
@@ -169,6 +170,30 @@ def test_limit_depth_can_be_set(tmp_path, vehicle):
     res = resolve(load_spec(_write(tmp_path, text)), vehicle)
     assert res.limit_depth_m == 250.0
     assert res.depth_grid()[-1] == 250.0
+
+
+@pytest.mark.parametrize("section,line,key", [
+    ("criteria", "limit_depth_m = 451.0", r"criteria\.limit_depth_m = 451 m is past suboff70's "
+                                          r"collapse depth \(limits\.collapse_depth_m = 450 m in "
+                                          r".*suboff70\.toml\)"),
+    ("limits", "speed_max_kn = 25.0", r"limits\.speed_max_kn = 25 kn is beyond suboff70's "
+                                      r"maximum speed \(limits\.speed_max_kn = 20 kn in "
+                                      r".*suboff70\.toml\)"),
+    ("speeds", "max_kn = 22.0", r"speeds\.max_kn = 22 kn is beyond suboff70's maximum speed"),
+])
+def test_a_spec_beyond_the_vehicle_is_an_error_naming_file_and_key(tmp_path, vehicle, section,
+                                                                   line, key):
+    text = _default_text()
+    if section == "speeds":
+        text = text.replace("max_kn = 20.0", line, 1)
+    else:
+        text = text.replace(f"[{section}]\n", f"[{section}]\n{line}\n", 1)
+    path = _write(tmp_path, text)
+    spec = load_spec(path)
+    with pytest.raises(SchemaError, match=re.escape(str(path)) + ": " + key):
+        resolve(spec, vehicle, str(path))
+    at_limit = text.replace("451.0", "450.0").replace("25.0", "20.0").replace("22.0", "20.0")
+    resolve(load_spec(_write(tmp_path, at_limit)), vehicle, str(path))   # the limit itself is ok
 
 
 def test_default_spec_is_valid_toml_with_version():
