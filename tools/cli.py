@@ -36,5 +36,18 @@ def main(argv: list[str] | None = None) -> int:
     return int(args.func(args) or 0)
 
 
+def subcommand_main(module: str, command: str, argv: list[str] | None = None) -> int:
+    """``python -m <module>`` of one subcommand module: its ``register`` on a parser of its own,
+    the subcommand's name optional on the command line."""
+    parser = argparse.ArgumentParser(prog=f"python -m {module}")
+    importlib.import_module(module).register(parser.add_subparsers(dest="command",
+                                                                   metavar="COMMAND"))
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] != command:
+        argv = [command, *argv]
+    args = parser.parse_args(argv)
+    return int(args.func(args) or 0)
+
+
 if __name__ == "__main__":
     sys.exit(main())

@@ -20,6 +20,8 @@ import tracemalloc
 from collections.abc import Callable
 from itertools import repeat
 
+from numba.core.runtime import _nrt_python, rtsys
+
 # A per-call leak of even one small object over 10,000 calls is ≥ 160 kB; this slack covers only
 # the one-off churn of interpreter caches (a few objects replaced once, e.g. numba's
 # last-argument cache).
@@ -63,3 +65,20 @@ def assert_no_allocation(call: Callable[[], object], n: int = 10_000,
     if max_peak is not None:
         assert peak <= max_peak, f"transient allocations reached {peak} B (limit {max_peak} B)"
     return growth, peak
+
+
+def nrt_allocations(call: Callable[[], object], n: int = 1000) -> tuple[int, int]:
+    """(allocations, frees) numba's runtime counts over ``n`` calls of a compiled ``call``:
+    the boxes of its array arguments, nothing else, if it allocates nothing itself."""
+    call()
+    enabled = _nrt_python.memsys_stats_enabled()
+    _nrt_python.memsys_enable_stats()
+    try:
+        before = rtsys.get_allocation_stats()
+        for _ in repeat(None, n):
+            call()
+        after = rtsys.get_allocation_stats()
+    finally:
+        if not enabled:
+            _nrt_python.memsys_disable_stats()
+    return after.alloc - before.alloc, after.free - before.free

@@ -8,8 +8,7 @@ sensor arrays, freed on return), nothing more: the compiled tick itself makes no
 import math
 
 import numpy as np
-from alloc import assert_no_allocation
-from numba.core.runtime import _nrt_python, rtsys
+from alloc import assert_no_allocation, nrt_allocations
 
 from subeps.firmware_py.firmware import Firmware
 from subeps.firmware_py.signals import SENSOR
@@ -38,17 +37,5 @@ def test_tick_has_no_allocation_growth():
 
 
 def test_tick_kernel_allocates_only_its_argument_boxes():
-    call = _ticker()
-    call()
-    enabled = _nrt_python.memsys_stats_enabled()
-    _nrt_python.memsys_enable_stats()
-    try:
-        before = rtsys.get_allocation_stats()
-        for _ in range(1000):
-            call()
-        after = rtsys.get_allocation_stats()
-    finally:
-        if not enabled:
-            _nrt_python.memsys_disable_stats()
-    assert after.alloc - before.alloc == 1000 * KERNEL_ARRAYS
-    assert after.alloc - before.alloc == after.free - before.free
+    allocs, frees = nrt_allocations(_ticker(), 1000)
+    assert allocs == 1000 * KERNEL_ARRAYS and frees == allocs

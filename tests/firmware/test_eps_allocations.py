@@ -7,9 +7,8 @@ over 10,000 calls after warm-up (see alloc.py) shows that a call keeps nothing.
 """
 
 import pytest
-from alloc import assert_no_allocation
+from alloc import assert_no_allocation, nrt_allocations
 from eps_blocks import per_tick_calls
-from numba.core.runtime import _nrt_python, rtsys
 
 CALLS = per_tick_calls()
 
@@ -22,16 +21,5 @@ def test_no_allocation_growth(name):
 @pytest.mark.parametrize("name", list(CALLS))
 def test_kernels_allocate_only_their_argument_boxes(name):
     call, arrays = CALLS[name]
-    call()
-    enabled = _nrt_python.memsys_stats_enabled()
-    _nrt_python.memsys_enable_stats()
-    try:
-        before = rtsys.get_allocation_stats()
-        for _ in range(1000):
-            call()
-        after = rtsys.get_allocation_stats()
-    finally:
-        if not enabled:
-            _nrt_python.memsys_disable_stats()
-    assert after.alloc - before.alloc == 1000 * arrays
-    assert after.alloc - before.alloc == after.free - before.free
+    allocs, frees = nrt_allocations(call, 1000)
+    assert allocs == 1000 * arrays and frees == allocs

@@ -129,14 +129,9 @@ def register(sub) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m subeps.tools.campaign.cli")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    register(sub)
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0] != "campaign":
-        argv = ["campaign", *argv]
-    args = parser.parse_args(argv)
-    return int(args.func(args) or 0)
+    from subeps.tools.cli import subcommand_main
+
+    return subcommand_main("subeps.tools.campaign.cli", "campaign", argv)
 
 
 if __name__ == "__main__":
