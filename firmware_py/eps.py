@@ -82,9 +82,8 @@ _LIMITS = (
       lo=0.0),
     F("speed_trim_filter_s", "s", "time constant of the speed limits' trim correction",
       lo=1e-3),
-    F("boundary_lead_s", "s", "the SOE boundary is read at the present speed and, slowing, at "
-      "the speed this far ahead at the present deceleration: the worse of the two holds "
-      "(speeding up, the upper speed limit guards the cliff)", lo=0.0),
+    F("boundary_lead_s", "s", "the SOE boundary is read at the present speed and at the speed "
+      "this far ahead at the present acceleration: the worse of the two holds", lo=0.0),
     F("speed_rate_filter_s", "s", "time constant of the acceleration estimate (a washout of "
       "the measured speed, smoothed once more)", lo=1e-3),
     F("hard_depth_min_m", "m", "hard shallow depth limit"),
@@ -218,7 +217,7 @@ def measure(s, p, now_s: float, z: float, zd: float, th: float, q: float, u: flo
         s.speed_lp_mps += a * (u - s.speed_lp_mps)
         s.accel_mps2 += a * ((u - s.speed_lp_mps) / tau - s.accel_mps2)
     zx, zn = boundary(p, s.boundary_speed_mps)
-    ax, an = boundary(p, s.boundary_speed_mps + _min(s.accel_mps2, 0.0) * p.boundary_lead_s)
+    ax, an = boundary(p, s.boundary_speed_mps + s.accel_mps2 * p.boundary_lead_s)
     s.z_max_m, s.z_min_m = _min(zx, ax), _max(zn, an)
     s.status.z_max_m = s.z_max_m
     s.status.z_min_m = s.z_min_m

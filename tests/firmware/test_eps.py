@@ -390,8 +390,7 @@ def test_the_shipped_files_load():
 def test_the_boundary_is_read_ahead_at_the_present_acceleration() -> None:
     """Slowing at 0.05 m/s² from 12.6 kn (a turn's drag): within a few filter time constants the
     deep boundary in force is the table's at the speed 20 s ahead, not at the present one —
-    the SOE's deep boundary falls ~6 m per knot there; at a steady speed they are the same, and
-    speeding up towards the 14-15 kn cliff the present speed's boundary holds."""
+    the SOE's deep boundary falls ~6 m per knot there; at a steady speed they are the same."""
     p, s = E.PARAMS.new(), E.STATE.new()
     load_params(p, "suboff70", 0.05)
     p, s = p[0], s[0]
@@ -406,8 +405,3 @@ def test_the_boundary_is_read_ahead_at_the_present_acceleration() -> None:
     for k in range(800, 2000):                            # then steady
         E.measure(s, p, k * 0.05, 200.0, 0.0, 0.0, 0.0, u, 0.05)
     assert s["z_max_m"] == E.boundary(p, u)[0] and abs(s["accel_mps2"]) < 1e-3
-    u1 = 13.9 * KNOT_MPS                                  # speeding up to the cliff: the upper
-    for k in range(2000, 2800):                           # speed limit guards it, the boundary
-        u = u1 + 0.01 * (k - 2000) * 0.05                 # is the present speed's
-        E.measure(s, p, k * 0.05, 200.0, 0.0, 0.0, 0.0, min(u, 14.0 * KNOT_MPS), 0.05)
-    assert s["accel_mps2"] > 0.0 and s["z_max_m"] == E.boundary(p, 14.0 * KNOT_MPS)[0] > 200.0
