@@ -9,8 +9,9 @@ NumPy temporary from ``a*b + c`` or a ufunc's 0-d array for a Python scalar oper
 The loop is ``itertools.repeat``, which makes no int objects, and the garbage collector is off
 during the measurement so that a collection cannot hide or add memory. tracemalloc traces the
 whole process, so another thread (a link's receive thread, an interpreter cache refilled once)
-can add a kilobyte to one window: the growth is the least over ``windows`` successive windows
-of ``n`` calls — a call that keeps anything grows every window by ≥ 16 B × n.
+can add a kilobyte to one window: growth and peak are the least over ``windows`` successive
+windows of ``n`` calls — a call that keeps anything grows every window by ≥ 16 B × n, and a
+call's temporaries reach the same peak in every window.
 """
 
 from __future__ import annotations
@@ -30,8 +31,8 @@ MAX_GROWTH = 256
 
 def allocation_profile(call: Callable[[], object], n: int = 10_000,
                        warmup: int = 1_000, windows: int = 3) -> tuple[int, int]:
-    """(growth, peak) in bytes over ``n`` calls of ``call`` after warm-up: the least growth and
-    the largest peak over ``windows`` windows."""
+    """(growth, peak) in bytes over ``n`` calls of ``call`` after warm-up: the least of each over
+    ``windows`` windows (a call's own allocations show in every window)."""
     for _ in repeat(None, warmup):
         call()
     gc.collect()
@@ -41,7 +42,7 @@ def allocation_profile(call: Callable[[], object], n: int = 10_000,
     try:
         for _ in repeat(None, warmup):
             call()
-        growth, peak = None, 0
+        growth = peak = None
         for _ in range(windows):
             before, _ = tracemalloc.get_traced_memory()
             tracemalloc.reset_peak()
@@ -49,7 +50,7 @@ def allocation_profile(call: Callable[[], object], n: int = 10_000,
                 call()
             after, top = tracemalloc.get_traced_memory()
             growth = after - before if growth is None else min(growth, after - before)
-            peak = max(peak, top - before)
+            peak = top - before if peak is None else min(peak, top - before)
     finally:
         tracemalloc.stop()
         if enabled:
