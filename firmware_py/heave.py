@@ -155,13 +155,11 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
         s.w_last = w
         s.age_s = 0.0
     s.coasting = coast
-    if coast:
-        pass
-    elif w_switched or abs(w - s.w_last) > p.w_step_mps:   # no force moves a hull that fast: a
-        s.w_hat += w - s.w_last               # sensor step (a bias, the source changing) is
-        s.w_offset_mps += w - s.w_last        # carried over, and the hull's w in the model
-        s.w_steps += 1                        # is the measured one less it
     if not coast:
+        if w_switched or abs(w - s.w_last) > p.w_step_mps:   # no force moves a hull that fast:
+            s.w_hat += w - s.w_last           # a sensor step (a bias, the source changing) is
+            s.w_offset_mps += w - s.w_last    # carried over, and the hull's w in the model is
+            s.w_steps += 1                    # the measured one less it
         s.w_last = w
     c = p.c
     wh = s.w_hat - s.w_offset_mps

@@ -405,12 +405,11 @@ def judge(rec, env, vspec: dict) -> dict:
                         "failed": bool(inside and causes)}
             if i_s < n:                        # what the boat did once surfaced: reported
                 rest = slice(i_s, n)
+                pz = _num(float(z[rest].max()))
+                pp = _num(float(np.abs(th_deg[rest]).max()))
                 recovery["after_surface"] = {
-                    "t_s": _num(t[i_s - 1]), "peak_depth_m": _num(float(z[rest].max())),
-                    "peak_pitch_deg": _num(float(np.abs(th_deg[rest]).max()))}
-                recovery["after_surface"]["lost"] = bool(
-                    recovery["after_surface"]["peak_depth_m"] > crit["limit_depth_m"]
-                    or recovery["after_surface"]["peak_pitch_deg"] > crit["peak_pitch_deg"])
+                    "t_s": _num(t[i_s - 1]), "peak_depth_m": pz, "peak_pitch_deg": pp,
+                    "lost": bool(pz > crit["limit_depth_m"] or pp > crit["peak_pitch_deg"])}
 
     restriction = _restriction(sc, env, vspec, t, z, th_deg, u_kn, judged, rec.log)
     c = rec.counters or {}
