@@ -77,7 +77,12 @@ class SimClockTlog(TlogWriter):
 
 
 class Stop:
-    """Set by SIGTERM / SIGINT: the serve loops end at the next frame."""
+    """Set by SIGTERM / SIGINT: the serve loops end at the next frame.
+
+    After the first request a repeated SIGTERM is ignored: the process is already closing its
+    logs, and Python restores the default disposition of its own handlers while it shuts down,
+    so a second SIGTERM then would kill it mid-exit (rc -15) instead of letting it finish.
+    """
 
     requested = False
 
@@ -85,6 +90,7 @@ class Stop:
     def install(cls) -> None:
         def handler(signum, frame):
             cls.requested = True
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, handler)
         signal.signal(signal.SIGINT, handler)
 

@@ -316,7 +316,7 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
         _stop(plant)
         fw = run.firmware
         if math.isnan(run.plant_killed_at):
-            if fw.poll() is None:
+            if fw.poll() is None and not run.plant_ended:
                 fw.terminate()
             _stop(fw, 15.0 + sc.duration_s / 120.0)   # it writes firmware.csv (~1 s per 12k rows)
         else:                                 # the firmware is to notice by itself
