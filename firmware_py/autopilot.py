@@ -203,6 +203,26 @@ def depth_stage(s, p, depth_order_m: float, depth_m: float, depth_rate_mps: floa
 
 
 @kernel
+def bound_reference(s, lo_m: float, hi_m: float) -> None:
+    """Keep the depth reference inside the depth limits in force ``[lo_m, hi_m]``.
+
+    A depth limit that moves (the SOE boundary falls as the boat slows in a turn) reaches the
+    loop through the prefilter, which takes minutes for a depth change: the reference then lags
+    the limit and flies the boat past it. On the limit, the reference's rate toward it is
+    dropped, so the loop pulls the boat back at once; a limit moving away is followed through
+    the prefilter as any order."""
+    f = s.depth_filter
+    if f.position > hi_m:
+        f.position = hi_m
+        if f.rate > 0.0:
+            f.rate = 0.0
+    elif f.position < lo_m:
+        f.position = lo_m
+        if f.rate < 0.0:
+            f.rate = 0.0
+
+
+@kernel
 def follow(s, depth_m: float, depth_rate_mps: float) -> None:
     """While something else flies the pitch (a pitch order), the depth reference stays on the
     boat's depth and rate: the depth loop then takes over without a step."""
@@ -211,12 +231,15 @@ def follow(s, depth_m: float, depth_rate_mps: float) -> None:
 
 
 @kernel
-def pitch_command_used(s, p, used_rad: float) -> None:
-    """The pitch command actually flown (after the EPS or a pitch order): the depth PID's
-    integrator is tracked to it, as to its own saturation (back-calculation)."""
+def pitch_command_used(s, p, used_rad: float, depth_loop_flies: bool) -> None:
+    """The pitch command actually flown (after the EPS or a pitch order). While the depth loop
+    flies, its PID's integrator is tracked to it, as to its own saturation (back-calculation).
+    Under a pitch order it is not: the integrator is the trim that holds depth (heaviness),
+    and tracked to a held −11° order it came back as −11° of trim that took minutes to bleed
+    off, diving the boat into the deep limit (campaign seed 6 run 3348)."""
     s.pitch_flown_rad = used_rad
     d = s.depth_pid
-    if used_rad == used_rad and used_rad != s.pitch_cmd_rad:
+    if depth_loop_flies and used_rad == used_rad and used_rad != s.pitch_cmd_rad:
         g = d.aw_rate * p.dt_s
         d.integral += (g if g < 1.0 else 1.0) * (used_rad - s.pitch_cmd_rad)
 

@@ -80,10 +80,19 @@ _LIMITS = (
     F("speed_order_max_mps", "m/s", "speed orders are confined to [0, this]", lo=1e-3),
     F("speed_margin_mps", "m/s", "upper speed limit below the table's fastest safe speed",
       lo=0.0),
+    F("speed_control_min_mps", "m/s", "the slowest speed at which the planes hold depth (the "
+      "stern planes' reversal speed and a margin): where its own SOE row is not safe, the "
+      "boat is sent to a slower safe row only if no row at least this fast is safe", lo=0.0),
     F("speed_trim_filter_s", "s", "time constant of the speed limits' trim correction",
       lo=1e-3),
     F("boundary_lead_s", "s", "the SOE boundary is read at the present speed and at the speed "
       "this far ahead at the present acceleration: the worse of the two holds", lo=0.0),
+    F("speed_row_slack_m", "m", "a row's band counts as holding the boat for the speed limits "
+      "this far past the depth limits: the depth loop's overshoot of a depth limit must not cut "
+      "the speed", lo=0.0),
+    F("speed_pull_back_mps", "m/s", "above the table's upper speed limit at its depth, the "
+      "boundary is read this much slower, no slower than that limit: the speed the speed "
+      "channel brings the boat back to within the boundary lead", lo=0.0),
     F("speed_rate_filter_s", "s", "time constant of the acceleration estimate (a washout of "
       "the measured speed, smoothed once more)", lo=1e-3),
     F("hard_depth_min_m", "m", "hard shallow depth limit"),
@@ -199,7 +208,13 @@ def override_tick(s, p, now_s: float) -> None:
 def measure(s, p, now_s: float, z: float, zd: float, th: float, q: float, u: float,
             dt: float) -> None:
     """Feed the estimators this tick's measurements (their orders are last tick's commands)
-    and read the SOE boundary at the present speed."""
+    and read the SOE boundary at the present speed and ``boundary_lead_s`` ahead (the worse
+    holds). A boat faster than the table's upper speed limit at its depth
+    (:func:`speed_limits`) is read at the speed the speed channel brings it back to
+    (``speed_pull_back_mps`` slower, not below the limit), now and ahead: the depth limit
+    at a speed the boat is leaving asked a 14.5 kn boat at 82 m for a 15° climb to 41 m, the
+    15 kn row's, while it slowed to 13.5 kn in 20 s, and the pull-out read as 8 t of flooding
+    (campaign seed 5 run 6727)."""
     if not s.primed:
         reset(s, p, z, zd, th, q, u)
     s.tick += 1
@@ -216,8 +231,14 @@ def measure(s, p, now_s: float, z: float, zd: float, th: float, q: float, u: flo
         a = dt / (tau + dt) if dt > 0.0 else 0.0
         s.speed_lp_mps += a * (u - s.speed_lp_mps)
         s.accel_mps2 += a * ((u - s.speed_lp_mps) / tau - s.accel_mps2)
-    zx, zn = boundary(p, s.boundary_speed_mps)
-    ax, an = boundary(p, s.boundary_speed_mps + s.accel_mps2 * p.boundary_lead_s)
+    u_now = s.boundary_speed_mps
+    u_ahead = u_now + s.accel_mps2 * p.boundary_lead_s
+    hi = speed_limits(s, p, z)[1]
+    if u_now > hi:
+        u_now = _max(hi, u_now - p.speed_pull_back_mps)
+        u_ahead = _min(u_ahead, u_now)
+    zx, zn = boundary(p, u_now)
+    ax, an = boundary(p, u_ahead)
     s.z_max_m, s.z_min_m = _min(zx, ax), _max(zn, an)
     s.status.z_max_m = s.z_max_m
     s.status.z_min_m = s.z_min_m
@@ -246,24 +267,41 @@ def boundary(p, u: float):
 
 @kernel
 def _row_violation(p, i: int, z: float) -> float:
-    """How far depth z lies outside row i's band (less the margins); 0 inside it."""
-    hi = p.soe_z_max_m[i] - p.depth_margin_m
-    lo = p.soe_z_min_m[i] + p.depth_shallow_margin_m
+    """How far depth z lies outside row i's band (less the margins, widened by
+    ``speed_row_slack_m``); 0 inside it."""
+    hi = p.soe_z_max_m[i] - p.depth_margin_m + p.speed_row_slack_m
+    lo = p.soe_z_min_m[i] + p.depth_shallow_margin_m - p.speed_row_slack_m
     if hi < lo:
         return math.inf
     return _max(z - hi, 0.0) + _max(lo - z, 0.0)
 
 
 @kernel
+def _nearest_safe_row(p, here: int, z: float, slowest_mps: float) -> int:
+    """The row nearest to row ``here`` whose band holds depth z, the faster of two as near;
+    other than ``here`` itself only rows at least ``slowest_mps`` fast; −1 if none."""
+    n = p.n_soe
+    for d in range(n):
+        for i in (here + d, here - d):
+            if (0 <= i < n and (d == 0 or p.soe_speed_mps[i] >= slowest_mps)
+                    and _row_violation(p, i, z) == 0.0):
+                return i
+    return -1
+
+
+@kernel
 def speed_limits(s, p, z: float):
     """(lo, hi): the speeds at which depth z lies inside the SOE less its margins — both the
-    deep boundary less ``depth_margin_m`` and the shallow one plus ``depth_shallow_margin_m`` —
-    as the run of adjacent safe table rows around the present speed (the safe row nearest to it
-    where its own row is not safe). Between safe rows the speeds are safe (:func:`boundary`
-    takes the worse row). hi is moved down by ``speed_margin_mps`` where the next row is not
-    safe (the boundary may fall steeply just above it), lo up by the same where the row below
-    is not; the table's ends mean 0 and the speed range. Nowhere safe at this depth: the
-    speed of the row nearest to safety, held."""
+    deep boundary less ``depth_margin_m`` and the shallow one plus ``depth_shallow_margin_m``,
+    each widened by ``speed_row_slack_m`` — as the run of adjacent safe table rows around the
+    present speed. Where its own row is not safe, the run around the safe row nearest to it,
+    the faster of two as near, and a row slower than ``speed_control_min_mps`` only if no row
+    at least that fast is safe: below the stern planes' reversal speed the depth loop cannot
+    hold the boat in the band (a dive plane lifts it). Between safe rows the speeds are safe
+    (:func:`boundary` takes the worse row). hi is moved down by ``speed_margin_mps`` where the
+    next row is not safe (the boundary may fall steeply just above it), lo up by the same where
+    the row below is not; the table's ends mean 0 and the speed range. Nowhere safe at this
+    depth: the speed of the row nearest to safety, held."""
     n = p.n_soe
     sp = p.soe_speed_mps
     u = s.boundary_speed_mps
@@ -272,14 +310,10 @@ def speed_limits(s, p, z: float):
         here += 1
     if here + 1 < n and abs(sp[here + 1] - u) < abs(u - sp[here]):
         here += 1
-    best = -1
     worst = math.inf
-    for d in range(n):
-        for i in (here - d, here + d):
-            if 0 <= i < n and best < 0 and _row_violation(p, i, z) == 0.0:
-                best = i
-        if best >= 0:
-            break
+    best = _nearest_safe_row(p, here, z, p.speed_control_min_mps)
+    if best < 0:
+        best = _nearest_safe_row(p, here, z, -math.inf)
     if best < 0:
         for i in range(n):
             v = _row_violation(p, i, z)
@@ -362,12 +396,8 @@ def limit_depth(s, p, order_m: float, z: float, u: float, dt: float) -> float:
         up, lw = s.depth.upper, s.depth.lower
         _solved(s, CHANNEL_DEPTH, up.converged and lw.converged,
                 _max(up.iterations, lw.iterations))
-    u_hi = s.depth_hi_m
-    u_lo = s.depth_lo_m
-    if _engaged(s):
-        u_hi = p.hard_depth_max_m
-        u_lo = p.hard_depth_min_m
-    cmd = limiter.update(s.depth_limiter, p.depth_limiter, order_m, u_lo, _max(u_hi, u_lo), dt)
+    u_lo, u_hi = depth_limits_in_force(s, p)
+    cmd = limiter.update(s.depth_limiter, p.depth_limiter, order_m, u_lo, u_hi, dt)
     st = s.status
     st.depth_hi_m = s.depth_hi_m
     st.depth_lo_m = s.depth_lo_m
@@ -376,6 +406,15 @@ def limit_depth(s, p, order_m: float, z: float, u: float, dt: float) -> float:
     st.depth_requested_m = order_m
     st.depth_limited_m = cmd
     return cmd
+
+
+@kernel
+def depth_limits_in_force(s, p):
+    """(lo, hi): the depth limit commands the depth limiter holds this tick (the hard limits
+    with the override engaged)."""
+    if _engaged(s):
+        return p.hard_depth_min_m, p.hard_depth_max_m
+    return s.depth_lo_m, _max(s.depth_hi_m, s.depth_lo_m)
 
 
 @kernel

@@ -365,6 +365,9 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     timing.mark(tp, timing.ST_EPS_SPEED_DEPTH)
     if finite(pitch_order):                 # the depth reference follows the boat meanwhile,
         autopilot.follow(ap, z_f, zd)        # so the depth loop takes over from where it is
+    elif p.eps_enabled:
+        lo, hi = eps.depth_limits_in_force(e, p.eps)
+        autopilot.bound_reference(ap, lo, hi)
     pitch_cmd = autopilot.depth_stage(ap, p.autopilot, depth_order, z_f, zd, u)
     timing.mark(tp, timing.ST_DEPTH_STAGE)
     if finite(pitch_order):
@@ -374,7 +377,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     if p.eps_enabled:
         pitch_cmd = eps.limit_pitch(e, p.eps, pitch_cmd, th, u, dt)
     timing.mark(tp, timing.ST_EPS_PITCH)
-    autopilot.pitch_command_used(ap, p.autopilot, pitch_cmd)
+    autopilot.pitch_command_used(ap, p.autopilot, pitch_cmd, not finite(pitch_order))
     autopilot.attitude_stage(ap, p.autopilot, pitch_cmd, th_f, q, zd, u, s.stern_ok, s.sail_ok)
     autopilot.heading_stage(ap, p.autopilot, heading_order, psi, r, u, s.rudder_ok)
     autopilot.speed_stage(ap, p.autopilot, speed_order, u, r)

@@ -164,6 +164,54 @@ def test_speed_limits_at_depth():
     assert E.speed_limits(s, p, 400.0) == (kn[3], kn[3])
 
 
+def test_off_its_row_the_boat_is_sent_to_the_faster_safe_row_above_the_reversal_speed():
+    e = Eps("suboff70", DT, soe_path=SOE)
+    s, p = e.s, e.p
+    kn = np.array(TABLE["speed_kn"], float) * KNOT_MPS        # 2, 4, ..., 20 kn
+    z_min = p["soe_z_min_m"]
+    z_min[: p["n_soe"]] = 15.0
+    z = 40.0
+    unsafe = z - p["depth_shallow_margin_m"] + p["speed_row_slack_m"] + 1.0
+    assert kn[0] < p["speed_control_min_mps"] < kn[2]
+    # at 8 kn, its row not safe at 40 m: 6 and 10 kn are as near, the faster is taken
+    z_min[3] = unsafe
+    s["boundary_speed_mps"] = kn[3]
+    assert E.speed_limits(s, p, z)[0] == pytest.approx(kn[4] + p["speed_margin_mps"])
+    # at 4 kn, its row and the 6 kn row not safe: 2 kn is nearer than 8 kn but below the
+    # planes' reversal speed, so 8 kn
+    z_min[3] = 15.0
+    z_min[1] = z_min[2] = unsafe
+    s["boundary_speed_mps"] = kn[1]
+    assert E.speed_limits(s, p, z)[0] == pytest.approx(kn[3] + p["speed_margin_mps"])
+    # only the slow row safe: it is taken
+    z_min[3:p["n_soe"]] = unsafe
+    assert E.speed_limits(s, p, z) == (0.0, pytest.approx(kn[0] - p["speed_margin_mps"]))
+
+
+def test_the_depth_loops_overshoot_of_a_depth_limit_does_not_cut_the_speed():
+    e = Eps("suboff70", DT, soe_path=SOE)
+    s, p = e.s, e.p
+    kn = np.array(TABLE["speed_kn"], float) * KNOT_MPS
+    s["boundary_speed_mps"] = 15 * KNOT_MPS
+    limit_16 = TABLE["z_max_m"][7] - p["depth_margin_m"]      # the 16 kn row's depth limit
+    hi_at_limit = E.speed_limits(s, p, limit_16)[1]
+    assert E.speed_limits(s, p, limit_16 + 0.9 * p["speed_row_slack_m"])[1] == hi_at_limit
+    assert E.speed_limits(s, p, limit_16 + 1.1 * p["speed_row_slack_m"])[1] == pytest.approx(
+        kn[6] - p["speed_margin_mps"])
+
+
+def test_a_boat_faster_than_its_depth_allows_is_read_at_the_speed_it_is_brought_back_to():
+    """At 250 m the synthetic table's rows up to 14 kn are safe (upper limit 13.5 kn): a boat at
+    14.6 kn is read at 13.5 kn (the 12-14 kn rows, 260 m), not at its own 14-16 kn rows (240 m);
+    at 16.5 kn it is read only ``speed_pull_back_mps`` slower (still the 14-16 kn rows)."""
+    for u_kn, z_max_m in ((14.6, 260.0), (16.5, 240.0)):
+        e = Eps("suboff70", DT, soe_path=SOE)
+        u = u_kn * KNOT_MPS
+        assert (u - e.p["speed_pull_back_mps"]) / KNOT_MPS > 13.0
+        e.measure(0.0, 250.0, 0.0, 0.0, 0.0, u, DT)
+        assert e.status["z_max_m"] == z_max_m, u_kn
+
+
 def test_pitch_order_guard_fades_near_the_depth_limits():
     e = Eps("suboff70", DT, soe_path=SOE)
     tick(e, 0, 100.0, KN15, speed=KN15, depth=100.0, pitch=0.0)

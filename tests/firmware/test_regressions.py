@@ -39,7 +39,9 @@ def test_every_class_has_its_scenario():
     assert set(SCENARIOS) == {"regress_speed_cliff", "regress_pullout_not_flooding",
                               "regress_jam_rise", "regress_sail_jam", "regress_rudder_jam",
                               "regress_flooding_aft", "regress_sensor_faults",
-                              "regress_recovery_ends"}
+                              "regress_recovery_ends", "regress_slow_row",
+                              "regress_turn_at_deep_limit", "regress_pitch_order_trim",
+                              "regress_start_past_cliff"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -107,3 +109,45 @@ def test_a_recovery_ends_and_control_returns_on_acknowledgement(flown):
     assert rec.counters["acknowledgements"] == 1
     assert rec.counters["surfaces_in_use"]["stern_plane"] is False
     assert math.isfinite(rec.counters["recovery_ended_at_s"])
+
+
+def test_a_boat_off_its_row_is_sent_faster_not_below_the_reversal_speed(flown):
+    """The stern planes reverse at 3.9 kn (eps_suboff70.toml speed_control_min_mps): the boat
+    is kept above it, and so inside the SOE's shallow side."""
+    rec, v = flown["regress_slow_row"]
+    kn = rec.truth["u_mps"] / KNOT_MPS
+    assert kn.min() > 4.0, kn.min()
+    assert v["exit"]["worst_soe_margin_m"] > 0.0
+
+
+def test_the_depth_reference_follows_a_rising_deep_limit_at_once(flown):
+    """In the turn the deep limit rises with the speed lost; the reference is never deeper than
+    the limit in force, and the boat stays inside the SOE."""
+    rec, v = flown["regress_turn_at_deep_limit"]
+    log = rec.log
+    normal = log["mode"] == int(Mode.NORMAL)
+    beyond = log["depth_ref_m"] - np.maximum(log["eps_depth_hi_m"], log["eps_depth_lo_m"])
+    assert beyond[normal].max() < 0.01          # (the limiter may trail a falling limit a tick)
+    assert np.abs(log["rudder_cmd_rad"]).max() > 0.4                 # it did turn hard
+    assert v["exit"]["worst_soe_margin_m"] > 0.0
+
+
+def test_a_pitch_order_does_not_become_depth_trim(flown):
+    """Under the −10.9° pitch order the depth loop's integrator keeps its trim; when the depth
+    order takes over the boat is not carried into the deep limit."""
+    rec, v = flown["regress_pitch_order_trim"]
+    log = rec.log
+    t = log["t_s"]
+    assert np.degrees(log["pitch_cmd_rad"][(t > 60.0) & (t < 85.0)]).max() < -5.0  # held
+    assert v["exit"]["worst_soe_margin_m"] > 0.0
+
+
+def test_a_boat_past_the_cliff_is_slowed_not_climbed(flown):
+    """14.5 kn at 82 m: the speed channel brings it under the 14 kn row within the boundary
+    lead, so the depth limit holds the boat where it is (no climb, no pull-out alarm)."""
+    rec, v = flown["regress_start_past_cliff"]
+    tr = rec.truth
+    first = tr["t_s"] < 60.0
+    assert np.ptp(tr["z_m"][first]) < 5.0
+    assert (tr["u_mps"][tr["t_s"] > 40.0] / KNOT_MPS).max() < 14.0
+    assert casualties(rec) == [] and v["failures"] == []
