@@ -63,6 +63,7 @@ JAM_STATE = Record("jam_detector_state", (
     F("freeze_anchor_rad", "rad", "feedback when it last moved (the frozen rule)",
       init=math.nan),
     F("freeze_model_rad", "rad", "the model then"),
+    F("blind", "", "the last tick had no current feedback", "?"),
 ))
 
 FLOOD_PARAMS = Record("flood_detector_params", (
@@ -120,7 +121,15 @@ def jam_reset(s, feedback_rad: float) -> None:
 
 @kernel
 def jam_update(s, p, dt: float, cmd_rad: float, feedback_rad: float, feedback_ok: bool) -> bool:
-    """Advance the servo model on the command and compare the feedback; returns ``detected``."""
+    """Advance the servo model on the command and compare the feedback; returns ``detected``.
+
+    ``feedback_ok``: the feedback is a measurement of this tick (not a held value). Without it
+    nothing is compared, and the model restarts from the first feedback after the gap: in a
+    link loss the commands of the gap may never have reached the servo (the plant holds the
+    last one it got), so a model that followed them is no reference."""
+    if feedback_ok and s.blind:
+        jam_reset(s, feedback_rad)
+    s.blind = not feedback_ok
     target = clip(cmd_rad, -p.servo_max_rad, p.servo_max_rad)
     rate = (target - s.model_rad) / p.servo_tau_s
     rate = clip(rate, -p.servo_rate_radps, p.servo_rate_radps)

@@ -386,11 +386,11 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     # ---- casualty detectors: feedback against the commands sent last tick
     last = s.cmd
     sj = detectors.jam_update(s.stern_jam, p.stern_jam, dt, last[CMD.stern_plane_cmd_rad],
-                              h[SNS.stern_plane_rad], validate.usable(vs, SNS.stern_plane_rad))
+                              h[SNS.stern_plane_rad], validate.current(vs, SNS.stern_plane_rad))
     detectors.jam_update(s.sail_jam, p.sail_jam, dt, last[CMD.sail_plane_cmd_rad],
-                         h[SNS.sail_plane_rad], validate.usable(vs, SNS.sail_plane_rad))
+                         h[SNS.sail_plane_rad], validate.current(vs, SNS.sail_plane_rad))
     detectors.jam_update(s.rudder_jam, p.rudder_jam, dt, last[CMD.rudder_cmd_rad],
-                         h[SNS.rudder_rad], validate.usable(vs, SNS.rudder_rad))
+                         h[SNS.rudder_rad], validate.current(vs, SNS.rudder_rad))
     disagree = s.stern_jam.disagree or s.sail_jam.disagree or s.rudder_jam.disagree
     if disagree:
         fs |= FS_ACTUATOR_DISAGREE

@@ -218,6 +218,13 @@ def usable(s, i: int) -> bool:
     return s.good[i] != 0 and s.field_status[i] & STALE == 0
 
 
+@kernel
+def current(s, i: int) -> bool:
+    """Field ``i`` was taken from the latest frame: a measurement of now, not a held value
+    (a detector comparing it with a model must not compare a held one)."""
+    return s.good[i] != 0 and s.field_status[i] == 0 and s.held_time[i] == s.last_frame_s
+
+
 def counts(s) -> dict[str, dict[str, int]]:
     """Counters by field and reason, plus the frame totals (reports; allocates)."""
     fc = np.asarray(s["field_counts"])

@@ -93,6 +93,25 @@ def test_steep_manoeuvres_and_their_pull_outs_raise_no_alarm(kn, pitch):
     assert np.abs(rec.log["heaviness_t"][after(rec, 20.0)]).max() < 8.0
 
 
+@pytest.mark.parametrize("fault", [
+    {"kind": "link_loss"},
+    {"kind": "sensor_dropout", "channel": "rudder_rad"},
+    {"kind": "sensor_dropout", "channel": "stern_plane_rad"}])
+def test_a_surface_not_seen_for_a_moment_is_not_a_jam(fault):
+    """For 0.45 s (under the 0.5 s stale timeout) the firmware has only the held feedback of a
+    surface its commands move (a turn and a depth change ordered as it starts): a held
+    value is no measurement, so no jam (a 0.56 s link loss was a rudder jam in campaign seed 6
+    run 7769)."""
+    times = (20.0, 30.0, 40.0)
+    rec = fly(speed_kn=8.0, depth_m=50, duration_s=60.0, seed=6,
+              orders=[{"t_s": t, "heading_deg": h, "depth_m": d}
+                      for t, h, d in zip(times, (60.0, -60.0, 60.0), (56.0, 50.0, 56.0),
+                                         strict=True)],
+              faults=[{"t_s": t, "duration_s": 0.45, **fault} for t in times])
+    assert np.abs(rec.log["rudder_cmd_rad"][after(rec, 20.0)]).max() > 0.4   # full rudder
+    assert [e for e in rec.events if e.get("casualty", "NONE") != "NONE"] == []
+
+
 def test_a_casualty_recovery_overrides_the_stale_sensor_safe_state():
     """Sensors lost during a recovery: the procedure keeps the actuators (last good values)."""
     rec = fly(speed_kn=12, depth_m=100, duration_s=60.0, seed=8,
