@@ -39,6 +39,7 @@ from subeps.firmware_py.signals import (
     SENSOR,
     Casualty,
     ControlMode,
+    MavResult,
     Mode,
     OverrideState,
     Severity,
@@ -64,7 +65,6 @@ MAV_TYPE_SUBMARINE = 12
 FLUSH_EVERY_S = 1.0
 SLOW_TICK_WARN_EVERY_S = 5.0
 """At most one slow-tick STATUSTEXT per this much of the run's time (the rest are counted)."""
-MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED = 0, 2, 4
 
 
 class FirmwareIO:
@@ -277,6 +277,7 @@ class FirmwareNode:
         self.lockstep = lockstep
         self.gcs_authenticated = gcs_authenticated
         self.eps_note = eps_note
+        self._announced = False
         self.errors = 0
         self.last_seq = -1
         self.duplicate_frames = 0
@@ -309,7 +310,7 @@ class FirmwareNode:
         while msg is not None:
             if isinstance(msg, OperatorOrder):
                 self.orders.put(msg)
-                self.send_gcs(CommandAck(command=_set_order_cmd(), result=MAV_RESULT_ACCEPTED))
+                self.send_gcs(CommandAck(command=_set_order_cmd(), result=int(MavResult.ACCEPTED)))
                 got += 1
             msg = self.gcs.recv(0.0)
         return got
@@ -354,6 +355,9 @@ class FirmwareNode:
                 seq = f.seq if tick is None else self._tx_seq    # real time: own sequence
             self._tx_seq += 1
             self.hil.send(self.io.tick(f, t, self.lockstep, seq))
+            if not self._announced and self.eps_note:
+                self._announced = True            # the operator learns which SOE protects
+                self.send_gcs(StatusText(int(Severity.INFO), self.eps_note))
             self._after_tick(f, t, f.seq if tick is None else tick)
         except Exception as e:  # noqa: BLE001 - nothing escapes the control loop
             self.errors += 1

@@ -112,6 +112,8 @@ def test_override_over_the_signed_gcs_link_engages_and_is_logged(short_scenario,
                          extra=OVERRIDE)
     s = run_sil(sc, tmp_path / "run", make_plot=False, timeout_s=60.0)
     assert s["eps"].startswith("EPS on"), s["eps"]      # started with its EPS, or not at all
+    # the operator is told which SOE protects the boat: its provenance as a STATUSTEXT
+    assert s["eps"] in s["statustexts"] and "sha256" in s["eps"] and "seed" in s["eps"]
     states = [e["eps_override_state"] for e in s["eps_override"] if "eps_override_state" in e]
     assert states == ["armed", "engaged"]
     results = [e["result"] for e in s["eps_override"] if "result" in e]
