@@ -76,6 +76,8 @@ _LIMITS = (
     F("depth_shallow_margin_m", "m", "shallow limit below the SOE's shallow boundary by this"),
     F("depth_cmd_beyond_limit_m", "m", "how far a depth limit command may lie beyond the limit",
       lo=0.0),
+    F("depth_cmd_inside_limit_m", "m", "how far inside the limit a depth limit command may lie",
+      lo=0.0),
     F("depth_order_max_m", "m", "depth orders are confined to [0, this]", lo=1e-3),
     F("speed_order_max_mps", "m/s", "speed orders are confined to [0, this]", lo=1e-3),
     F("speed_margin_mps", "m/s", "upper speed limit below the table's fastest safe speed",
@@ -214,7 +216,10 @@ def measure(s, p, now_s: float, z: float, zd: float, th: float, q: float, u: flo
     (``speed_pull_back_mps`` slower, not below the limit), now and ahead: the depth limit
     at a speed the boat is leaving asked a 14.5 kn boat at 82 m for a 15° climb to 41 m, the
     15 kn row's, while it slowed to 13.5 kn in 20 s, and the pull-out read as 8 t of flooding
-    (campaign seed 5 run 6727)."""
+    (campaign seed 5 run 6727). Ahead, the speed is read no faster than that limit either: the
+    speed channel stops an acceleration there, and read past it the 15 kn row's 41 m limit
+    pulled the depth reference of a boat accelerating to 13.4 kn at 82 m up 40 m (seed 7 run
+    2249)."""
     if not s.primed:
         reset(s, p, z, zd, th, q, u)
     s.tick += 1
@@ -237,6 +242,8 @@ def measure(s, p, now_s: float, z: float, zd: float, th: float, q: float, u: flo
     if u_now > hi:
         u_now = _max(hi, u_now - p.speed_pull_back_mps)
         u_ahead = _min(u_ahead, u_now)
+    elif u_ahead > hi:
+        u_ahead = hi
     zx, zn = boundary(p, u_now)
     ax, an = boundary(p, u_ahead)
     s.z_max_m, s.z_min_m = _min(zx, ax), _max(zn, an)
@@ -382,17 +389,22 @@ def _depth_band(s, p):
 
 @kernel
 def limit_depth(s, p, order_m: float, z: float, u: float, dt: float) -> float:
-    """The depth order after limiting (never beyond the depth limit by more than
-    ``depth_cmd_beyond_limit_m``)."""
+    """The depth order after limiting: the limit commands lie within
+    ``depth_cmd_beyond_limit_m`` beyond and ``depth_cmd_inside_limit_m`` inside their limits.
+    At low speed the closed loop's gain a₀ is small and the model error's trim shift Δ̂/a₀
+    large: at 5.6 kn a solve saturated at the surface, a 0 m deep limit command for 3.5 s,
+    which pulled the depth reference from 105 m to the shallow limit (campaign seed 7 run
+    300)."""
     z_lo, z_hi = _depth_band(s, p)
     if z_hi < z_lo:
         z_hi = z_lo
     if _due(s, _DEPTH):
         beyond = p.depth_cmd_beyond_limit_m
-        s.depth_hi_m = _min(estimator.upper_limit_command(s.depth, p.depth, z_hi, z_hi),
-                            z_hi + beyond)
-        s.depth_lo_m = _max(estimator.lower_limit_command(s.depth, p.depth, z_lo, z_lo),
-                            z_lo - beyond)
+        inside = p.depth_cmd_inside_limit_m
+        s.depth_hi_m = clip(estimator.upper_limit_command(s.depth, p.depth, z_hi, z_hi),
+                            z_hi - inside, z_hi + beyond)
+        s.depth_lo_m = clip(estimator.lower_limit_command(s.depth, p.depth, z_lo, z_lo),
+                            z_lo - beyond, z_lo + inside)
         up, lw = s.depth.upper, s.depth.lower
         _solved(s, CHANNEL_DEPTH, up.converged and lw.converged,
                 _max(up.iterations, lw.iterations))

@@ -212,6 +212,25 @@ def test_a_boat_faster_than_its_depth_allows_is_read_at_the_speed_it_is_brought_
         assert e.status["z_max_m"] == z_max_m, u_kn
 
 
+@pytest.mark.parametrize("c0", [1.0, -1.0])
+def test_a_depth_limit_command_stays_near_its_limit_whatever_the_solve_says(linear, c0):
+    """A trim shift c₀/a₀ far beyond the depth range (as a low-speed model error gives) drives
+    the solves to the ends of the order range (0 m or 450 m); the commands are held within
+    ``depth_cmd_beyond_limit_m`` beyond and ``depth_cmd_inside_limit_m`` inside their limits."""
+    e = linear()
+    s, p = e.s, e.p
+    for k in range(4):                       # tick 4 is the depth channel's round-robin slot
+        e.measure(k * DT, 100.0, 0.0, 0.0, 0.0, KN15, DT)
+        s["depth"]["c0"] = c0
+        e.limit_depth(120.0, 100.0, KN15, DT)
+    z_lo, z_hi = s["z_min_m"] + p["depth_shallow_margin_m"], s["z_max_m"] - p["depth_margin_m"]
+    assert int(s["depth"]["upper"]["status"]) == 1          # saturated at an end of the range
+    inside, beyond = p["depth_cmd_inside_limit_m"], p["depth_cmd_beyond_limit_m"]
+    assert z_hi - inside <= e.status["depth_hi_m"] <= z_hi + beyond
+    assert z_lo - beyond <= e.status["depth_lo_m"] <= z_lo + inside
+    assert e.status["depth_hi_m"] in (pytest.approx(z_hi - inside), pytest.approx(z_hi + beyond))
+
+
 def test_pitch_order_guard_fades_near_the_depth_limits():
     e = Eps("suboff70", DT, soe_path=SOE)
     tick(e, 0, 100.0, KN15, speed=KN15, depth=100.0, pitch=0.0)
