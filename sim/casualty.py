@@ -199,6 +199,27 @@ def bow_and_stern_groups(vehicle: Vehicle, groups) -> tuple[tuple[str, ...], tup
 
 
 @dataclass(frozen=True)
+class Afloat:
+    """What a run that must stay afloat does once it has surfaced (first above the surface
+    stop): it goes on for ``hold_s`` with the recovery's crew still at work (for the emergency
+    rise: way on, the planesman's up-angle, the valves steering the pitch — the firmware's held
+    state after a flooding), and the boat has stayed afloat if in that time it never sinks
+    back below ``depth_m`` and meets the run's other stops. The hole stays open, so a boat
+    whose reserve buoyancy or air is spent sinks or pitches over here.
+    """
+
+    hold_s: float
+    depth_m: float
+
+    def __post_init__(self):
+        if self.hold_s <= 0.0 or self.depth_m <= 0.0:
+            raise ValueError("afloat: hold_s and depth_m must be > 0")
+
+    def as_dict(self) -> dict:
+        return {"hold_s": self.hold_s, "depth_m": self.depth_m}
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A casualty and its recovery as timed input changes (input names of the vehicle).
 
@@ -209,7 +230,8 @@ class Scenario:
     stopped (rpm_cmd = 0, for good) once the surge speed (log) is below
     ``stop_shaft_below_mps`` or the depth (gauge) is above ``stop_shaft_above_m``, whichever is
     set and comes first — a crash stop ends, it is not a run astern. The run lasts
-    ``duration_s`` at RK4 step ``dt_s``.
+    ``duration_s`` at RK4 step ``dt_s``; with ``afloat``, a row that surfaces goes on for
+    ``afloat.hold_s`` and must stay afloat (the hold may run past ``duration_s``).
     """
 
     name: str
@@ -227,6 +249,7 @@ class Scenario:
     blow_control: BlowControl | None = None
     depth_hold: DepthHold | None = None
     stop_shaft_above_m: float | None = None
+    afloat: Afloat | None = None
 
     def __post_init__(self):
         if self.kind not in KINDS:
@@ -270,11 +293,20 @@ class Scenario:
         k_end = int(round(self.duration_s / self.dt_s))
         return k_on, k_rec, k_end, max(1, int(round(self.block_s / self.dt_s)))
 
+    def last_step(self) -> int:
+        """The last step a row can reach: the duration, plus the afloat hold of a row that
+        surfaces just before it."""
+        k_end = self.step_marks()[2]
+        if self.afloat is None:
+            return k_end
+        return k_end + int(round(self.afloat.hold_s / self.dt_s))
+
     def instants(self) -> list[int]:
         """Steps at which the crew acts (and a sweep checks for ended rows), plus the end."""
         k_on, k_rec, k_end, block = self.step_marks()
-        ks = set(range(0, k_end, block)) | {k_on, k_rec, k_end}
-        return sorted(k for k in ks if k <= k_end)
+        k_last = self.last_step()
+        ks = set(range(0, k_last, block)) | {k_on, k_rec, k_end, k_last}
+        return sorted(k for k in ks if k <= k_last)
 
     def as_dict(self) -> dict:
         return {"name": self.name, "kind": self.kind, "onset_s": self.onset_s,
@@ -288,6 +320,7 @@ class Scenario:
                 "stop_shaft_above_m": self.stop_shaft_above_m,
                 "blow_control": (None if self.blow_control is None
                                  else self.blow_control.as_dict()),
+                "afloat": None if self.afloat is None else self.afloat.as_dict(),
                 "description": self.description}
 
 
@@ -362,7 +395,7 @@ def _finish(vehicle: Vehicle, name: str, kind: str, fault: dict, delay_s: float,
             stop_shaft_below_mps: float | None = None,
             blow_control: BlowControl | None = None,
             depth_hold: DepthHold | None = None,
-            stop_shaft_above_m: float | None = None) -> Scenario:
+            stop_shaft_above_m: float | None = None, afloat: Afloat | None = None) -> Scenario:
     if pitch_hold is not None:
         for p in pitch_hold.planes:
             rec.pop(f"{p}_cmd_rad", None)
@@ -392,7 +425,10 @@ def _finish(vehicle: Vehicle, name: str, kind: str, fault: dict, delay_s: float,
                  float(dt_s), float(block_s), pitch_hold,
                  None if stop_shaft_below_mps is None else float(stop_shaft_below_mps), text,
                  blow_control, depth_hold,
-                 None if stop_shaft_above_m is None else float(stop_shaft_above_m))
+                 None if stop_shaft_above_m is None else float(stop_shaft_above_m), afloat)
+    if afloat is not None:
+        text += (f"; once surfaced it goes on {afloat.hold_s:g} s and must stay afloat (not "
+                 f"back below {afloat.depth_m:g} m)")
     unknown = sorted(k for k in [*s.fault, *s.recovery, *valves] if k not in vehicle.input_index)
     if unknown:
         raise KeyError(f"{vehicle.name}: scenario {name!r} sets unknown input(s) {unknown}; "
@@ -535,8 +571,8 @@ def level_starts(vehicle: Vehicle, speeds_kn, depths_m) -> tuple[np.ndarray, np.
 # ---------------------------------------------------------------------------------------------
 
 # Why a row's run ended (Outcome.end).
-END_DURATION, END_SURFACE, END_DEPTH, END_PITCH, END_HEEL = 0, 1, 2, 3, 4
-END_NAMES = ("duration", "surface", "depth", "pitch", "heel")
+END_DURATION, END_SURFACE, END_DEPTH, END_PITCH, END_HEEL, END_AFLOAT, END_SANK = range(7)
+END_NAMES = ("duration", "surface", "depth", "pitch", "heel", "afloat", "sank")
 
 
 @dataclass
@@ -548,8 +584,8 @@ class Outcome:
     phi_min_rad: most starboard / port heel; all from t = 0 to the end of the row's run. end:
     why the run ended (END_NAMES: the full duration, reached the surface threshold, passed the
     stop depth, the stop pitch or the stop heel) and t_end_s when. z_end_m, u_end_mps: depth
-    and surge speed at the end; zdot_end_mps: depth rate at the end. recovery_s: when the
-    recovery began.
+    and surge speed at the end; zdot_end_mps: depth rate at the end. t_surface_s: when a run
+    with an afloat hold first surfaced (NaN: never). recovery_s: when the recovery began.
     """
 
     z_max_m: np.ndarray
@@ -565,12 +601,13 @@ class Outcome:
     zdot_end_mps: np.ndarray
     end: np.ndarray
     t_end_s: np.ndarray
+    t_surface_s: np.ndarray
     recovery_s: float
     meta: dict = field(default_factory=dict)
 
     FIELDS = ("z_max_m", "t_z_max_s", "z_min_m", "t_z_min_s", "theta_max_rad", "theta_min_rad",
               "phi_max_rad", "phi_min_rad", "z_end_m", "u_end_mps", "zdot_end_mps", "end",
-              "t_end_s")
+              "t_end_s", "t_surface_s")
 
     @property
     def pitch_peak_rad(self) -> np.ndarray:
@@ -654,13 +691,34 @@ def _ended(vehicle: Vehicle, X: np.ndarray, surface_m=None, z_stop_m=None,
     return code
 
 
+def _ended_afloat(vehicle: Vehicle, X: np.ndarray, stops: dict, memory: dict[str, np.ndarray],
+                  k: int, k_end: int, hold_k: int, fl: Afloat) -> np.ndarray | None:
+    """:func:`_ended` for a run with an afloat hold: surfacing starts the hold instead of
+    ending the row (the crew goes on); a held row ends once it sinks back below ``fl.depth_m``
+    (END_SANK) or has been held ``hold_k`` steps (END_AFLOAT); a row not surfaced by ``k_end``
+    ends there."""
+    z = X[:, vehicle.state_index["z_m"]]
+    code = _ended(vehicle, X, **dict(stops, surface_m=None))
+    if code is None:
+        code = np.full(X.shape[0], -1, dtype=np.int64)
+    k_surf = memory["k_surf"]
+    if stops.get("surface_m") is not None:
+        k_surf[(k_surf < 0) & (code < 0) & (z < stops["surface_m"])] = k
+    up = k_surf >= 0
+    code[(code < 0) & up & (z > fl.depth_m)] = END_SANK
+    code[(code < 0) & up & (k - k_surf >= hold_k)] = END_AFLOAT
+    code[(code < 0) & ~up & (k >= k_end)] = END_DURATION
+    return code if (code >= 0).any() else None
+
+
 def _simulate(vehicle: Vehicle, scenario: Scenario, X0: np.ndarray, U0: np.ndarray,
               stops: dict, record_every: int | None = None, k_stop: int | None = None):
     """The one path every batch run takes; returns (Outcome, records or None).
 
     Between crew instants every row advances with the integrator's tracking batch stepper
     (depth, pitch and heel extrema after every step). At each instant after the fault's onset
-    rows meeting a stop condition end and leave the batch. With ``record_every`` the rows'
+    rows meeting a stop condition end and leave the batch (with ``scenario.afloat`` a row
+    that surfaces goes on first: :func:`_ended_afloat`). With ``record_every`` the rows'
     states and inputs are kept every ``record_every`` steps and at every crew instant.
     """
     X = np.ascontiguousarray(X0, dtype=np.float64).copy()
@@ -681,28 +739,42 @@ def _simulate(vehicle: Vehicle, scenario: Scenario, X0: np.ndarray, U0: np.ndarr
     dt = scenario.dt_s
     marks = scenario.step_marks()
     k_on, _, k_end, _ = marks
+    fl = scenario.afloat
+    k_last = scenario.last_step()
+    hold_k = k_last - k_end
     if k_stop is not None:
-        k_end = min(k_end, k_stop)
+        k_end, k_last = min(k_end, k_stop), min(k_last, k_stop)
     end = np.full(n, END_DURATION, dtype=np.int64)
-    t_end = np.full(n, k_end * dt)
+    t_end = np.full(n, k_last * dt)
+    t_surf = np.full(n, np.nan)
     X_out, ext_out = X.copy(), ext.copy()
     rows = np.arange(n)
     memory: dict[str, np.ndarray] = {}
+    if fl is not None:
+        memory["k_surf"] = np.full(n, -1, dtype=np.int64)
     rec = None
     if record_every is not None:
         rec = {"t": [[0.0] for _ in range(n)], "x": [[X[i].copy()] for i in range(n)],
                "u": [[U[i].copy()] for i in range(n)]}
-    ks = [k for k in scenario.instants() if k < k_end] + [k_end]
+    ks = [k for k in scenario.instants() if k < k_last] + [k_last]
     for k, k_next in zip(ks[:-1], ks[1:], strict=True):
         if not rows.size:
             break
-        code = _ended(vehicle, X, **stops) if k > k_on else None
+        if k <= k_on:
+            code = None
+        elif fl is None:
+            code = _ended(vehicle, X, **stops)
+        else:
+            code = _ended_afloat(vehicle, X, stops, memory, k, k_end, hold_k, fl)
         if code is not None:
             done = code >= 0
             if done.any():
                 ids = rows[done]
                 end[ids] = code[done]
                 t_end[ids] = k * dt
+                if fl is not None:
+                    ksd = memory["k_surf"][done]
+                    t_surf[ids] = np.where(ksd >= 0, ksd * dt, np.nan)
                 X_out[ids] = X[done]
                 ext_out[ids] = ext[done]
                 keep = ~done
@@ -729,6 +801,11 @@ def _simulate(vehicle: Vehicle, scenario: Scenario, X0: np.ndarray, U0: np.ndarr
                 rec["t"][i].append(j * dt)
                 rec["x"][i].append(X[r].copy())
                 rec["u"][i].append(U[r].copy())
+    if fl is not None and rows.size:          # the last instant decides the rows held to it
+        code = _ended_afloat(vehicle, X, stops, memory, k_last, k_end, hold_k, fl)
+        if code is not None:
+            end[rows[code >= 0]] = code[code >= 0]
+        t_surf[rows] = np.where(memory["k_surf"] >= 0, memory["k_surf"] * dt, np.nan)
     X_out[rows] = X
     ext_out[rows] = ext
     zdot = depth_rate(vehicle, X_out)
@@ -737,7 +814,7 @@ def _simulate(vehicle: Vehicle, scenario: Scenario, X0: np.ndarray, U0: np.ndarr
                   theta_max_rad=ext_out[:, 4], theta_min_rad=ext_out[:, 5],
                   phi_max_rad=ext_out[:, 6], phi_min_rad=ext_out[:, 7],
                   z_end_m=X_out[:, iz], u_end_mps=X_out[:, si["u_mps"]], zdot_end_mps=zdot,
-                  end=end, t_end_s=t_end, recovery_s=scenario.recovery_s,
+                  end=end, t_end_s=t_end, t_surface_s=t_surf, recovery_s=scenario.recovery_s,
                   meta={"scenario": scenario.name, "kind": scenario.kind})
     return out, rec
 

@@ -24,7 +24,8 @@ def test_a_row_does_not_depend_on_its_batch(vehicle):
     rev = C.run(vehicle, s, speeds[::-1], depths[::-1], **stops)
     for k in C.Outcome.FIELDS:
         a = getattr(batch, k)
-        assert a[1] == a[3] == getattr(alone, k)[0] == getattr(rev, k)[1], k
+        np.testing.assert_array_equal([a[1], a[3], getattr(alone, k)[0], getattr(rev, k)[1]],
+                                      [a[1]] * 4, err_msg=k)    # NaN equal to NaN
         np.testing.assert_array_equal(a, getattr(rev, k)[::-1])
 
 
@@ -131,7 +132,7 @@ def test_blow_control_holds_the_up_angle_of_the_emergency_rise(vehicle):
     assert b.t_end_s[0] < a.t_end_s[0]
     batch = C.run(vehicle, steered, [2.0, 6.0, 12.0], [250.0, 200.0, 100.0], **stops)
     for k in C.Outcome.FIELDS:                                # rows never interact
-        assert getattr(batch, k)[1] == getattr(b, k)[0], k
+        np.testing.assert_array_equal(getattr(batch, k)[1], getattr(b, k)[0], err_msg=k)
     tr = C.history(vehicle, steered, 6.0, 200.0, record_every=7, **stops)
     assert tr["z_m"][-1] == b.z_end_m[0] and tr.t[-1] == pytest.approx(b.t_end_s[0])
     after = tr.t > steered.recovery_s

@@ -4,8 +4,11 @@ For each casualty, every start (speed U, depth z0) gets a verdict: *safe* when t
 within the criteria: peak depth ≤ the limit depth; |pitch| ≤ the peak-pitch limit and |heel|
 ≤ the peak-heel limit (unless the spec switches them off for the casualty); no broach (rising
 above the broach depth) where the spec says so; and, where the spec says so, the run reaches
-the surface within its duration. Whatever the criteria, a run whose |pitch| passes 85° has left
-the range of the plant's Euler angles and is unsafe (cause "attitude").
+the surface within its duration and, with ``flooding.afloat_hold_s``, then stays afloat for
+that long, the emergency rise still at work (not back below ``afloat_depth_m``: cause
+``sank``; the pitch and heel criteria apply to the hold too). Whatever the criteria, a run
+whose |pitch| passes 85° has left the range of the plant's Euler angles and is unsafe (cause
+"attitude").
 
 The coarse grid runs from the periscope-depth floor to the limit depth, every speed in one
 batch. The **safe band** at a speed is the first run of safe grid points from the shallow end;
@@ -203,6 +206,8 @@ class Casualty:
             causes.append("broach")
         elif j.must_surface and row["end"] == "duration":
             causes.append("no_surface")
+        if row["end"] == "sank":
+            causes.append("sank")
         peak = max(abs(row["theta_max_rad"]), abs(row["theta_min_rad"]))
         if j.check_pitch and peak > self.res.peak_pitch_rad:
             causes.append("pitch")
@@ -308,6 +313,8 @@ def public_run(run: dict) -> dict:
             "heel_max_deg": math.degrees(max(abs(run["phi_max_rad"]), abs(run["phi_min_rad"]))),
             "end": run["end"], "t_end_s": run["t_end_s"], "u_end_mps": run["u_end_mps"],
             "zdot_end_mps": run["zdot_end_mps"], "causes": list(run["causes"]),
+            "t_surface_s": (None if math.isnan(run.get("t_surface_s", math.nan))
+                            else run["t_surface_s"]),
             "shifted": bool(run.get("shifted", False))}
 
 

@@ -187,6 +187,11 @@ SCHEMA = {
                                    "the predicted pitch is above this", min=-89.0, max=89.0),
         "blow_lead_s": _opt("float", "s", "blow control: predicted pitch = pitch + lead × "
                             "pitch rate", default=0.0, min=0.0, max=120.0),
+        "afloat_hold_s": _opt("float", "s", "once surfaced, the run goes on this long with "
+                              "the emergency rise at work and the boat must stay afloat "
+                              "(unset: the run ends at the surface)", min=1.0, max=3600.0),
+        "afloat_depth_m": _opt("float", "m", "stayed afloat: not back below this depth during "
+                               "the hold", min=0.1),
     },
     "robust": {
         "seed": Field("int", doc="seed of the perturbation draws", min=0),
@@ -204,6 +209,7 @@ SCHEMA = {
     },
 }
 
+_AFLOAT = ("afloat_depth_m",)
 _BLOW_CONTROL = ("blow_bow_below_deg", "blow_stern_above_deg", "vent_stern_below_deg",
                  "vent_bow_above_deg")
 
@@ -269,6 +275,16 @@ def check_consistency(v: dict, file: str) -> None:
         if fl["vent_bow_above_deg"] < fl["blow_bow_below_deg"]:
             raise SchemaError(f"{file}: flooding.vent_bow_above_deg must not be below "
                               "flooding.blow_bow_below_deg (bow blow and vent both open)")
+    if fl["afloat_hold_s"] is not None:
+        missing = [k for k in _AFLOAT if fl[k] is None]
+        if missing:
+            raise SchemaError(f"{file}: flooding.afloat_hold_s needs "
+                              + ", ".join(f"flooding.{k}" for k in missing))
+        if not fl["must_surface"]:
+            raise SchemaError(f"{file}: flooding.afloat_hold_s goes with must_surface = true")
+        if fl["afloat_depth_m"] <= v["criteria"]["surface_m"]:
+            raise SchemaError(f"{file}: flooding.afloat_depth_m must be deeper than "
+                              "criteria.surface_m (a surfaced boat is above it)")
     if not any(v[c]["enabled"] for c in SECTIONS):
         raise SchemaError(f"{file}: enable at least one casualty")
     for i, p in enumerate(v["robust"]["perturbation"]):
@@ -442,6 +458,8 @@ def resolve(spec: dict, vehicle: Vehicle, file: str = "spec") -> Resolved:
         hold = (None if fl["pitch_hold_deg"] is None
                 else casualty.PitchHold(math.radians(fl["pitch_hold_deg"]), pm["k_theta"],
                                         pm["k_q"]))
+        afloat = (None if fl["afloat_hold_s"] is None
+                  else casualty.Afloat(fl["afloat_hold_s"], fl["afloat_depth_m"]))
         for comp in compartments(spec, vehicle, file):
             name = f"flooding_{comp}"
             scen[name] = casualty.flooding(
@@ -450,7 +468,7 @@ def resolve(spec: dict, vehicle: Vehicle, file: str = "spec") -> Resolved:
                 planes=fl["planes"],
                 ahead_rpm=fl["ahead_rpm_fraction"] * vehicle.values["shaft"]["rpm_max"],
                 pitch_hold=hold, blow_control=_blow_control(vehicle, fl, fl_blow, file),
-                duration_s=fl["duration_s"], name=name, **common)
+                duration_s=fl["duration_s"], name=name, afloat=afloat, **common)
             judges[name] = judge("flooding")
     if not scen:
         raise SchemaError(f"{file}: no casualty enabled (flooding.compartments is empty?)")
