@@ -128,8 +128,14 @@ def plot_histories(raw: dict, table: dict, path: Path) -> Path:
     present = {k for r in raw["results"] for k in r["histories"]}
     order = [f"{c}:{e}" for c in table["casualties"] for e in ("deep", "shallow")]
     keys = [k for k in order if k in present] + sorted(present - set(order))
-    fig, axes = plt.subplots(3, max(1, len(keys)), figsize=(3.0 * max(1, len(keys)) + 1.5, 8.5),
-                             dpi=100, sharex="col", squeeze=False, layout="constrained")
+    ncol = max(1, len(keys))
+    width = 3.0 * ncol + 1.5
+    # a fixed layout: constrained layout measured every tick label of the ~40 axes and took
+    # 2 of the 3.5 s this figure cost (the SOE's 10 s budget includes its plots)
+    fig, axes = plt.subplots(3, ncol, figsize=(width, 8.5), dpi=100, sharex="col",
+                             squeeze=False)
+    fig.subplots_adjust(left=0.75 / width, right=1.0 - 1.4 / width, bottom=0.07, top=0.91,
+                        wspace=0.45, hspace=0.12)
     speeds = np.array(table["speed_kn"], dtype=float)
     cmap = plt.get_cmap("viridis")
     norm = plt.Normalize(speeds.min(), max(speeds.max(), speeds.min() + 1e-9))
@@ -162,7 +168,8 @@ def plot_histories(raw: dict, table: dict, path: Path) -> Path:
         for i in range(3):
             axes[i, j].grid(alpha=0.3)
     sm = plt.cm.ScalarMappable(cmap=cmap, norm=norm)
-    fig.colorbar(sm, ax=axes, label="start speed (kn)", shrink=0.6)
+    cax = fig.add_axes((1.0 - 0.9 / width, 0.25, 0.18 / width, 0.5))
+    fig.colorbar(sm, cax=cax, label="start speed (kn)")
     fig.suptitle(f"{table['vehicle']['name']}: the nominal edge runs that bound the SOE (the "
                  "limiting casualty's run at each speed)", fontsize=11)
     fig.savefig(path)
