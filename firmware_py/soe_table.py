@@ -14,6 +14,7 @@ Depths are in m (positive down), speeds in kn. A speed with no safe depth has
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from dataclasses import dataclass
@@ -83,6 +84,19 @@ class SoeTable:
     casualties: dict[str, CasualtyBoundary]
     provenance: Provenance
     available: tuple[str, ...]
+    sha256: str
+    """sha256 of the table file's bytes, as read (hex)."""
+
+    @property
+    def table_id(self) -> int:
+        """The table's id on the wire: :func:`table_id` of its file's sha256."""
+        return table_id(self.sha256)
+
+
+def table_id(sha256_hex: str) -> int:
+    """The uint32 that names an SOE table on the wire (EPS status ``soe_table_id``): the first
+    4 bytes of the table file's sha256, big-endian, i.e. its first 8 hex digits."""
+    return int.from_bytes(bytes.fromhex(sha256_hex)[:4], "big")
 
 
 def _err(path, key: str, what: str) -> SoeTableError:
@@ -91,9 +105,14 @@ def _err(path, key: str, what: str) -> SoeTableError:
 
 def read_table_json(path: str | Path) -> dict:
     """The table file as a dict, after the schema and version checks (no deep validation)."""
-    p = Path(path)
+    return _read_table(Path(path))[0]
+
+
+def _read_table(p: Path) -> tuple[dict, str]:
+    """(the table file as a dict, the sha256 of its bytes), after the schema checks."""
     try:
-        d = json.loads(p.read_text())
+        raw = p.read_bytes()
+        d = json.loads(raw.decode())
     except FileNotFoundError:
         raise SoeTableError(f"{p}: no such SOE table (build it with `subeps soe`)") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
@@ -107,7 +126,7 @@ def read_table_json(path: str | Path) -> dict:
         raise _err(p, "schema_version", f"{v!r} is not supported: this firmware reads "
                    f"schema_version {SCHEMA_VERSION} (robust and nominal boundaries, every "
                    "casualty, provenance); rebuild the table with `subeps soe`")
-    return d
+    return d, hashlib.sha256(raw).hexdigest()
 
 
 def _floats(p, key: str, values, n: int, allow_none: bool = True) -> tuple[float, ...]:
@@ -149,7 +168,7 @@ def load_soe_table(vehicle: str = "suboff70", path: str | Path | None = None,
     p = Path(path) if path is not None else DATA_DIR / f"{vehicle}.json"
     if boundary not in BOUNDARIES:
         raise SoeTableError(f"{p}: boundary must be one of {BOUNDARIES}, got {boundary!r}")
-    d = read_table_json(p)
+    d, sha256 = _read_table(p)
     speeds = d.get("speed_kn")
     if not isinstance(speeds, list) or not speeds:
         raise _err(p, "speed_kn", "expected a non-empty list of speeds")
@@ -215,4 +234,4 @@ def load_soe_table(vehicle: str = "suboff70", path: str | Path | None = None,
         limiting_shallow=lim_s, speed_min_kn=float(sl["min_kn"]),
         speed_max_kn=None if sl["max_kn"] is None else float(sl["max_kn"]),
         pitch_max_deg=pitch_max, pitch_min_deg=pitch_min, limit_depth_m=float(limit),
-        casualties=cas, provenance=prov, available=available)
+        casualties=cas, provenance=prov, available=available, sha256=sha256)
