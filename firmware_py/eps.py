@@ -14,7 +14,8 @@ order) and **pitch** (limits the pitch command the depth loop asks of the pitch 
 The EPS is a parameter record :data:`PARAMS` (filled once by :func:`~eps_data.load_params` from
 ``eps_<vehicle>.toml``, ``eps_model_<vehicle>.json``, the prior weights files and the SOE table)
 and a state record :data:`STATE`, whose ``status`` is the :data:`~signals.EPS_STATUS` group by
-name, with :class:`~signals.EpsLimit` and :class:`~signals.EpsChannel` bits. The firmware's tick
+name, with :class:`~signals.EpsLimit` and :class:`~signals.EpsChannel` bits and the SOE table's
+id, boundary and samples (:func:`stamp_provenance`, from the parameters). The firmware's tick
 calls, in this order: :func:`measure` (which primes the EPS with :func:`reset` on its first
 call), :func:`limit_speed`, :func:`limit_depth`, :func:`guard_pitch_order` (under a pitch order)
 and :func:`limit_pitch` (which writes the status bits); all are kernels taking ``(s, p, …)``,
@@ -110,6 +111,9 @@ PARAMS = Record("eps_params", (
     F("soe_z_max_m", "m", "deep boundary at each speed (−1: no safe depth)",
       shape=(MAX_SOE_ROWS,)),
     F("soe_z_min_m", "m", "shallow boundary at each speed", shape=(MAX_SOE_ROWS,)),
+    F("soe_table_id", "", "the table's id (soe_table.table_id of its file's sha256)", "i8"),
+    F("soe_boundary", "", "signals.SoeBoundary of the boundary in use", "i8"),
+    F("soe_samples", "", "robust samples the table was built from (0: nominal)", "i8"),
     *_LIMITS,
     *(F(ch, "", f"{ch} estimator", estimator.PARAMS) for ch in CHANNELS),
     *(F(f"{ch}_limiter", "", f"{ch} order limiter", limiter.PARAMS) for ch in CHANNELS),
@@ -207,6 +211,17 @@ def override_tick(s, p, now_s: float) -> None:
 
 
 @kernel
+def stamp_provenance(s, p) -> None:
+    """Name the SOE table in the status (id, boundary, samples: constants of the parameters).
+    :func:`measure` runs it each tick; the firmware copies the same fields at start-up, so a
+    status sent before the first measurement names its table too."""
+    st = s.status
+    st.soe_table_id = p.soe_table_id
+    st.soe_boundary = p.soe_boundary
+    st.soe_samples = p.soe_samples
+
+
+@kernel
 def measure(s, p, now_s: float, z: float, zd: float, th: float, q: float, u: float,
             dt: float) -> None:
     """Feed the estimators this tick's measurements (their orders are last tick's commands)
@@ -222,6 +237,7 @@ def measure(s, p, now_s: float, z: float, zd: float, th: float, q: float, u: flo
     2249)."""
     if not s.primed:
         reset(s, p, z, zd, th, q, u)
+    stamp_provenance(s, p)
     s.tick += 1
     s.iterations = 0
     override.tick(s.override, p.override, now_s)

@@ -22,25 +22,29 @@ from subeps.firmware_py import dynamic_trim, estimator, limiter, model_error, ne
 from subeps.firmware_py.eps import CHANNELS, MAX_SOE_ROWS, PARAMS
 from subeps.firmware_py.quantised import QuantisedNetwork
 from subeps.firmware_py.record import ParameterError, fill
-from subeps.firmware_py.signals import KNOT_MPS
+from subeps.firmware_py.signals import KNOT_MPS, SoeBoundary
 from subeps.firmware_py.soe_table import SoeTableError
 from subeps.firmware_py.soe_table import load_soe_table as _soe_table
 from subeps.firmware_py.weights import WeightsFileError, load_weights
 
 DATA_DIR = Path(__file__).with_name("data")
+SOE_PROVENANCE = ("soe_table_id", "soe_boundary", "soe_samples")
+"""The EPS parameters (and status fields) that name the SOE table: set from the table."""
 
 
 def load_soe_table(vehicle: str = "suboff70", path: str | Path | None = None,
                    boundary: str = "robust") -> dict:
     """The SOE table built by ``subeps soe``, through the one loader
     (:mod:`subeps.firmware_py.soe_table`; the robust boundary by default): speed_kn, z_max_m
-    (no safe depth → −1) and z_min_m (→ 0) lists, the path read, the boundary and the table's
-    provenance (reported with the EPS's limits)."""
+    (no safe depth → −1) and z_min_m (→ 0) lists, the path read, the boundary, the table's
+    provenance (reported with the EPS's limits), its file's sha256 and its wire id
+    (``table_id``: the sha256's first 4 bytes, big-endian)."""
     t = _soe_table(vehicle, path, boundary)
     return {"path": t.path, "speed_kn": list(t.speed_kn),
             "z_max_m": [z if ok else -1.0 for z, ok in zip(t.z_max_m, t.safe, strict=True)],
             "z_min_m": [z if ok else 0.0 for z, ok in zip(t.z_min_m, t.safe, strict=True)],
-            "boundary": t.boundary, "provenance": t.provenance}
+            "boundary": t.boundary, "provenance": t.provenance, "sha256": t.sha256,
+            "table_id": t.table_id}
 
 
 def _table(doc: dict, key: str, file: str, keys: set[str] | None = None) -> dict:
@@ -86,6 +90,9 @@ def _load_soe(p, vehicle: str, path, boundary: str = "robust") -> dict:
     p["soe_speed_mps"][:n] = _row(soe["speed_kn"], n, file, "speed_kn", True) * KNOT_MPS
     p["soe_z_max_m"][:n] = _row(soe["z_max_m"], n, file, "z_max_m")
     p["soe_z_min_m"][:n] = _row(soe["z_min_m"], n, file, "z_min_m")
+    p["soe_table_id"] = soe["table_id"]
+    p["soe_boundary"] = SoeBoundary[soe["boundary"].upper()]
+    p["soe_samples"] = soe["provenance"].samples if soe["boundary"] == "robust" else 0
     return soe
 
 
@@ -137,7 +144,8 @@ def load_params(p, vehicle: str = "suboff70", dt: float = 0.05, *,
         raise ParameterError(f"eps: dt = {dt!r}: must be a positive number of seconds")
     PARAMS.initialise(p)
     p["dt_s"] = dt
-    fill(PARAMS, p, _table(cfg, "limits", file), file, "limits.", skip=("dt_s", "n_soe"))
+    fill(PARAMS, p, _table(cfg, "limits", file), file, "limits.",
+         skip=("dt_s", "n_soe", *SOE_PROVENANCE))
     if not 0.0 <= p["pitch_margin_rad"] < p["pitch_max_rad"] <= p["pitch_cmd_range_rad"]:
         raise ParameterError(f"{file}: limits: need 0 ≤ pitch_margin_rad < pitch_max_rad ≤ "
                              "pitch_cmd_range_rad")

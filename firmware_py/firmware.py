@@ -201,6 +201,9 @@ def log_row(S, row, t_s: float) -> None:
     row.eps_pitch_limited_rad = e.pitch_limited_rad
     row.eps_converged = e.converged
     row.eps_iterations = e.iterations
+    row.eps_soe_table_id = e.soe_table_id
+    row.eps_soe_boundary = e.soe_boundary
+    row.eps_soe_samples = e.soe_samples
     row.eps_speed_hi_mps = e.speed_hi_mps
     row.eps_speed_lo_mps = e.speed_lo_mps
     row.eps_depth_hi_m = e.depth_hi_m
@@ -553,16 +556,26 @@ class Firmware:
         self.cmd = self.s["cmd"]
         self.orders = self.s["orders"]
         self.internal_exceptions = 0
+        if self.eps_enabled:       # the status names its table from the start (as measure does)
+            st, pe = self.s["eps"]["status"], self.p["eps"]
+            for name in eps_data.SOE_PROVENANCE:
+                st[name] = pe[name]
         self._warm_up()
+
+    @property
+    def soe_table_id(self) -> int:
+        """The wire id of the SOE table the EPS limits to (the EPS status's ``soe_table_id``:
+        the first 4 bytes of the table file's sha256, big-endian); 0 with the EPS off."""
+        return int(self.soe["table_id"]) if self.eps_enabled else 0
 
     @property
     def eps_note(self) -> str:
         """What protects the boat, for status messages and logs: the SOE table the EPS limits
-        to (boundary, file, provenance), or that no EPS runs."""
+        to (boundary, file, its wire id as 8 hex digits, provenance), or that no EPS runs."""
         if not self.eps_enabled:
             return "EPS off"
-        return (f"EPS on: {self.soe['boundary']} boundary of {Path(self.soe['path']).name}; "
-                f"{self.soe['provenance'].summary()}")
+        return (f"EPS on: {self.soe['boundary']} boundary of {Path(self.soe['path']).name} "
+                f"(table id {self.soe_table_id:08x}); {self.soe['provenance'].summary()}")
 
     def _warm_up(self) -> None:
         """Compile (or load from the cache) on a scratch copy, so the first tick is fast."""

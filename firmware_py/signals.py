@@ -67,6 +67,14 @@ class EpsChannel(IntFlag):
     ALL = 7
 
 
+class SoeBoundary(IntEnum):
+    """Which boundary of its SOE table the EPS limits to (SUBEPS_SOE_BOUNDARY)."""
+
+    NONE = 0
+    NOMINAL = 1
+    ROBUST = 2
+
+
 class ControlMode(IntEnum):
     """Control mode on the wire (SUBEPS_CONTROL_MODE): actuator frames and HEARTBEAT."""
 
@@ -300,6 +308,12 @@ EPS_STATUS = SignalGroup("eps_status", "What the envelope protection is doing th
     Signal("pitch_limited_rad", "rad", "pitch command after limiting"),
     Signal("converged", "", "EpsChannel bits of the channels whose solves converged", dtype="i8"),
     Signal("iterations", "", "largest fixed-point iteration count of the tick", dtype="i8"),
+    Signal("soe_table_id", "", "the SOE table the limits come from: the first 4 bytes of its "
+           "file's sha256, big-endian (soe_table.table_id); 0 with the EPS off", dtype="i8"),
+    Signal("soe_boundary", "", "SoeBoundary of the table the EPS limits to (NONE: EPS off)",
+           dtype="i8"),
+    Signal("soe_samples", "", "robust samples the table was built from (0: nominal boundary "
+           "or EPS off)", dtype="i8"),
     Signal("speed_hi_mps", "m/s", "upper speed limit command", wire=False),
     Signal("speed_lo_mps", "m/s", "lower speed limit command", wire=False),
     Signal("depth_hi_m", "m", "deep depth limit command", wire=False),

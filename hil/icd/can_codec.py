@@ -1,6 +1,6 @@
 """Typed ICD messages ⇄ classic CAN frames defined in ``subeps.dbc``, encoded with cantools.
 
-A message spans several 8-byte frames (SensorFrame 8, ActuatorFrame 4, EpsStatus 6), sent in
+A message spans several 8-byte frames (SensorFrame 8, ActuatorFrame 4, EpsStatus 7), sent in
 id order. Every frame carries, besides its scaled signals (names = ICD field names):
 
 - byte 0: CRC-8 SAE J1850 (poly 0x1D, init 0xFF, final xor 0xFF) over the 11-bit frame id as
@@ -59,7 +59,8 @@ CAN_GROUPS: dict[type, tuple[str, ...]] = {
         "SNS_MBT",
     ),
     ActuatorFrame: ("ACT_HDR", "ACT_TIME", "ACT_PLANES", "ACT_PROP"),
-    EpsStatus: ("EPS_HDR", "EPS_TIME", "EPS_MARGIN", "EPS_TRIM", "EPS_REQ", "EPS_CMD"),
+    EpsStatus: ("EPS_HDR", "EPS_TIME", "EPS_MARGIN", "EPS_TRIM", "EPS_REQ", "EPS_CMD",
+                "EPS_SOE"),
 }
 WRAPPED_ANGLES = frozenset({"roll_rad", "yaw_rad"})
 

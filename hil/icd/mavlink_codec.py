@@ -18,7 +18,10 @@ Field maps (units and repurposed fields, see also the comment at the top of sube
 - VehicleTelemetry → ATTITUDE + VFR_HUD (sent together; VFR_HUD completes the pair).
 - Heartbeat ↔ HEARTBEAT (custom_mode = SUBEPS_CONTROL_MODE), CommandAck ↔ COMMAND_ACK,
   StatusText ↔ STATUSTEXT (MAVLink 2 chunking for texts over 50 bytes),
-  EpsStatus ↔ SUBEPS_EPS_STATUS, BallastStatus ↔ SUBEPS_BALLAST_STATUS.
+  EpsStatus ↔ SUBEPS_EPS_STATUS (the SOE table's id, boundary and samples in its MAVLink 2
+  extension fields: a frame of a sender built without them decodes to 0 = none; the samples
+  saturate at 65535),
+  BallastStatus ↔ SUBEPS_BALLAST_STATUS.
 
 Values go through float32 on the wire; integers are rounded and saturated to their field.
 """
@@ -216,6 +219,9 @@ class MavlinkCodec:
                 speed_limited=s.speed_limited_mps,
                 depth_limited=s.depth_limited_m,
                 pitch_limited=s.pitch_limited_rad,
+                soe_table_id=s.soe_table_id & 0xFFFFFFFF,
+                soe_samples=min(max(s.soe_samples, 0), 0xFFFF),
+                soe_boundary=s.soe_boundary & 0xFF,
             )
         ]
 
@@ -392,6 +398,9 @@ class MavlinkCodec:
             pitch_limited_rad=m.pitch_limited,
             converged=m.converged,
             iterations=m.iterations,
+            soe_table_id=m.soe_table_id,
+            soe_boundary=m.soe_boundary,
+            soe_samples=m.soe_samples,
         )
 
     def _decode_ballast(self, m: MSG, src: Source) -> BallastStatus:

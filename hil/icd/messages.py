@@ -28,6 +28,7 @@ from subeps.firmware_py.signals import (
     Failsafe,
     SensorValid,
     Severity,
+    SoeBoundary,
 )
 
 NAN = math.nan
@@ -102,7 +103,12 @@ def _status_field(name: str) -> tuple:
 EpsStatus = _frame_class(
     "EpsStatus", "Firmware → GCS: what the envelope protection is doing at tick ``seq`` "
     "(fields: the wire fields of signals.EPS_STATUS; ``active_limits`` EpsLimit bits, "
-    "``converged`` EpsChannel bits, ``iterations`` the largest count of the tick).",
+    "``converged`` EpsChannel bits, ``iterations`` the largest count of the tick). The SOE "
+    "table the status was computed against: ``soe_table_id`` the first 4 bytes, big-endian, of "
+    "the sha256 of the table file's bytes (its first 8 hex digits, as the firmware's start-up "
+    "STATUSTEXT writes it: \"table id xxxxxxxx\"), ``soe_boundary`` a SoeBoundary (1 nominal, "
+    "2 robust), ``soe_samples`` the robust samples it was built from (0 for nominal); all "
+    "three 0 with the EPS off.",
     (("seq", int), ("time_usec", int)), (),
     [_status_field(n) for n in EPS_STATUS.wire_names])
 
@@ -227,6 +233,7 @@ __all__ = [
     "SensorFrame",
     "SensorValid",
     "Severity",
+    "SoeBoundary",
     "StatusText",
     "VehicleTelemetry",
     "field_names",

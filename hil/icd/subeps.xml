@@ -15,7 +15,8 @@
                         bits 16..23 SUBEPS_FAILSAFE, bits 32..63 lockstep seq.
     firmware -> GCS     HEARTBEAT (MAV_TYPE_SUBMARINE, custom_mode = SUBEPS_CONTROL_MODE),
                         ATTITUDE + VFR_HUD (alt = -depth, climb = -depth rate, airspeed = speed
-                        through water), STATUSTEXT, COMMAND_ACK, SUBEPS_EPS_STATUS,
+                        through water), STATUSTEXT, COMMAND_ACK, SUBEPS_EPS_STATUS (its
+                        extension fields: the SOE table's id, boundary and samples),
                         SUBEPS_BALLAST_STATUS
     GCS -> firmware     COMMAND_LONG MAV_CMD_SUBEPS_SET_ORDER; MAV_CMD_DO_CHANGE_SPEED,
                         MAV_CMD_CONDITION_YAW and MAV_CMD_DO_CHANGE_ALTITUDE are accepted too.
@@ -56,6 +57,12 @@
       <entry value="1" name="SUBEPS_EPS_CHANNEL_SPEED"><description>Speed channel.</description></entry>
       <entry value="2" name="SUBEPS_EPS_CHANNEL_DEPTH"><description>Depth channel.</description></entry>
       <entry value="4" name="SUBEPS_EPS_CHANNEL_PITCH"><description>Pitch channel.</description></entry>
+    </enum>
+    <enum name="SUBEPS_SOE_BOUNDARY">
+      <description>Which boundary of its SOE table the EPS limits to.</description>
+      <entry value="0" name="SUBEPS_SOE_BOUNDARY_NONE"><description>No SOE table: the EPS is off.</description></entry>
+      <entry value="1" name="SUBEPS_SOE_BOUNDARY_NOMINAL"><description>The nominal boundary (the SOE of the unperturbed vehicle file).</description></entry>
+      <entry value="2" name="SUBEPS_SOE_BOUNDARY_ROBUST"><description>The robust boundary (built from soe_samples perturbed vehicles).</description></entry>
     </enum>
     <enum name="SUBEPS_CONTROL_MODE">
       <description>Firmware control mode.</description>
@@ -112,7 +119,7 @@
       <field type="uint8_t" name="flood_alarm" display="bitmask">Bit k set: water detected in compartment k of the vehicle file.</field>
     </message>
     <message id="53001" name="SUBEPS_EPS_STATUS">
-      <description>Firmware to GCS: envelope protection state, one per firmware tick or at a telemetry rate.</description>
+      <description>Firmware to GCS: envelope protection state, one per firmware tick or at a telemetry rate. The extension fields name the SOE table the state was computed against; a decoder built before them reads the message without them.</description>
       <field type="uint64_t" name="time_usec" units="us">Simulated time of the tick.</field>
       <field type="uint32_t" name="seq">Firmware tick / lockstep step index.</field>
       <field type="uint8_t" name="active_limits" enum="SUBEPS_EPS_LIMIT" display="bitmask">Limits currently holding a command.</field>
@@ -130,6 +137,10 @@
       <field type="float" name="speed_limited" units="m/s">Speed order after limiting.</field>
       <field type="float" name="depth_limited" units="m">Depth command after limiting.</field>
       <field type="float" name="pitch_limited" units="rad">Pitch command after limiting.</field>
+      <extensions/>
+      <field type="uint32_t" name="soe_table_id">SOE table the limits come from: the first 4 bytes, big-endian, of the sha256 of the table file's bytes (its first 8 hex digits; the STATUSTEXT at start-up names the same id as "table id xxxxxxxx"). 0: EPS off.</field>
+      <field type="uint16_t" name="soe_samples">Robust samples the table was built from (saturates at 65535); 0 for the nominal boundary or with the EPS off.</field>
+      <field type="uint8_t" name="soe_boundary" enum="SUBEPS_SOE_BOUNDARY">Boundary of the table the EPS limits to.</field>
     </message>
     <message id="53002" name="SUBEPS_BALLAST_STATUS">
       <description>Firmware to GCS: main ballast tanks, HP air and flooding.</description>

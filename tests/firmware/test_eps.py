@@ -4,6 +4,7 @@ determinism and allocations. (Against the plant: test_eps_closed_loop.py.)"""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import shutil
@@ -20,7 +21,15 @@ from subeps.firmware_py.dynamic_trim import MAX_ITERATIONS
 from subeps.firmware_py.eps import CHANNELS, STATUS
 from subeps.firmware_py.eps_data import load_params
 from subeps.firmware_py.record import ParameterError
-from subeps.firmware_py.signals import EPS_STATUS, KNOT_MPS, EpsChannel, EpsLimit, EpsOverride
+from subeps.firmware_py.signals import (
+    EPS_STATUS,
+    KNOT_MPS,
+    EpsChannel,
+    EpsLimit,
+    EpsOverride,
+    SoeBoundary,
+)
+from subeps.firmware_py.soe_table import DATA_DIR as SOE_DIR
 from subeps.firmware_py.weights import WeightsFileError
 
 SOE = Path(__file__).with_name("data") / "soe_synthetic.json"
@@ -115,6 +124,28 @@ def test_every_status_field_means_what_the_icd_says(linear):
     assert st["active_limits"] == 0 and st["interventions"] == 3
     tick(e, 4, z, u, speed=KN15, depth=400.0, pitch=0.0, th=th)
     assert st["active_limits"] == EpsLimit.DEPTH_HI and st["interventions"] == 4
+
+
+def table_id(path: Path) -> int:
+    """The ICD's SOE table id of a file: the first 4 bytes of its sha256, big-endian."""
+    return int.from_bytes(hashlib.sha256(path.read_bytes()).digest()[:4], "big")
+
+
+@pytest.mark.parametrize(("boundary", "code", "samples"), [
+    ("robust", SoeBoundary.ROBUST, TABLE["provenance"]["samples"]),
+    ("nominal", SoeBoundary.NOMINAL, 0)])
+def test_the_status_names_the_soe_table_it_was_computed_against(boundary, code, samples):
+    """The table's id (from its file's bytes), the boundary in use and, for the robust one, the
+    samples it was built from: in the status from the first measurement on, every tick."""
+    e = Eps("suboff70", DT, soe_path=SOE, soe_boundary=boundary)
+    assert (e.p["soe_table_id"], e.p["soe_boundary"], e.p["soe_samples"]) == (
+        table_id(SOE), code, samples)
+    st = e.status
+    for k in range(4):
+        tick(e, k, 100.0, KN15, speed=KN15, depth=120.0, pitch=0.0)
+        assert (st["soe_table_id"], st["soe_boundary"], st["soe_samples"]) == (
+            table_id(SOE), code, samples), k
+        st["soe_table_id"] = st["soe_boundary"] = st["soe_samples"] = 0
 
 
 def test_converged_bits_name_the_channel_whose_solve_failed(linear):
@@ -452,6 +483,9 @@ def test_the_shipped_files_load():
     assert p["speed"]["relative_degree"] == 1 and p["pitch"]["relative_degree"] == 2
     assert list(p["depth"]["model"]["online"]["input_offset"]) == [150.0, 0.0, 150.0, 5.0]
     assert p["soe_speed_mps"][0] == 2.0 * KNOT_MPS
+    shipped = SOE_DIR / "suboff70.json"
+    assert p["soe_table_id"] == table_id(shipped) and p["soe_boundary"] == SoeBoundary.ROBUST
+    assert p["soe_samples"] == json.loads(shipped.read_text())["provenance"]["samples"] > 0
 
 
 def test_the_boundary_is_read_ahead_at_the_present_acceleration() -> None:

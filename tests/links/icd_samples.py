@@ -20,6 +20,7 @@ from subeps.hil.icd.messages import (
     SensorFrame,
     SensorValid,
     Severity,
+    SoeBoundary,
     StatusText,
     VehicleTelemetry,
 )
@@ -92,6 +93,9 @@ def eps(seq: int = 0) -> EpsStatus:
         pitch_limited_rad=-0.2,
         converged=5,
         iterations=12,
+        soe_table_id=0xFFA444DC,
+        soe_boundary=int(SoeBoundary.ROBUST),
+        soe_samples=200,
     )
 
 
@@ -200,4 +204,7 @@ eps_statuses = st.builds(
     pitch_limited_rad=_f(-1.5, 1.5),
     converged=st.integers(0, 7),
     iterations=st.integers(0, 63),
+    soe_table_id=st.integers(0, 2**32 - 1),
+    soe_boundary=st.sampled_from([int(b) for b in SoeBoundary]),
+    soe_samples=st.integers(0, 2**16 - 1),
 )

@@ -23,7 +23,7 @@ def exchange(a: CanLink, b: CanLink) -> None:
         want = normalise_validity(msg) if isinstance(msg, SensorFrame) else msg
         assert_close(got, want, TOL, default=1e-3)
     assert a.stats.tx == 3 and b.stats.rx == 3 and not b.stats.rejected
-    assert b.stats.rx_frames == 8 + 4 + 6
+    assert b.stats.rx_frames == 8 + 4 + 7          # EpsStatus: 6 frames + the SOE table's
 
 
 def test_virtual_bus_one_process() -> None:

@@ -5,7 +5,10 @@ every enum has the same entries and values on the wire."""
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
+import re
 import xml.etree.ElementTree as ET
 
 import cantools
@@ -13,7 +16,9 @@ import numpy as np
 import pytest
 
 from subeps.firmware_py import signals as S
-from subeps.firmware_py.firmware import LOG
+from subeps.firmware_py.firmware import LOG, Firmware, log_row
+from subeps.firmware_py.soe_table import DATA_DIR as SOE_DIR
+from subeps.hil.firmware_node import FirmwareIO
 from subeps.hil.icd import messages as M
 from subeps.hil.icd.can_codec import CAN_GROUPS, DBC_PATH, WRAPPED_ANGLES, CanCodec
 from subeps.hil.icd.mavlink_codec import MavlinkCodec
@@ -47,7 +52,8 @@ def test_the_sensor_suite_measures_the_sensor_vector():
 @pytest.mark.parametrize("enum,xml", [
     (S.SensorValid, "SUBEPS_SENSOR_VALID"), (S.EpsLimit, "SUBEPS_EPS_LIMIT"),
     (S.EpsChannel, "SUBEPS_EPS_CHANNEL"), (S.ControlMode, "SUBEPS_CONTROL_MODE"),
-    (S.Failsafe, "SUBEPS_FAILSAFE"), (S.EpsOverride, "SUBEPS_EPS_OVERRIDE")])
+    (S.Failsafe, "SUBEPS_FAILSAFE"), (S.EpsOverride, "SUBEPS_EPS_OVERRIDE"),
+    (S.SoeBoundary, "SUBEPS_SOE_BOUNDARY")])
 def test_dialect_enums_are_the_signal_enums(enum, xml):
     entries = {e.get("name")[len(xml) + 1:]: int(e.get("value"))
                for e in XML.iter("enum") if e.get("name") == xml for e in e.iter("entry")}
@@ -127,12 +133,17 @@ def test_dbc_signals_are_the_schema_fields_with_their_units_and_ranges():
         assert (carried[name].unit or "") == UNIT[sig.unit], name
 
 
-def _distinct_frame() -> M.SensorFrame:
-    """A sensor frame whose every field has its own, plausible value."""
+def _distinct_frame_values() -> dict[str, float]:
+    """Sensor values, each field its own and plausible."""
     vals = {n: 0.01 * (i + 1) for i, n in enumerate(S.SENSOR.names)}
     vals.update(depth_m=123.4567, speed_mps=5.4321, shaft_rpm=61.5, hp_air_bar=210.25,
                 mbt_fwd_water_frac=0.75, mbt_aft_water_frac=0.5)
-    return M.SensorFrame(seq=7, time_usec=350_000, **vals)
+    return vals
+
+
+def _distinct_frame() -> M.SensorFrame:
+    """A sensor frame whose every field has its own, plausible value."""
+    return M.SensorFrame(seq=7, time_usec=350_000, **_distinct_frame_values())
 
 
 @pytest.mark.parametrize("wire", ["mavlink", "can"])
@@ -152,6 +163,17 @@ def test_every_sensor_and_command_field_crosses_each_link_by_name(wire):
         assert math.isclose(getattr(b, n), getattr(a, n), rel_tol=1e-6, abs_tol=tol(n)), n
 
 
+def _across(codec, msg):
+    """``msg`` encoded by one ``codec`` and decoded by another (MAVLink: through the wire)."""
+    enc, dec = codec(), codec()
+    got = None
+    for m in enc.encode(msg):
+        if codec is MavlinkCodec:
+            m = _reparse(m)
+        got = dec.decode(m) or got
+    return got
+
+
 @pytest.mark.parametrize("codec", [MavlinkCodec, CanCodec])
 def test_eps_status_bits_cross_the_links_in_the_schema_order(codec):
     """speed 1, depth 2, pitch 4 on both ends, whatever order the firmware keeps its channels in
@@ -159,15 +181,75 @@ def test_eps_status_bits_cross_the_links_in_the_schema_order(codec):
     st = M.EpsStatus(1, 50_000, active_limits=int(S.EpsLimit.DEPTH_HI | S.EpsLimit.OVERRIDE),
                      converged=int(S.EpsChannel.SPEED | S.EpsChannel.PITCH), iterations=9,
                      **{n: 0.5 for n in S.EPS_STATUS.wire_names
-                        if n not in ("active_limits", "converged", "iterations")})
-    enc, dec = codec(), codec()
-    got = None
-    for m in enc.encode(st):
-        if codec is MavlinkCodec:
-            m = _reparse(m)
-        got = dec.decode(m) or got
+                        if S.EPS_STATUS[n].dtype == "f8"})
+    got = _across(codec, st)
     assert got.active_limits == st.active_limits and got.converged == st.converged
     assert got.iterations == 9
+
+
+SHIPPED_SOE = SOE_DIR / "suboff70.json"
+SOE_FIELDS = ("soe_table_id", "soe_boundary", "soe_samples")
+
+
+def _shipped_table_id() -> int:
+    """The ICD's definition, computed here from the file: the first 4 bytes of the sha256 of
+    the table file's bytes, read big-endian."""
+    return int.from_bytes(hashlib.sha256(SHIPPED_SOE.read_bytes()).digest()[:4], "big")
+
+
+def _note_table_id(note: str) -> int:
+    """The 8-hex-digit table id the firmware's start-up STATUSTEXT names."""
+    return int(re.search(r"\btable id ([0-9a-f]{8})\b", note).group(1), 16)
+
+
+@pytest.fixture(scope="module")
+def firmwares():
+    """The firmware on the shipped table's robust boundary, on its nominal one, and EPS off."""
+    return {"robust": Firmware(), "nominal": Firmware(soe_boundary="nominal"),
+            "off": Firmware(eps=False)}
+
+
+def _provenance(msg) -> tuple[int, int, int]:
+    return tuple(getattr(msg, n) for n in SOE_FIELDS)
+
+
+@pytest.mark.parametrize("codec", [MavlinkCodec, CanCodec])
+def test_the_status_names_its_soe_table_across_each_link(firmwares, codec):
+    """Firmware → ICD → link: each EPS status names the shipped table by the id computed from
+    its file, the id the STATUSTEXT note names; robust with the table's samples, nominal with
+    0 samples; before the first tick and after it, and the same after the link."""
+    table_id = _shipped_table_id()
+    samples = json.loads(SHIPPED_SOE.read_text())["provenance"]["samples"]
+    assert samples > 0
+    want = {"robust": (table_id, S.SoeBoundary.ROBUST, samples),
+            "nominal": (table_id, S.SoeBoundary.NOMINAL, 0)}
+    for name, (tid, boundary, n) in want.items():
+        fw = firmwares[name]
+        assert _note_table_id(fw.eps_note) == tid == fw.soe_table_id, name
+        io = FirmwareIO(fw)
+        before = io.eps_status(0, 0)
+        io.tick(M.SensorFrame(1, 50_000, **_distinct_frame_values()), 0.05)
+        after = io.eps_status(1, 50_000)
+        for st in (before, after):
+            assert _provenance(st) == (tid, boundary, n), name
+            assert _provenance(_across(codec, st)) == (tid, boundary, n), name
+
+
+def test_with_the_eps_off_no_table_is_named(firmwares):
+    """No EPS: no EPS status is sent, the status record names no table, the log says 0, and a
+    status that names none (the ICD's defaults) arrives as none on both links."""
+    fw = firmwares["off"]
+    io = FirmwareIO(fw)
+    io.tick(M.SensorFrame(1, 50_000, **_distinct_frame_values()), 0.05)
+    assert io.eps_status(1, 50_000) is None and fw.soe_table_id == 0
+    assert [int(fw.s["eps"]["status"][n]) for n in SOE_FIELDS] == [0, 0, 0]
+    row = LOG.new()
+    log_row(fw.state, row[0], 0.05)
+    assert [int(row[0][f"eps_{n}"]) for n in SOE_FIELDS] == [0, 0, 0]
+    none = M.EpsStatus(1, 50_000)
+    assert _provenance(none) == (0, S.SoeBoundary.NONE, 0)
+    for codec in (MavlinkCodec, CanCodec):
+        assert _provenance(_across(codec, none)) == (0, 0, 0), codec
 
 
 def _reparse(m):
