@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from subeps.firmware_py.signals import KNOT_MPS
+from subeps.firmware_py.signals import KNOT_MPS, SoeBoundary
 from subeps.hil.scenario import EPS_OVERRIDE_REQUESTS, Scenario
 
 START_TIMEOUT_S = 60.0
@@ -248,6 +248,7 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
     hub = None
     texts: list[str] = []
     eps_msgs = 0
+    eps_soe: set[tuple[int, int, int]] = set()   # (table id, boundary, samples) of the statuses
     heartbeats = 0
     ballast_msgs = 0
     acks = 0
@@ -267,6 +268,7 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
             min_hp_gcs = min(min_hp_gcs, msg.hp_air_bar)
         elif isinstance(msg, EpsStatus):
             eps_msgs += 1
+            eps_soe.add((msg.soe_table_id, msg.soe_boundary, msg.soe_samples))
         elif isinstance(msg, CommandAck):
             acks += 1
         elif isinstance(msg, VehicleTelemetry):
@@ -344,6 +346,8 @@ def run_processes(sc: Scenario, out: Path, timeout_s: float = 300.0,
              "firmware_rcs": [p.returncode for p in run.firmwares],
              "plant_rc": run.plant.returncode if run.plant is not None else None,
              "eps_status_msgs": eps_msgs, "ballast_status_msgs": ballast_msgs,
+             "eps_soe": [{"table_id": f"{i:08x}", "boundary": _boundary_name(b), "samples": n}
+                         for i, b, n in sorted(eps_soe)],
              "order_acks": acks,
              "gcs_min_hp_air_bar": min_hp_gcs if math.isfinite(min_hp_gcs) else None,
              "firmware_exit_after_plant_kill_s": run.firmware_lost_at - run.plant_killed_at}
@@ -391,6 +395,11 @@ def read_run(out: Path) -> tuple[np.ndarray, np.ndarray]:
     fpath = out / f"{LOG}.bin"
     log = read_records(fpath) if fpath.exists() else np.zeros(0, dtype=[("t_s", "f8")])
     return truth, log
+
+
+def _boundary_name(b: int) -> str:
+    """The SoeBoundary name of an EPS status's ``soe_boundary`` (its number if unknown)."""
+    return SoeBoundary(b).name.lower() if b in iter(SoeBoundary) else str(b)
 
 
 def summarise(sc: Scenario, out: Path, facts: dict) -> dict:
@@ -446,6 +455,7 @@ def summarise(sc: Scenario, out: Path, facts: dict) -> dict:
         "min_hp_air_bar": float(np.nanmin(truth["hp_air_bar"])),
         "min_mbt_water_frac": float(np.nanmin(water)),
         "ballast_status_msgs": facts.get("ballast_status_msgs", 0),
+        "eps_soe": facts.get("eps_soe", []),
         "ticks": fsum.get("ticks", 0), "steps": pstats["steps"],
         "dropped_frames": pstats["stale_steps"], "lost_frames": pstats["lost_frames"],
         "rejected_frames": sum(pstats.get("rejected", {}).values())

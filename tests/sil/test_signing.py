@@ -3,6 +3,8 @@ signed orders and rejects (and counts) unsigned ones; a signed SIL run works end
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import os
 
@@ -10,6 +12,7 @@ import pytest
 
 from subeps.firmware_py.firmware import Firmware
 from subeps.firmware_py.signals import ORD
+from subeps.firmware_py.soe_table import DATA_DIR as SOE_DIR
 from subeps.hil.firmware_node import FirmwareNode
 from subeps.hil.firmware_process import gcs_signing
 from subeps.hil.icd.messages import CommandAck, OperatorOrder
@@ -114,6 +117,12 @@ def test_override_over_the_signed_gcs_link_engages_and_is_logged(short_scenario,
     assert s["eps"].startswith("EPS on"), s["eps"]      # started with its EPS, or not at all
     # the operator is told which SOE protects the boat: its provenance as a STATUSTEXT
     assert s["eps"] in s["statustexts"] and "sha256" in s["eps"] and "seed" in s["eps"]
+    # ... and every EPS status names the same table, by the id of the shipped table's file
+    shipped = SOE_DIR / "suboff70.json"
+    table_id = hashlib.sha256(shipped.read_bytes()).hexdigest()[:8]
+    assert f"table id {table_id}" in s["eps"]
+    samples = json.loads(shipped.read_text())["provenance"]["samples"]
+    assert s["eps_soe"] == [{"table_id": table_id, "boundary": "robust", "samples": samples}]
     states = [e["eps_override_state"] for e in s["eps_override"] if "eps_override_state" in e]
     assert states == ["armed", "engaged"]
     results = [e["result"] for e in s["eps_override"] if "result" in e]
