@@ -113,7 +113,8 @@ def test_the_loader_is_pure_data():
     names = [a.name for n in ast.walk(ast.parse(src)) if isinstance(n, ast.Import)
              for a in n.names]
     names += [n.module or "" for n in ast.walk(ast.parse(src)) if isinstance(n, ast.ImportFrom)]
-    assert set(names) <= {"__future__", "json", "math", "dataclasses", "pathlib"}, names
+    # standard library only (hashlib: the table id is the file's sha256)
+    assert set(names) <= {"__future__", "json", "math", "dataclasses", "pathlib", "hashlib"}, names
     code = ("import sys, subeps.firmware_py.soe_table as t; t.load_soe_table(); "
             "print(any(m.startswith(('subeps.sim', 'subeps.tools', 'subeps.hil')) "
             "for m in sys.modules))")
