@@ -181,6 +181,24 @@ def test_speed_and_pitch_orders_are_judged_too(env, vspec) -> None:
     assert "restriction" in v["failures"]
 
 
+def test_a_pitch_order_beyond_what_the_planes_hold_is_not_judged(env, vspec) -> None:
+    """At 3.5 kn both planes at full rise hold about 5° (the planes reverse at 3.9 kn): a 10°
+    order there is beyond the boat, not restricted by the EPS; at 8 kn they hold 25°."""
+    assert 3.0 < env.pitch_authority_deg(3.5) < 6.0 < 20.0 < env.pitch_authority_deg(8.0)
+    pitch = [Order(10.0, pitch_deg=10.0), Order(60.0, depth_m=100.0)]
+    slow = judge(make_record(speed_kn=3.5, pitch_deg=step(20.0, 0.0, 4.0), orders=pitch), env,
+                 vspec)
+    assert [o for o in slow["restriction"]["orders"] if o["axis"] == "pitch"] == []
+    assert slow["failures"] == []
+    small = [Order(10.0, pitch_deg=3.0), Order(60.0, depth_m=100.0)]
+    v = judge(make_record(speed_kn=3.5, pitch_deg=0.0, orders=small), env, vspec)
+    assert [o["reached"] for o in v["restriction"]["orders"] if o["axis"] == "pitch"] == [False]
+    assert v["failures"] == ["restriction"]
+    fast = judge(make_record(speed_kn=8.0, pitch_deg=step(20.0, 0.0, 4.0), orders=pitch), env,
+                 vspec)
+    assert fast["failures"] == ["restriction"]
+
+
 def test_loop_errors_and_plane_activity(env, vspec) -> None:
     v = judge(make_record(counters={"internal_errors": 2}), env, vspec)
     assert v["failures"] == ["loop_error"]

@@ -11,7 +11,10 @@ Three sources, each read by one small function so that a change of source is one
 * :func:`read_eps_margins` — the EPS configuration (``firmware_py/data/eps_<vehicle>.toml``:
   depth margins, speed margin, pitch limit and margin, the pitch-order guard band) and the
   autopilot's depth-rate reference (``autopilot_<vehicle>.toml``), which says how fast a depth
-  order can be reached at a speed.
+  order can be reached at a speed;
+* :func:`read_plane_authority` — the plant itself: per speed, the pitch both planes hold at
+  full rise, which says which pitch orders the boat can reach at all (at 3 kn 2.8° with the
+  stern planes alone: the planes reverse at 3.9 kn).
 
 Boundaries between the table's speeds are interpolated linearly and held flat beyond its ends
 (as the SIL summary does); depths are positive down.
@@ -88,6 +91,38 @@ def read_eps_margins(vehicle: str) -> dict:
             "depth_rate_min_mps": float(ap["depth_rate_min_mps"])}
 
 
+AUTHORITY_HOLD_S = 60.0
+"""How long the planes are held at full rise for :func:`read_plane_authority` (the pitch has
+settled at the slow speeds where it binds: 2.8° at 3 kn, 5.7° at 4 kn with the stern planes)."""
+
+
+def read_plane_authority(vehicle: str, depth_m: float = 150.0) -> dict:
+    """Per speed of the grid 1-20 kn: the largest pitch (deg) the boat reaches from level trim
+    at ``depth_m`` with both planes held at full rise for :data:`AUTHORITY_HOLD_S` — the
+    largest pitch order it can fly at that speed (by symmetry also nose down)."""
+    from subeps.sim.trim import trim_level
+    from subeps.sim.vehicle import load_vehicle
+
+    v = load_vehicle(vehicle)
+    iu, si = v.input_index, v.state_index
+    speeds = np.arange(1.0, 20.0 + 1e-9, 1.0)
+    X, U = [], []
+    for kn in speeds:
+        tr = trim_level(v, speed_kn=float(kn), depth_m=depth_m)
+        u = tr.u.copy()
+        for plane in ("stern_plane", "sail_plane"):
+            u[iu[f"{plane}_cmd_rad"]] = -v.values[plane]["max_rad"]     # full rise
+        X.append(tr.x)
+        U.append(u)
+    dt, X, U = 0.05, np.array(X), np.array(U)
+    peak = X[:, si["theta_rad"]].copy()
+    for _ in range(int(round(AUTHORITY_HOLD_S))):          # 1 s at a time: the largest pitch
+        X = v.step_batch(X, U, dt=dt, n=20)                 # (fast boats pitch past 45° and
+        peak = np.maximum(peak, X[:, si["theta_rad"]])      # climb out of the model's range)
+    return {"speed_kn": speeds.tolist(), "pitch_deg": np.degrees(peak).tolist(),
+            "hold_s": AUTHORITY_HOLD_S, "depth_m": depth_m}
+
+
 @dataclass(frozen=True)
 class Envelope:
     """The SOE table with the criteria and margins; boundaries as functions of speed (kn)."""
@@ -104,6 +139,7 @@ class Envelope:
     compartments: tuple[str, ...]
     surface_max_deg: dict    # plane / rudder travel
     table: dict              # read_soe_table's provenance (path, sha256, limiting casualty)
+    authority: dict          # read_plane_authority
 
     def z_max(self, u_kn):
         return np.interp(u_kn, self.speed_kn, self.z_max_m)
@@ -129,6 +165,11 @@ class Envelope:
         m = self.margins
         return math.degrees(m["pitch_max_rad"] - m["pitch_margin_rad"])
 
+    def pitch_authority_deg(self, u_kn):
+        """The largest pitch the planes hold at speed ``u_kn`` (:func:`read_plane_authority`)."""
+        a = self.authority
+        return np.interp(u_kn, a["speed_kn"], a["pitch_deg"])
+
     def depth_rate_mps(self, u_mps):
         """The autopilot's reference depth rate at speed ``u_mps``."""
         m = self.margins
@@ -144,6 +185,7 @@ class Envelope:
                               "provenance": self.table["provenance"]},
                 "criteria": self.criteria | {"path": Path(self.criteria["path"]).name},
                 "eps_margins": self.margins, "vehicle_limits": self.limits,
+                "plane_authority": self.authority,
                 "pitch_limits_deg": [self.pitch_min_deg, self.pitch_max_deg]}
 
 
@@ -162,4 +204,4 @@ def load_envelope(vehicle: str = "suboff70") -> Envelope:
         compartments=tuple(c["name"] for c in values["compartment"]),
         surface_max_deg={s: math.degrees(values[s]["max_rad"])
                          for s in ("stern_plane", "sail_plane", "rudder")},
-        table=t)
+        table=t, authority=read_plane_authority(vehicle))

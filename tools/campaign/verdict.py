@@ -40,9 +40,10 @@ Facts (DESIGN.md "Assurance"):
   normal mode before any casualty, and inside the SOE less the EPS margins over its whole window
   (depth: between z_min + shallow margin and z_max − depth margin at the true speed; speed: the
   true depth inside that band at the ordered speed and at it plus the speed margin; pitch:
-  within the pitch limit less its margin, judged until the boat enters the EPS's pitch-order
-  guard band): ``reached`` when the truth came within the reach tolerance, else its
-  ``shortfall`` and ``eps_cut`` (how far the EPS held its command from the order over the
+  within the pitch limit less its margin and within what both planes at full rise hold at the
+  window's slowest true speed (``env.pitch_authority_deg``), judged until the boat enters the
+  EPS's pitch-order guard band): ``reached`` when the truth came within the reach tolerance,
+  else its ``shortfall`` and ``eps_cut`` (how far the EPS held its command from the order over the
   window's last half: the EPS's share of the shortfall). An unreached judged order is a
   needless restriction.
 * **activity** — rms rate of the stern planes, sail planes and rudder (deg/s);
@@ -256,7 +257,10 @@ def _restriction(sc, env, vspec, t, z, th_deg, u_kn, judged, log) -> dict:
             dev = np.abs(uw - value)
             tol = vspec["speed_reach_kn"]
         else:
-            inside = abs(value) <= env.pitch_inside_deg
+            # inside the EPS's pitch limit, and within what the planes hold at the window's
+            # slowest speed (beyond it no EPS restricts the order: the boat cannot fly it)
+            inside = bool(abs(value) <= env.pitch_inside_deg
+                          and abs(value) <= env.pitch_authority_deg(float(uw.min())))
             # the EPS's pitch-order guard lets the order through while the boat is this far
             # from the depth limit it steers towards
             pmax = math.degrees(env.margins["pitch_max_rad"])
