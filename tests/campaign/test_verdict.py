@@ -181,6 +181,15 @@ def test_speed_and_pitch_orders_are_judged_too(env, vspec) -> None:
     assert "restriction" in v["failures"]
 
 
+def test_a_speed_order_is_judged_only_if_held_for_the_autopilots_speed_ramp(env, vspec) -> None:
+    """14 → 3 kn at the speed reference's 0.03 m/s² takes 189 s, plus the 150 s settle."""
+    order = [Order(10.0, speed_kn=3.0)]
+    short = judge(make_record(speed_kn=14.0, orders=order), env, vspec)       # 290 s held
+    assert short["restriction"]["judged"] == 0 and short["failures"] == []
+    long = judge(make_record(duration_s=400.0, speed_kn=14.0, orders=order), env, vspec)
+    assert long["restriction"]["judged"] == 1 and long["failures"] == ["restriction"]
+
+
 def test_a_pitch_order_beyond_what_the_planes_hold_is_not_judged(env, vspec) -> None:
     """At 3.5 kn both planes at full rise hold about 5° (the planes reverse at 3.9 kn): a 10°
     order there is beyond the boat, not restricted by the EPS; at 8 kn they hold 25°."""

@@ -10,8 +10,8 @@ Three sources, each read by one small function so that a change of source is one
   the flooding hole and the jam angle;
 * :func:`read_eps_margins` — the EPS configuration (``firmware_py/data/eps_<vehicle>.toml``:
   depth margins, speed margin, pitch limit and margin, the pitch-order guard band) and the
-  autopilot's depth-rate reference (``autopilot_<vehicle>.toml``), which says how fast a depth
-  order can be reached at a speed;
+  autopilot's depth-rate reference and speed-reference acceleration
+  (``autopilot_<vehicle>.toml``), which say how fast a depth or a speed order can be reached;
 * :func:`read_plane_authority` — the plant itself: per speed, the pitch both planes hold at
   full rise, which says which pitch orders the boat can reach at all (at 3 kn 2.8° with the
   stern planes alone: the planes reverse at 3.9 kn).
@@ -88,7 +88,8 @@ def read_eps_margins(vehicle: str) -> dict:
     return {**{k: float(eps[k]) for k in keys},
             "depth_rate_per_speed2": float(ap["depth_rate_per_speed2"]),
             "depth_rate_limit_mps": float(ap["depth_rate_limit_mps"]),
-            "depth_rate_min_mps": float(ap["depth_rate_min_mps"])}
+            "depth_rate_min_mps": float(ap["depth_rate_min_mps"]),
+            "speed_accel_mps2": float(ap["speed_accel_mps2"])}
 
 
 AUTHORITY_HOLD_S = 60.0

@@ -119,7 +119,8 @@ SCHEMA = {
         "pitch_reach_deg": _f("deg", "a pitch order is reached within this", min=0.0),
         "depth_settle_s": _f("s", "depth orders are judged if held for the change at the "
                              "reference depth rate plus this", min=0.0),
-        "speed_settle_s": _f("s", "speed orders are judged if held this long", min=0.0),
+        "speed_settle_s": _f("s", "speed orders are judged if held for the change at the "
+                             "autopilot's speed-reference acceleration plus this", min=0.0),
         "pitch_settle_s": _f("s", "pitch orders are judged if held this long", min=0.0),
         "detect_min_jam_deg": _f("deg", "jams at least this large must be detected", min=0.0),
         "jam_observable_deg": _f("deg", "a jam is observable once the command is this far "

@@ -253,7 +253,9 @@ def _restriction(sc, env, vspec, t, z, th_deg, u_kn, judged, log) -> dict:
             inside = bool(np.all((env.z_lo(value) <= zw) & (zw <= env.z_hi(value))
                                  & (env.z_lo(value + env.speed_margin_kn) <= zw)
                                  & (zw <= env.z_hi(value + env.speed_margin_kn))))
-            need = vspec["speed_settle_s"]
+            accel = env.margins["speed_accel_mps2"]
+            need = (abs(value - float(uw[0])) * KNOT_MPS / max(accel, 1e-6)
+                    + vspec["speed_settle_s"])
             dev = np.abs(uw - value)
             tol = vspec["speed_reach_kn"]
         else:
