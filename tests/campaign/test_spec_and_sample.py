@@ -3,6 +3,8 @@ and draws the shares the spec asks for; scenario files are checked against the v
 
 from __future__ import annotations
 
+import copy
+import math
 from collections import Counter
 from dataclasses import replace
 
@@ -174,3 +176,17 @@ def test_sensor_bias_and_stuck_faults_reach_the_plant(tmp_path) -> None:
     with pytest.raises(ScenarioError, match="value"):
         parse_scenario({"faults": [{"t_s": 0.0, "kind": "sensor_bias", "channel": "depth_m",
                                     "duration_s": 1.0}]}, "nobias.toml")
+
+
+def test_a_jam_is_not_observable_within_the_plane_feedback_bias() -> None:
+    """A jam closer to its command than the largest feedback bias drawn looks like a biased
+    working plane: the spec refuses an observability threshold below that bias."""
+    from subeps.tools.campaign.spec import _check_consistency
+
+    spec = load_campaign_spec()
+    assert spec["verdict"]["jam_observable_deg"] >= math.degrees(
+        spec["sensor_faults"]["bias_rad"][1])
+    bad = copy.deepcopy(spec)
+    bad["verdict"]["jam_observable_deg"] = 2.0
+    with pytest.raises(SchemaError, match="jam_observable_deg"):
+        _check_consistency(bad, "test spec")

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import tomllib
 from pathlib import Path
 
@@ -178,6 +179,13 @@ def _check_consistency(v: dict, file: str) -> None:
                           f"{o['beyond_share'] + o['inside_share']:g} > 1")
     if o["beyond_pitch_deg"] < o["pitch_min_deg"]:
         raise SchemaError(f"{file}: orders.beyond_pitch_deg is below orders.pitch_min_deg")
+    bias_deg = math.degrees(v["sensor_faults"]["bias_rad"][1])
+    if v["verdict"]["jam_observable_deg"] < bias_deg:
+        raise SchemaError(f"{file}: verdict.jam_observable_deg "
+                          f"({v['verdict']['jam_observable_deg']:g}°) is below the largest "
+                          "plane-feedback bias drawn "
+                          f"(sensor_faults.bias_rad: {bias_deg:.2f}°): a jam that close to its "
+                          "command cannot be told from a biased feedback")
     c, d = v["casualty"], v["run"]["duration_s"]
     if c["onset_s_min"] + c["tail_s"] > d:
         raise SchemaError(f"{file}: casualty.onset_s_min + casualty.tail_s "
