@@ -73,6 +73,8 @@ _LIMITS = (
       lo=1e-3),
     F("pitch_order_lead_s", "s", "... judged this far ahead at the present depth rate", lo=0.0),
     F("pitch_margin_rad", "rad", "pitch limit command inside the pitch limit by this", lo=0.0),
+    F("turn_guard_band_m", "m", "within this of the deep limit the rudder is limited", lo=1e-3),
+    F("turn_guard_rudder_rad", "rad", "... down to this at the deep limit and beyond", lo=0.0),
     F("depth_margin_m", "m", "deep limit above the SOE's deep boundary by this"),
     F("depth_shallow_margin_m", "m", "shallow limit below the SOE's shallow boundary by this"),
     F("depth_cmd_beyond_limit_m", "m", "how far a depth limit command may lie beyond the limit",
@@ -469,6 +471,24 @@ def guard_pitch_order(s, p, order_rad: float, z: float, zd: float) -> float:
     if not abs(order_rad) < math.inf:
         return 0.5 * (lo + hi) if abs(lo + hi) < math.inf else 0.0
     return clip(order_rad, lo, hi)
+
+
+@kernel
+def guard_rudder(s, p, rudder_rad: float, rudder_max_rad: float, z: float) -> float:
+    """The rudder near the deep limit: within ``turn_guard_band_m`` of it the rudder's travel
+    shrinks linearly from ``rudder_max_rad`` to ``turn_guard_rudder_rad`` at the limit (and
+    beyond). A full-rudder turn bleeds speed faster than the depth loop can follow the SOE's
+    deep boundary up: at 13.5 kn and 205 m it lost 3 kn in 40 s, the boundary rose 15 m and
+    the heeled boat held its depth for 30 s with its planes at full rise (campaign seed 11 run
+    6604; 7 deep exits of 2-4 m at 10.5-11 kn on seeds 11 and 12). The limits are the soft
+    ones, or the hard ones with the override engaged."""
+    z_hi = p.hard_depth_max_m if _engaged(s) else _depth_band(s, p)[1]
+    room = z_hi - z
+    if not (abs(room) < math.inf and abs(rudder_rad) < math.inf):
+        return rudder_rad
+    small = _min(p.turn_guard_rudder_rad, rudder_max_rad)
+    lim = small + (rudder_max_rad - small) * clip(room / p.turn_guard_band_m, 0.0, 1.0)
+    return clip(rudder_rad, -lim, lim)
 
 
 @kernel

@@ -383,6 +383,9 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     autopilot.pitch_command_used(ap, p.autopilot, pitch_cmd, not finite(pitch_order))
     autopilot.attitude_stage(ap, p.autopilot, pitch_cmd, th_f, q, zd, u, s.stern_ok, s.sail_ok)
     autopilot.heading_stage(ap, p.autopilot, heading_order, psi, r, u, s.rudder_ok)
+    if p.eps_enabled:
+        ap.rudder_cmd_rad = eps.guard_rudder(e, p.eps, ap.rudder_cmd_rad,
+                                             p.autopilot.rudder_max_rad, z)
     autopilot.speed_stage(ap, p.autopilot, speed_order, u, r)
     timing.mark(tp, timing.ST_ATTITUDE)
 
