@@ -250,6 +250,9 @@ class Eps:
     def limit_pitch(self, cmd_rad: float, th: float, u: float, dt: float) -> float:
         return _limit_pitch_a(self.state, self.params, cmd_rad, th, u, dt)
 
+    def guard_rudder(self, rudder_rad: float, rudder_max_rad: float, z: float) -> float:
+        return _guard_rudder_a(self.state, self.params, rudder_rad, rudder_max_rad, z)
+
     def override_tick(self, now_s: float) -> None:
         _override_tick_a(self.state, self.params, now_s)
 
@@ -290,6 +293,11 @@ def _limit_depth_a(s, p, order, z, u, dt):
 @kernel
 def _guard_a(s, p, order, z, zd):
     return E.guard_pitch_order(s[0], p[0], order, z, zd)
+
+
+@kernel
+def _guard_rudder_a(s, p, rudder, rudder_max, z):
+    return E.guard_rudder(s[0], p[0], rudder, rudder_max, z)
 
 
 @kernel

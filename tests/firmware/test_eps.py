@@ -284,6 +284,28 @@ def test_pitch_order_guard_fades_near_the_depth_limits():
     assert g(-0.3, p["hard_depth_max_m"]) == pytest.approx(0.0)
 
 
+def test_the_rudder_shrinks_near_the_deep_limit():
+    """A hard turn bleeds speed and the deep boundary rises with it: within turn_guard_band_m
+    of the deep limit the rudder's travel shrinks linearly to turn_guard_rudder_rad."""
+    e = Eps("suboff70", DT, soe_path=SOE)
+    tick(e, 0, 100.0, KN15, speed=KN15, depth=100.0, pitch=0.0)
+    p = e.p
+    z_hi = z_max(KN15) - p["depth_margin_m"]
+    band, small, full = p["turn_guard_band_m"], p["turn_guard_rudder_rad"], math.radians(25.0)
+    g = e.guard_rudder
+    assert g(-full, full, z_hi - band - 1.0) == -full                # far from the limit
+    assert g(full, full, z_hi) == pytest.approx(small)               # at the limit
+    assert g(-full, full, z_hi + 20.0) == pytest.approx(-small)      # beyond it
+    assert g(full, full, z_hi - band / 2) == pytest.approx(0.5 * (small + full))
+    assert g(0.05, full, z_hi) == 0.05                               # small rudder untouched
+    assert math.isnan(g(math.nan, full, z_hi)) and g(full, full, math.nan) == full
+    e.override_request(EpsOverride.ENGAGE, 10.0, True)               # override: hard limits
+    e.override_request(EpsOverride.ENGAGE, 12.0, True)
+    e.override_tick(12.0)
+    assert g(full, full, z_hi) == full
+    assert g(full, full, p["hard_depth_max_m"]) == pytest.approx(small)
+
+
 def test_round_robin_solves_one_channel_a_tick(linear):
     e = linear()
     tick(e, 0, 100.0, KN15, speed=KN15, depth=120.0, pitch=0.0)

@@ -41,7 +41,7 @@ def test_every_class_has_its_scenario():
                               "regress_flooding_aft", "regress_sensor_faults",
                               "regress_recovery_ends", "regress_slow_row",
                               "regress_turn_at_deep_limit", "regress_pitch_order_trim",
-                              "regress_start_past_cliff"}
+                              "regress_start_past_cliff", "regress_turn_speed_bleed"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -128,8 +128,25 @@ def test_the_depth_reference_follows_a_rising_deep_limit_at_once(flown):
     normal = log["mode"] == int(Mode.NORMAL)
     beyond = log["depth_ref_m"] - np.maximum(log["eps_depth_hi_m"], log["eps_depth_lo_m"])
     assert beyond[normal].max() < 0.01          # (the limiter may trail a falling limit a tick)
-    assert np.abs(log["rudder_cmd_rad"]).max() > 0.4                 # it did turn hard
+    assert np.abs(log["rudder_cmd_rad"]).max() > 0.25    # it did turn hard (the turn guard
+    psi = np.unwrap(rec.truth["psi_rad"])                # keeps it off full rudder here)
+    assert abs(psi[-1] - psi[0]) > np.radians(90.0)
     assert v["exit"]["worst_soe_margin_m"] > 0.0
+
+
+def test_a_turn_at_the_deep_limit_is_flown_with_less_rudder(flown):
+    """Near the deep limit the rudder's travel shrinks (eps.guard_rudder): the turn is still
+    made, slower, and the speed it bleeds no longer outruns the depth loop."""
+    rec, v = flown["regress_turn_speed_bleed"]
+    log, tr = rec.log, rec.truth
+    normal = log["mode"] == int(Mode.NORMAL)
+    room = np.maximum(log["eps_depth_hi_m"], log["eps_depth_lo_m"]) - log["depth_est_m"]
+    near = normal & (room < 2.0)
+    # (the logged limit is the limiter's command, within a few m of the guard's limit)
+    assert near.any() and np.abs(log["rudder_cmd_rad"][near]).max() < np.radians(16.0)
+    psi = np.unwrap(tr["psi_rad"])
+    assert abs(psi[-1] - psi[0]) > np.radians(90.0)                  # it turned
+    assert v["exit"]["worst_soe_margin_m"] > 2.0
 
 
 def test_a_pitch_order_does_not_become_depth_trim(flown):
