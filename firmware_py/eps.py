@@ -15,10 +15,11 @@ The EPS is a parameter record :data:`PARAMS` (filled once by :func:`~eps_data.lo
 ``eps_<vehicle>.toml``, ``eps_model_<vehicle>.json``, the prior weights files and the SOE table)
 and a state record :data:`STATE`, whose ``status`` is the :data:`~signals.EPS_STATUS` group by
 name, with :class:`~signals.EpsLimit` and :class:`~signals.EpsChannel` bits and the SOE table's
-id, boundary and samples (:func:`stamp_provenance`, from the parameters). The firmware's tick
-calls, in this order: :func:`measure` (which primes the EPS with :func:`reset` on its first
-call), :func:`limit_speed`, :func:`limit_depth`, :func:`guard_pitch_order` (under a pitch order)
-and :func:`limit_pitch` (which writes the status bits); all are kernels taking ``(s, p, …)``,
+id, boundary and samples (:func:`stamp_provenance`, from the parameters, once at
+:func:`reset`). The firmware's tick calls, in this order: :func:`measure` (which primes the
+EPS with :func:`reset` on its first call), :func:`limit_speed`, :func:`limit_depth`,
+:func:`guard_pitch_order` (under a pitch order), :func:`limit_pitch` (which writes the status
+bits) and :func:`guard_rudder`; all are kernels taking ``(s, p, …)``,
 the state and parameter record views. They allocate nothing and never raise. (A Python front
 end for tests: ``tests/firmware/eps_blocks.py``.)
 
@@ -190,7 +191,9 @@ def reset(s, p, z: float, zd: float, th: float, q: float, u: float) -> None:
     """Start from the present measurement: estimates on it, the online networks at their
     initial weights, the depth and speed limiters' commands at the present depth and speed
     (the pitch limiter's at level), all three channels solved on the next tick. Counters and
-    the override are kept. :func:`measure` calls it on its first tick."""
+    the override are kept; the status names the SOE table (:func:`stamp_provenance`).
+    :func:`measure` calls it on its first tick."""
+    stamp_provenance(s, p)
     estimator.reset(s.depth, p.depth, z, zd)
     estimator.reset(s.pitch, p.pitch, th, q)
     estimator.reset(s.speed, p.speed, u, 0.0)
@@ -214,9 +217,9 @@ def override_tick(s, p, now_s: float) -> None:
 
 @kernel
 def stamp_provenance(s, p) -> None:
-    """Name the SOE table in the status (id, boundary, samples: constants of the parameters).
-    :func:`measure` runs it each tick; the firmware copies the same fields at start-up, so a
-    status sent before the first measurement names its table too."""
+    """Name the SOE table in the status (id, boundary, samples: constants of the parameters,
+    so once is enough). :func:`reset` runs it; the firmware copies the same fields at start-up,
+    so a status sent before the first measurement names its table too."""
     st = s.status
     st.soe_table_id = p.soe_table_id
     st.soe_boundary = p.soe_boundary
@@ -239,7 +242,6 @@ def measure(s, p, now_s: float, z: float, zd: float, th: float, q: float, u: flo
     2249)."""
     if not s.primed:
         reset(s, p, z, zd, th, q, u)
-    stamp_provenance(s, p)
     s.tick += 1
     s.iterations = 0
     override.tick(s.override, p.override, now_s)

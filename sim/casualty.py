@@ -583,7 +583,8 @@ class Outcome:
     when; theta_max_rad / theta_min_rad: most nose-up / nose-down pitch; phi_max_rad /
     phi_min_rad: most starboard / port heel; all from t = 0 to the end of the row's run. end:
     why the run ended (END_NAMES: the full duration, reached the surface threshold, passed the
-    stop depth, the stop pitch or the stop heel) and t_end_s when. z_end_m, u_end_mps: depth
+    stop depth, the stop pitch or the stop heel; with an afloat hold, stayed afloat through it
+    or sank back) and t_end_s when. z_end_m, u_end_mps: depth
     and surge speed at the end; zdot_end_mps: depth rate at the end. t_surface_s: when a run
     with an afloat hold first surfaced (NaN: never). recovery_s: when the recovery began.
     """
