@@ -15,8 +15,9 @@ The EPS is a parameter record :data:`PARAMS` (filled once by :func:`~eps_data.lo
 ``eps_<vehicle>.toml``, ``eps_model_<vehicle>.json``, the prior weights files and the SOE table)
 and a state record :data:`STATE`, whose ``status`` is the :data:`~signals.EPS_STATUS` group by
 name, with :class:`~signals.EpsLimit` and :class:`~signals.EpsChannel` bits and the SOE table's
-id, boundary and samples (:func:`stamp_provenance`, from the parameters, once at
-:func:`reset`). The firmware's tick calls, in this order: :func:`measure` (which primes the
+id, boundary and samples (:func:`stamp_provenance`, from the parameters, every
+:func:`measure`: three stores, and a status a consumer or a partial copy overwrote is whole
+again on the next tick). The firmware's tick calls, in this order: :func:`measure` (which primes the
 EPS with :func:`reset` on its first call), :func:`limit_speed`, :func:`limit_depth`,
 :func:`guard_pitch_order` (under a pitch order), :func:`limit_pitch` (which writes the status
 bits) and :func:`guard_rudder`; all are kernels taking ``(s, p, …)``,
@@ -191,9 +192,7 @@ def reset(s, p, z: float, zd: float, th: float, q: float, u: float) -> None:
     """Start from the present measurement: estimates on it, the online networks at their
     initial weights, the depth and speed limiters' commands at the present depth and speed
     (the pitch limiter's at level), all three channels solved on the next tick. Counters and
-    the override are kept; the status names the SOE table (:func:`stamp_provenance`).
-    :func:`measure` calls it on its first tick."""
-    stamp_provenance(s, p)
+    the override are kept. :func:`measure` calls it on its first tick."""
     estimator.reset(s.depth, p.depth, z, zd)
     estimator.reset(s.pitch, p.pitch, th, q)
     estimator.reset(s.speed, p.speed, u, 0.0)
@@ -217,9 +216,9 @@ def override_tick(s, p, now_s: float) -> None:
 
 @kernel
 def stamp_provenance(s, p) -> None:
-    """Name the SOE table in the status (id, boundary, samples: constants of the parameters,
-    so once is enough). :func:`reset` runs it; the firmware copies the same fields at start-up,
-    so a status sent before the first measurement names its table too."""
+    """Name the SOE table in the status (id, boundary, samples: constants of the parameters).
+    :func:`measure` runs it every tick; the firmware copies the same fields at start-up, so a
+    status sent before the first measurement names its table too."""
     st = s.status
     st.soe_table_id = p.soe_table_id
     st.soe_boundary = p.soe_boundary
@@ -244,6 +243,7 @@ def measure(s, p, now_s: float, z: float, zd: float, th: float, q: float, u: flo
         reset(s, p, z, zd, th, q, u)
     s.tick += 1
     s.iterations = 0
+    stamp_provenance(s, p)
     override.tick(s.override, p.override, now_s)
     estimator.update(s.depth, p.depth, s.depth_limiter.command, z, zd, u, dt)
     estimator.update(s.pitch, p.pitch, s.pitch_limiter.command, th, q, u, dt)
