@@ -3,6 +3,8 @@ defect)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from campaign_records import FLOOD, JAM, make_record, step
@@ -94,6 +96,51 @@ def test_detection_in_time_late_missed_and_misidentified(env, vspec) -> None:
     assert missed["failures"] == ["missed"] and not missed["detection"]["detected"]
     wrong = judge(make_record(mode=step(101.0, Mode.NORMAL, FLOOD), faults=jam), env, vspec)
     assert wrong["failures"] == ["misidentified"]
+
+
+def _servo_path(t, cmd, x0: float, max_rad: float, rate: float, tau: float):
+    """The vehicle's servo (lag, rate and position limits) driven by ``cmd`` from ``x0``."""
+    x = np.empty_like(t)
+    x[0] = x0
+    for k in range(t.size - 1):
+        target = min(max(cmd[k], -max_rad), max_rad)
+        x[k + 1] = x[k] + min(max((target - x[k]) / tau, -rate), rate) * (t[k + 1] - t[k])
+    return x
+
+
+def test_a_jam_is_observable_once_a_working_plane_would_be_elsewhere(env, vspec) -> None:
+    """The plant's jam is a runaway to the jammed angle at the servo's rate. The depth loop
+    drives the planes the same way for 10 s (seed 13 run 286): nothing tells the jam from a
+    working plane until the command turns back at 110 s, so a detection 3 s after that is in
+    time, not 13 s late; a runaway against the command is observable at once."""
+    from subeps.tools.campaign.verdict import _servo
+
+    max_rad, rate, tau = _servo("suboff70", "stern_plane")
+    jam_deg, t_turn = 20.0, 110.0
+    jam = [Fault(100.0, "stern_plane_jam", angle_deg=jam_deg)]
+    allowed = env.criteria["detection_delay_s"]["jam_dive"]
+
+    def judged(cmd_deg, detect_s):
+        rec = make_record(mode=step(detect_s, Mode.NORMAL, JAM), faults=jam,
+                          log_extra={"stern_plane_cmd_rad": lambda t: np.radians(cmd_deg(t))})
+        t = rec.truth["t_s"]
+        after = t >= 100.0
+        path = _servo_path(t[after], np.full(after.sum(), np.radians(jam_deg)), 0.0,
+                           max_rad, rate, tau)
+        rec.truth["stern_plane_rad"] = np.where(after, np.interp(t, t[after], path), 0.0)
+        return judge(rec, env, vspec)["detection"]
+
+    def along(t):                                   # the depth loop's ramp, at the servo rate
+        ramp = np.minimum(math.degrees(rate) * (t - 100.0), jam_deg)
+        return np.where(t < 100.0, 0.0, np.where(t < t_turn, ramp, 0.0))
+
+    d = judged(along, t_turn + 3.0)
+    assert d["observable_t_s"] == pytest.approx(t_turn + math.radians(3.0) / rate, abs=0.11)
+    assert not d["late"] and d["detection_delay_s"] < allowed
+    assert d["delay_from_onset_s"] == pytest.approx(13.0, abs=0.06)
+    assert judged(along, t_turn + allowed + 1.5)["late"]
+    against = judged(lambda t: np.zeros_like(t), 100.0 + allowed + 1.5)
+    assert against["observable_t_s"] < 101.0 and against["late"]
 
 
 def test_casualties_below_the_detection_thresholds_need_not_be_detected(env, vspec) -> None:

@@ -20,11 +20,12 @@ Facts (DESIGN.md "Assurance"):
   or in a run without one); after the onset, a response of the other kind (a jam recovery for a
   flood) is **misidentified**.
 * **detection** — ``detected`` (a response at or after the onset), ``detection_delay_s`` (for a jam
-  from when it became observable: a working servo on the firmware's commands ``jam_observable_deg``
-  from the jammed angle; ``delay_from_onset_s`` from the onset; a jam never observable need not be
-  detected) against the allowed delay (the SOE spec's ``detection_delay_s`` of the casualty; for
-  a hole smaller than the SOE's, with ``flood_delay_by_water``, the time that hole takes to let
-  in the water the SOE's hole lets in by its delay: delay·A_soe/A);
+  from when it became observable: a working servo on the firmware's commands
+  ``jam_observable_deg`` from the jammed surface's angle; ``delay_from_onset_s`` from the onset;
+  a jam never observable need not be detected) against the allowed delay (the SOE spec's
+  ``detection_delay_s`` of the casualty; for a hole smaller than the SOE's, with
+  ``flood_delay_by_water``, the time that hole takes to let in the water the SOE's hole lets in
+  by its delay: delay·A_soe/A);
   ``late`` beyond it, ``missed`` never — both only for casualties the firmware must detect
   (``must_detect``: campaign spec ``[verdict]``). A casualty that strikes while a (false-alarm)
   response already runs is ``already_responding``: detected at once, never misidentified (the false
@@ -133,22 +134,32 @@ def _servo(vehicle: str, surface: str) -> tuple[float, float, float]:
     return float(v["max_rad"]), float(v["rate_radps"]), float(v["tau_s"])
 
 
-def jam_observable_at(log: np.ndarray, cas: dict, vspec: dict, vehicle: str) -> float:
+def jam_observable_at(log: np.ndarray, truth: np.ndarray, cas: dict, vspec: dict,
+                      vehicle: str) -> float:
     """When a jam becomes observable: the first log tick at or after the onset where a working
     surface — the vehicle's servo (rate limit and lag) driven by the firmware's commands from
-    the jammed angle — would be ``jam_observable_deg`` or more from the jammed angle. A plane
-    that jams where it is commanded to stay cannot be told from a working one until the command
-    moves it away. ``inf`` if that never happens in the run."""
-    if len(log) == 0 or cas["command"] not in (log.dtype.names or ()):
+    where the surface was at the onset — would be ``jam_observable_deg`` or more from where the
+    jammed surface is (the truth's surface angle). The plant's jam is a runaway to the jammed
+    angle at the servo's rate, so a plane that jams while it is being driven the same way, or
+    where it is commanded to stay, cannot be told from a working one until the command moves
+    it elsewhere (campaign seed 13 run 286: a jam at 24.1° while the depth loop drove the
+    planes to 25° for 13 s). ``inf`` if that never happens in the run."""
+    names = log.dtype.names or ()
+    surf = f"{cas['surface']}_rad"
+    if len(log) == 0 or cas["command"] not in names or surf not in (truth.dtype.names or ()):
         return cas["t_s"]
     lt = np.asarray(log["t_s"], dtype=float)
     cmd = np.asarray(log[cas["command"]], dtype=float)
+    actual = np.interp(lt, np.asarray(truth["t_s"], dtype=float),
+                       np.asarray(truth[surf], dtype=float))
     max_rad, rate, tau = _servo(vehicle, cas["surface"])
-    jam = math.radians(cas["size"])
     tol = math.radians(vspec["jam_observable_deg"])
-    x = jam
-    for k in range(int(np.searchsorted(lt, cas["t_s"] - _EPS_T)), lt.size):
-        if abs(x - jam) >= tol:
+    k0 = int(np.searchsorted(lt, cas["t_s"] - _EPS_T))
+    if k0 >= lt.size:
+        return math.inf
+    x = float(actual[k0])
+    for k in range(k0, lt.size):
+        if abs(x - actual[k]) >= tol:
             return float(lt[k])
         if k + 1 < lt.size and math.isfinite(cmd[k]):
             target = min(max(cmd[k], -max_rad), max_rad)
@@ -363,7 +374,7 @@ def judge(rec, env, vspec: dict) -> dict:
         detected = k is not None
         t_obs = t_c
         if cas["expect"] == "jam":
-            t_obs = max(t_c, jam_observable_at(rec.log, cas, vspec, sc.vehicle))
+            t_obs = max(t_c, jam_observable_at(rec.log, rec.truth, cas, vspec, sc.vehicle))
         must = bool(cas["must_detect"] and (math.isfinite(t_obs) or detected))
         delay = float(t[k] - t_c) if detected else math.nan
         delay_obs = max(float(t[k]) - t_obs, 0.0) if detected and math.isfinite(t_obs) else delay
