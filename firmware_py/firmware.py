@@ -126,6 +126,7 @@ STATE = Record("firmware_state", (
     F("detected_s", "s", "when the casualty was detected", init=math.nan),
     F("started", "", "the control loop runs (reset after a failsafe)", "?"),
     F("since_start_s", "s", "time since the control loop (re)started"),
+    F("blind_s", "s", "time the sensors have been stale (the present or last gap)"),
     F("ticks", "", "ticks run", "i8"),
     F("failsafe_ticks", "", "ticks in the stale-sensor safe state", "i8"),
     F("failsafe_entries", "", "entries into the stale-sensor safe state", "i8"),
@@ -218,11 +219,15 @@ def log_row(S, row, t_s: float) -> None:
 # ------------------------------------------------------------------------------ the tick
 @kernel
 def _restart(s, p, h) -> None:
-    """(Re)start the control loop from the live state (bumpless)."""
+    """(Re)start the control loop from the live state (bumpless). After a gap no longer than
+    a DVL coast (``heave.coast_s``) the heaviness observer resumes with its estimate
+    (:func:`heave.resume`): restarted from 0, its 10 s settle found a flood struck before a 2.8 s
+    link loss 7 s late (campaign seed 14 run 8369)."""
     z, u = h[SNS.depth_m], h[SNS.speed_mps]
     autopilot.reset(s.autopilot, p.autopilot, z, u)
     nav.reset(s.nav, p.nav, z, h[SNS.q_radps])
-    heave.reset(s.heave)
+    if not (s.blind_s <= p.heave.coast_s and heave.resume(s.heave)):
+        heave.reset(s.heave)
     s.flood.timer_s = 0.0
     s.sinking.timer_s = 0.0
     detectors.jam_reset(s.stern_jam, h[SNS.stern_plane_rad])
@@ -315,7 +320,9 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     if fs & FS_SENSOR_STALE:
         if not s.failsafe & FS_SENSOR_STALE:
             s.failsafe_entries += 1
+            s.blind_s = 0.0
         s.failsafe_ticks += 1
+        s.blind_s += dt
         _safe_state(s, p)
         if s.mode == MODE_RECOVERY:
             recovery.update(s.recovery, p.recovery, dt, s.cmd, th, s.nav.q_radps, z,

@@ -41,7 +41,8 @@ def test_every_class_has_its_scenario():
                               "regress_flooding_aft", "regress_sensor_faults",
                               "regress_recovery_ends", "regress_slow_row",
                               "regress_turn_at_deep_limit", "regress_pitch_order_trim",
-                              "regress_start_past_cliff", "regress_turn_speed_bleed"}
+                              "regress_start_past_cliff", "regress_turn_speed_bleed",
+                              "regress_flood_link_loss"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -168,3 +169,18 @@ def test_a_boat_past_the_cliff_is_slowed_not_climbed(flown):
     assert np.ptp(tr["z_m"][first]) < 5.0
     assert (tr["u_mps"][tr["t_s"] > 40.0] / KNOT_MPS).max() < 14.0
     assert casualties(rec) == [] and v["failures"] == []
+
+
+def test_a_flood_is_not_forgotten_in_a_short_link_loss(flown):
+    """The heaviness estimate before the gap is where the observer goes on from after it (not
+    0 and a 10 s settle), and the flood is found in time."""
+    rec, v = flown["regress_flood_link_loss"]
+    log = rec.log
+    normal = log["mode"] == int(Mode.NORMAL)
+    gap = np.flatnonzero(log["mode"] == int(Mode.FAILSAFE))
+    assert gap.size, "the link loss puts the firmware in its failsafe"
+    before = log["heaviness_t"][gap[0] - 1]
+    after = log["heaviness_t"][gap[-1] + 2]
+    assert normal[gap[-1] + 2] and before > 2.0
+    assert after > 0.5 * before, (before, after)
+    assert v["detection"]["response"] == "FLOODING" and not v["detection"]["late"]
