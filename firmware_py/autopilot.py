@@ -88,6 +88,7 @@ STATE = Record("autopilot_state", (
     F("pitch_flown_rad", "rad", "the pitch command flown (after a pitch order and the EPS)"),
     F("pitch_ref_rad", "rad", "the rate-limited pitch reference of the pitch loop",
       init=math.nan),
+    F("pitch_gain", "1", "the plane gain (plane_gain) the pitch integrator was last scaled to"),
     F("stern_cmd_rad", "rad", "stern-plane command"),
     F("sail_cmd_rad", "rad", "sail-plane command"),
     F("rudder_cmd_rad", "rad", "rudder command"),
@@ -166,6 +167,7 @@ def reset(s, p, depth_m: float, speed_mps: float) -> None:
     s.depth_ref_m = depth_m
     s.speed_ref_mps = speed_mps if speed_mps == speed_mps else 0.0
     s.pitch_ref_rad = math.nan              # taken from the measured pitch on the first tick
+    s.pitch_gain = 0.0
 
 
 @kernel
@@ -251,9 +253,15 @@ def attitude_stage(s, p, pitch_cmd_rad: float, pitch_rad: float, q_radps: float,
     """The stern planes fly the pitch command, the sail planes damp the depth-rate error;
     with the stern planes out, the sail planes fly the pitch. The pitch loop's reference follows
     the command at no more than ``pitch_ref_rate_radps`` and its integrator may only shrink
-    while the reference moves: a 20° step of a pitch order flown at once overshot by 5°."""
+    while the reference moves: a 20° step of a pitch order flown at once overshot by 5°. The
+    integrator's plane is scaled with the plane gain, so that it stands for the same moment as
+    the speed changes: held as an angle, the rise plane built at 6.5 kn pitched a boat
+    speeding up to 10 kn 5.6° over its command (campaign seed 15 run 1045)."""
     k = plane_gain(p, speed_mps)
     pid.set_gains(s.pitch_pid, p.pitch_pid, k * p.pitch_kp, k * p.pitch_ki, 0.0)
+    if s.pitch_gain > 0.0:
+        s.pitch_pid.integral *= k / s.pitch_gain
+    s.pitch_gain = k
     if not s.pitch_ref_rad == s.pitch_ref_rad:
         s.pitch_ref_rad = pitch_rad if pitch_rad == pitch_rad else 0.0
     moving = False

@@ -42,7 +42,7 @@ def test_every_class_has_its_scenario():
                               "regress_recovery_ends", "regress_slow_row",
                               "regress_turn_at_deep_limit", "regress_pitch_order_trim",
                               "regress_start_past_cliff", "regress_turn_speed_bleed",
-                              "regress_flood_link_loss"}
+                              "regress_flood_link_loss", "regress_pitch_order_accelerating"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -184,3 +184,18 @@ def test_a_flood_is_not_forgotten_in_a_short_link_loss(flown):
     assert normal[gap[-1] + 2] and before > 2.0
     assert after > 0.5 * before, (before, after)
     assert v["detection"]["response"] == "FLOODING" and not v["detection"]["late"]
+
+
+def test_a_held_pitch_order_is_flown_as_the_boat_speeds_up(flown):
+    """From 6.5 to 10 kn under a climb order at the EPS's pitch limit the pitch stays within
+    2° of the command flown (the integrator's plane scaled with the plane gain); it ran 5.6°
+    over it before."""
+    rec, v = flown["regress_pitch_order_accelerating"]
+    t, log = rec.log["t_s"], rec.log
+    held = (t > 215.0) & (t < 257.0)
+    pitch = np.degrees(np.interp(t[held], rec.truth["t_s"], rec.truth["theta_rad"]))
+    flown_cmd = np.degrees(log["eps_pitch_limited_rad"][held])
+    kn = np.interp(t[held], rec.truth["t_s"], rec.truth["u_mps"]) / KNOT_MPS
+    assert kn[0] < 8.0 and kn[-1] > 9.8                         # it did speed up
+    assert np.abs(pitch - flown_cmd).max() < 2.0, np.abs(pitch - flown_cmd).max()
+    assert v["exit"]["pitch_exit_s"] == 0.0
