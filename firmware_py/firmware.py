@@ -409,8 +409,14 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         fs |= FS_ACTUATOR_DISAGREE
     hv = s.heave
     v_dvl = h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else 0.0
+    # a plane whose feedback is out is where its servo model is, not at the held feedback (held
+    # 5.6° off the moving plane at 17 kn it read as 9 t: a false flood alarm, seed 16 run 5691)
+    stern = (h[SNS.stern_plane_rad] if validate.current(vs, SNS.stern_plane_rad)
+             else s.stern_jam.model_rad)
+    sail = (h[SNS.sail_plane_rad] if validate.current(vs, SNS.sail_plane_rad)
+            else s.sail_jam.model_rad)
     heave.update(hv, p.heave, dt, u, s.nav.w_mps, th, phi, s.nav.q_hull_radps,  # unsmoothed:
-                 h[SNS.stern_plane_rad], h[SNS.sail_plane_rad], v_dvl, r,   # no filter lag
+                 stern, sail, v_dvl, r,                                    # no filter lag
                  h[SNS.p_radps], s.nav.w_switched,
                  not s.nav.w_from_dvl and s.nav.dvl_lost_s < p.heave.coast_s)
     detectors.flood_update(s.flood, p.flood, dt, hv.heaviness_t, hv.heaviness_rate_tps,

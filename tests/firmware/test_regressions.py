@@ -42,7 +42,8 @@ def test_every_class_has_its_scenario():
                               "regress_recovery_ends", "regress_slow_row",
                               "regress_turn_at_deep_limit", "regress_pitch_order_trim",
                               "regress_start_past_cliff", "regress_turn_speed_bleed",
-                              "regress_flood_link_loss", "regress_pitch_order_accelerating"}
+                              "regress_flood_link_loss", "regress_pitch_order_accelerating",
+                              "regress_plane_feedback_dropout"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -199,3 +200,15 @@ def test_a_held_pitch_order_is_flown_as_the_boat_speeds_up(flown):
     assert kn[0] < 8.0 and kn[-1] > 9.8                         # it did speed up
     assert np.abs(pitch - flown_cmd).max() < 2.0, np.abs(pitch - flown_cmd).max()
     assert v["exit"]["pitch_exit_s"] == 0.0
+
+
+def test_a_plane_feedback_dropout_is_not_flooding(flown):
+    """The stern-plane feedback out for 8.4 s at 17 kn while the planes move: no alarm, and the
+    heaviness estimate stays under the detector's threshold through the dropout (it read 9 t
+    with the held feedback)."""
+    rec, _ = flown["regress_plane_feedback_dropout"]
+    assert casualties(rec) == [] and (rec.log["mode"] == int(Mode.NORMAL)).all()
+    out = (rec.log["t_s"] > 214.9) & (rec.log["t_s"] < 226.0)
+    moved = np.ptp(np.degrees(rec.truth["stern_plane_rad"][out]))
+    assert moved > 4.0                                          # the plane did move meanwhile
+    assert np.abs(rec.log["heaviness_t"][out]).max() < 4.0
