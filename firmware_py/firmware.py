@@ -127,6 +127,8 @@ STATE = Record("firmware_state", (
     F("started", "", "the control loop runs (reset after a failsafe)", "?"),
     F("since_start_s", "s", "time since the control loop (re)started"),
     F("blind_s", "s", "time the sensors have been stale (the present or last gap)"),
+    F("pitch_dr_rad", "rad", "the pitch carried on the pitch rate while the sensors are stale "
+      "(the last good pitch otherwise)", init=math.nan),
     F("ticks", "", "ticks run", "i8"),
     F("failsafe_ticks", "", "ticks in the stale-sensor safe state", "i8"),
     F("failsafe_entries", "", "entries into the stale-sensor safe state", "i8"),
@@ -325,7 +327,14 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         s.blind_s += dt
         _safe_state(s, p)
         if s.mode == MODE_RECOVERY:
-            recovery.update(s.recovery, p.recovery, dt, s.cmd, th, s.nav.q_radps, z,
+            vs = s.validator                 # the pitch out: carried on the gyro (a pitch
+            q = h[SNS.q_radps] if validate.usable(vs, SNS.q_radps) else s.nav.q_radps
+            if validate.usable(vs, SNS.pitch_rad):   # held for 9 s let an aft-flood rise blow
+                s.pitch_dr_rad = th                  # the bow up to 54°: seed 16 run 2931)
+            elif finite(q + s.pitch_dr_rad):
+                s.pitch_dr_rad += q * dt
+            recovery.update(s.recovery, p.recovery, dt, s.cmd,
+                            s.pitch_dr_rad if finite(s.pitch_dr_rad) else th, q, z,
                             s.nav.depth_rate_mps, u)
         elif s.mode == MODE_HOLD:
             recovery.hold(s.recovery, p.recovery, s.cmd, h[SNS.mbt_fwd_water_frac],
@@ -336,6 +345,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         return
     if s.mode == MODE_FAILSAFE:             # sensors are back: resume from the live state
         s.mode = MODE_NORMAL
+    s.pitch_dr_rad = th
     if not s.started:
         _restart(s, p, h)
     s.since_start_s += dt

@@ -43,7 +43,7 @@ def test_every_class_has_its_scenario():
                               "regress_turn_at_deep_limit", "regress_pitch_order_trim",
                               "regress_start_past_cliff", "regress_turn_speed_bleed",
                               "regress_flood_link_loss", "regress_pitch_order_accelerating",
-                              "regress_plane_feedback_dropout"}
+                              "regress_plane_feedback_dropout", "regress_pitch_dropout_in_rise"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -212,3 +212,15 @@ def test_a_plane_feedback_dropout_is_not_flooding(flown):
     moved = np.ptp(np.degrees(rec.truth["stern_plane_rad"][out]))
     assert moved > 4.0                                          # the plane did move meanwhile
     assert np.abs(rec.log["heaviness_t"][out]).max() < 4.0
+
+
+def test_a_rise_without_its_pitch_sensor_steers_on_the_gyro(flown):
+    """The pitch sensor out for 9.4 s early in an aft-flood rise: the recovery carries the pitch
+    on the pitch rate and shifts the blow in time; the bow stays under 30° (it reached 54°
+    on the held pitch)."""
+    rec, v = flown["regress_pitch_dropout_in_rise"]
+    assert v["detection"]["response"] == "FLOODING"
+    out = (rec.log["t_s"] > 143.2) & (rec.log["t_s"] < 152.7)
+    assert (rec.log["mode"][out] == int(Mode.RECOVERY)).all()
+    assert np.degrees(rec.truth["theta_rad"][rec.truth["t_s"] > 125.0]).max() < 30.0
+    assert v["recovery"]["peak_pitch_deg"] < 30.0
