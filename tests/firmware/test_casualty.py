@@ -129,8 +129,8 @@ def test_a_plane_frozen_near_its_command_is_a_jam_and_a_working_one_is_not(froze
     """The commanded angle swings ±6.5° about 15° for 3 s (a depth loop working): the servo
     model, lagging and rate-limited, departs from a plane frozen at 15° by about the 3°
     threshold, not for ``persist_s``, yet the plane is stuck — the frozen rule finds it once
-    the servo model has moved ``freeze_travel_rad`` (2.5°) while the feedback stayed within 1°.
-    The same commands on a servo that follows its model (0.1° noise) are no jam."""
+    the servo model has moved 4° while the feedback stayed within 1°. The same commands on a
+    servo that follows its model (0.1° noise) are no jam."""
     p = Firmware("suboff70").p["stern_jam"]
     s = detectors.JAM_STATE.new()[0]
     detectors.jam_reset(s, math.radians(15.0))
