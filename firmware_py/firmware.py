@@ -224,11 +224,15 @@ def _restart(s, p, h) -> None:
     """(Re)start the control loop from the live state (bumpless). After a gap no longer than
     a DVL coast (``heave.coast_s``) the heaviness observer resumes with its estimate
     (:func:`heave.resume`): restarted from 0, its 10 s settle found a flood struck before a 2.8 s
-    link loss 7 s late (campaign seed 14 run 8369)."""
+    link loss 7 s late (campaign seed 14 run 8369). The flood detector then waits ``suspend_s``
+    as after a coast: the last frames before a link loss and the planes' bumpless restart after
+    it read as up to 10 t for 2 s (a false alarm without the wait: seed 18 run 2101)."""
     z, u = h[SNS.depth_m], h[SNS.speed_mps]
     autopilot.reset(s.autopilot, p.autopilot, z, u)
     nav.reset(s.nav, p.nav, z, h[SNS.q_radps])
-    if not (s.blind_s <= p.heave.coast_s and heave.resume(s.heave)):
+    if s.blind_s <= p.heave.coast_s and heave.resume(s.heave):
+        s.flood.since_disagree_s = 0.0
+    else:
         heave.reset(s.heave)
     s.flood.timer_s = 0.0
     s.sinking.timer_s = 0.0

@@ -43,7 +43,8 @@ def test_every_class_has_its_scenario():
                               "regress_turn_at_deep_limit", "regress_pitch_order_trim",
                               "regress_start_past_cliff", "regress_turn_speed_bleed",
                               "regress_flood_link_loss", "regress_pitch_order_accelerating",
-                              "regress_plane_feedback_dropout", "regress_pitch_dropout_in_rise"}
+                              "regress_plane_feedback_dropout", "regress_pitch_dropout_in_rise",
+                              "regress_link_loss_not_flooding"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -224,3 +225,12 @@ def test_a_rise_without_its_pitch_sensor_steers_on_the_gyro(flown):
     assert (rec.log["mode"][out] == int(Mode.RECOVERY)).all()
     assert np.degrees(rec.truth["theta_rad"][rec.truth["t_s"] > 125.0]).max() < 30.0
     assert v["recovery"]["peak_pitch_deg"] < 30.0
+
+
+def test_a_short_link_loss_without_a_flood_raises_no_alarm(flown):
+    """The resumed heaviness observer reads several tonnes for a moment after a 0.6 s link loss;
+    the flood detector waits ``suspend_s`` before it judges again."""
+    rec, _ = flown["regress_link_loss_not_flooding"]
+    assert (rec.log["mode"] == int(Mode.FAILSAFE)).any()         # the link loss did happen
+    assert casualties(rec) == []
+    assert not (rec.log["mode"] == int(Mode.RECOVERY)).any()
