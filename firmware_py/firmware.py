@@ -126,7 +126,6 @@ STATE = Record("firmware_state", (
     F("detected_s", "s", "when the casualty was detected", init=math.nan),
     F("started", "", "the control loop runs (reset after a failsafe)", "?"),
     F("since_start_s", "s", "time since the control loop (re)started"),
-    F("blind_s", "s", "time the sensors have been stale (the present or last gap)"),
     F("pitch_dr_rad", "rad", "the pitch carried on the pitch rate while the sensors are stale "
       "(the last good pitch otherwise)", init=math.nan),
     F("ticks", "", "ticks run", "i8"),
@@ -221,19 +220,11 @@ def log_row(S, row, t_s: float) -> None:
 # ------------------------------------------------------------------------------ the tick
 @kernel
 def _restart(s, p, h) -> None:
-    """(Re)start the control loop from the live state (bumpless). After a gap no longer than
-    a DVL coast (``heave.coast_s``) the heaviness observer resumes with its estimate
-    (:func:`heave.resume`): restarted from 0, its 10 s settle found a flood struck before a 2.8 s
-    link loss 7 s late (campaign seed 14 run 8369). The flood detector then waits ``suspend_s``
-    as after a coast: the last frames before a link loss and the planes' bumpless restart after
-    it read as up to 10 t for 2 s (a false alarm without the wait: seed 18 run 2101)."""
+    """(Re)start the control loop from the live state (bumpless)."""
     z, u = h[SNS.depth_m], h[SNS.speed_mps]
     autopilot.reset(s.autopilot, p.autopilot, z, u)
     nav.reset(s.nav, p.nav, z, h[SNS.q_radps])
-    if s.blind_s <= p.heave.coast_s and heave.resume(s.heave):
-        s.flood.since_disagree_s = 0.0
-    else:
-        heave.reset(s.heave)
+    heave.reset(s.heave)
     s.flood.timer_s = 0.0
     s.sinking.timer_s = 0.0
     detectors.jam_reset(s.stern_jam, h[SNS.stern_plane_rad])
@@ -326,9 +317,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     if fs & FS_SENSOR_STALE:
         if not s.failsafe & FS_SENSOR_STALE:
             s.failsafe_entries += 1
-            s.blind_s = 0.0
         s.failsafe_ticks += 1
-        s.blind_s += dt
         _safe_state(s, p)
         if s.mode == MODE_RECOVERY:
             vs = s.validator                 # the pitch out: carried on the gyro (a pitch

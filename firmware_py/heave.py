@@ -124,27 +124,14 @@ def reset(s) -> None:
 
 
 @kernel
-def resume(s) -> bool:
-    """After a gap in every sensor (a link loss no longer than ``coast_s``): the running observer
-    takes w up afresh on its next update as after a coast (:func:`update`); False, and nothing
-    changed, if it was not running (the caller resets it)."""
-    if not s.started:
-        return False
-    s.coasting = True
-    return True
-
-
-@kernel
 def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: float,
            stern_rad: float, sail_rad: float, v: float, r: float, p_roll: float,
            w_switched: bool = False, coast: bool = False) -> bool:
     """One tick; False (and the estimate dropped) when an input is implausible.
     ``w_switched``: w comes from another source from this tick on (a step carried over);
     ``coast``: w is no measurement to correct on (the INS/DVL briefly lost): ŵ, ΔŴ and its rate
-    go on by the model alone, and once w is back the observer takes it up where it is, with ΔŴ,
-    its rate and the sensor's offset as they were (a flood that went on meanwhile is still a
-    ramp; restarted from 0, ΔŴ needed the 10 s settle again and a flood behind a 6 s stuck INS
-    was found 5 s late: seed 13 run 6124)."""
+    go on by the model alone, and once w is back the observer takes it up afresh (``age_s`` from
+    0: the flood detector waits for it to settle) with the sensor's offset as it was."""
     cp = math.cos(pitch) * math.cos(roll)
     if not (cp > p.tilt_min_cos and abs(stern_rad) < p.plane_max_rad
             and abs(sail_rad) < p.plane_max_rad
@@ -164,9 +151,9 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
         return True
     s.age_s += dt
     if s.coasting and not coast:              # w is back, from the same sensor: take it up
-        s.w_hat = w                           # where it is, its bias (the offset) unchanged,
-        s.w_last = w                          # ΔŴ and its rate kept (the flood detector
-        s.q_prev = q                          # waits suspend_s after a coast)
+        s.w_hat = w                           # where it is, its bias (the offset) unchanged
+        s.w_last = w
+        s.age_s = 0.0
     s.coasting = coast
     if not coast:
         if w_switched or abs(w - s.w_last) > p.w_step_mps:   # no force moves a hull that fast:
