@@ -11,6 +11,7 @@ from campaign_records import FLOOD, JAM, make_record, step
 
 from subeps.firmware_py.signals import Casualty, Mode
 from subeps.hil.scenario import Fault, Order
+from subeps.sim.models.submarine import servo_rate
 from subeps.tools.campaign.verdict import judge, mode_names, response_kind, response_name
 
 
@@ -98,13 +99,12 @@ def test_detection_in_time_late_missed_and_misidentified(env, vspec) -> None:
     assert wrong["failures"] == ["misidentified"]
 
 
-def _servo_path(t, cmd, x0: float, max_rad: float, rate: float, tau: float):
-    """The vehicle's servo (lag, rate and position limits) driven by ``cmd`` from ``x0``."""
-    x = np.empty_like(t)
-    x[0] = x0
+def _jammed_path(t, jam_rad: float, max_rad: float, rate: float, tau: float):
+    """The plant's jammed surface from 0: its servo law driven to the jam angle."""
+    x = np.zeros_like(t)
     for k in range(t.size - 1):
-        target = min(max(cmd[k], -max_rad), max_rad)
-        x[k + 1] = x[k] + min(max((target - x[k]) / tau, -rate), rate) * (t[k + 1] - t[k])
+        x[k + 1] = x[k] + servo_rate(x[k], 0.0, 1.0, jam_rad, max_rad, rate, tau) * (
+            t[k + 1] - t[k])
     return x
 
 
@@ -125,8 +125,7 @@ def test_a_jam_is_observable_once_a_working_plane_would_be_elsewhere(env, vspec)
                           log_extra={"stern_plane_cmd_rad": lambda t: np.radians(cmd_deg(t))})
         t = rec.truth["t_s"]
         after = t >= 100.0
-        path = _servo_path(t[after], np.full(after.sum(), np.radians(jam_deg)), 0.0,
-                           max_rad, rate, tau)
+        path = _jammed_path(t[after], np.radians(jam_deg), max_rad, rate, tau)
         rec.truth["stern_plane_rad"] = np.where(after, np.interp(t, t[after], path), 0.0)
         return judge(rec, env, vspec)["detection"]
 

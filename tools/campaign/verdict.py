@@ -62,6 +62,7 @@ import math
 import numpy as np
 
 from subeps.firmware_py.signals import KNOT_MPS, Casualty, Mode
+from subeps.sim.models.submarine import servo_rate
 
 FAILURE_CLASSES = ("soe_exit", "false_alarm", "misidentified", "missed", "late",
                    "failed_recovery", "restriction", "loop_error")
@@ -162,8 +163,7 @@ def jam_observable_at(log: np.ndarray, truth: np.ndarray, cas: dict, vspec: dict
         if abs(x - actual[k]) >= tol:
             return float(lt[k])
         if k + 1 < lt.size and math.isfinite(cmd[k]):
-            target = min(max(cmd[k], -max_rad), max_rad)
-            x += min(max((target - x) / tau, -rate), rate) * (lt[k + 1] - lt[k])
+            x += servo_rate(x, cmd[k], 0.0, 0.0, max_rad, rate, tau) * (lt[k + 1] - lt[k])
     return math.inf
 
 
