@@ -320,10 +320,12 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         s.failsafe_ticks += 1
         _safe_state(s, p)
         if s.mode == MODE_RECOVERY:
-            vs = s.validator                 # the pitch out: carried on the gyro (a pitch
+            # the pitch sensor out: the pitch carried on the gyro (a pitch held for 9 s let an
+            # aft-flood rise blow the bow up to 54°: seed 16 run 2931)
+            vs = s.validator
             q = h[SNS.q_radps] if validate.usable(vs, SNS.q_radps) else s.nav.q_radps
-            if validate.usable(vs, SNS.pitch_rad):   # held for 9 s let an aft-flood rise blow
-                s.pitch_dr_rad = th                  # the bow up to 54°: seed 16 run 2931)
+            if validate.usable(vs, SNS.pitch_rad):
+                s.pitch_dr_rad = th
             elif finite(q + s.pitch_dr_rad):
                 s.pitch_dr_rad += q * dt
             recovery.update(s.recovery, p.recovery, dt, s.cmd,
