@@ -516,7 +516,7 @@ def load_params(vehicle: str = "suboff70", rate_hz: float = 20.0, *, eps_enabled
          "sinking_backstop.")
     hv = _table(raw, "heave_observer", str(f))
     keys = ("bandwidth_radps", "w_step_mps", "innovation_max_mps", "innovation_filter_s",
-            "coast_s")
+            "coast_s", "step_refine_s")
     guards = ("tilt_min_cos", "plane_max_rad")
     if set(hv) != {*keys, *guards}:
         raise ParameterError(f"{f}: [heave_observer] needs exactly {', '.join(keys + guards)}")

@@ -20,9 +20,13 @@ estimated by a third-order Luenberger observer on w,
 
 all three poles at −ω: it tracks a ramp without lag, so the heaviness ΔŴ = d̂(m − Z_ẇ)/g and its
 rate are what is in the compartment and how fast it comes in (a constant bias gives an offset
-in ΔŴ but no rate). An input that is not finite, a plane beyond ±1 rad or an attitude beyond
-±60° drops the estimate (counted); the next good update starts afresh, and ``age_s`` counts
-from there (a stored ŵ from before a gap would read the gap's change in w as a step).
+in ΔŴ but no rate). A change of w in one tick that no force could make
+(``w_step_mps``) is a sensor step: carried over as an offset at once, then refined over
+``step_refine_s`` while ŵ coasts on the model (one tick's difference holds two ticks' noise,
+and a noise tick taken for a step would stay in the offset). An input that is not finite, a
+plane beyond ±1 rad or an attitude beyond ±60° drops the estimate (counted); the next good
+update starts afresh, and ``age_s`` counts from there (a stored ŵ from before a gap would
+read the gap's change in w as a step).
 """
 
 from __future__ import annotations
@@ -54,6 +58,9 @@ PARAMS = Record("heave_params", (
     F("bandwidth_radps", "rad/s", "observer triple pole ω", lo=1e-6),
     F("w_step_mps", "m/s", "a change of the measured w in one tick beyond this is a sensor step",
       lo=0.0),
+    F("step_refine_s", "s", "after a sensor step the observer coasts this long and takes the "
+      "mean of w less ŵ over it as the rest of the step (one tick's difference carries two "
+      "ticks' noise)", lo=0.0),
     F("innovation_max_mps", "m/s", "the observer's smoothed innovation beyond this: inconsistent",
       lo=0.0),
     F("innovation_filter_s", "s", "smoothing of the innovation", lo=0.0),
@@ -69,6 +76,9 @@ STATE = Record("heave_state", (
     F("w_hat", "m/s", "observer heave velocity"),
     F("w_last", "m/s", "the measured w of the last tick"),
     F("w_offset_mps", "m/s", "the sensor steps carried over: measured w less the hull's"),
+    F("refine_s", "s", "time left in the window that refines a sensor step"),
+    F("refine_sum_mps", "m/s", "sum over that window of w − ŵ"),
+    F("refine_n", "", "ticks in it", "i8"),
     F("q_prev", "rad/s", "the pitch rate of the last tick (the q̇ term)"),
     F("d_hat", "m/s²", "unexplained specific force"),
     F("r_hat", "m/s³", "its rate"),
@@ -87,7 +97,7 @@ STATE = Record("heave_state", (
 def load_params(p, vehicle: str = "suboff70", bandwidth_radps: float = 0.5,
                 w_step_mps: float = math.inf, innovation_max_mps: float = math.inf,
                 innovation_filter_s: float = 0.5, coast_s: float = 0.0,
-                path: str | Path | None = None) -> dict:
+                step_refine_s: float = 0.0, path: str | Path | None = None) -> dict:
     """Fill the observer's parameter record from ``heave_model_<vehicle>.json``."""
     f = Path(path) if path else DATA_DIR / f"heave_model_{vehicle}.json"
     m = json.loads(f.read_text())
@@ -108,6 +118,7 @@ def load_params(p, vehicle: str = "suboff70", bandwidth_radps: float = 0.5,
     p["innovation_max_mps"] = innovation_max_mps
     p["innovation_filter_s"] = innovation_filter_s
     p["coast_s"] = coast_s
+    p["step_refine_s"] = step_refine_s
     return m
 
 
@@ -121,6 +132,7 @@ def reset(s) -> None:
     s.age_s = 0.0
     s.heaviness_t = 0.0
     s.heaviness_rate_tps = 0.0
+    s.refine_s = 0.0
 
 
 @kernel
@@ -155,11 +167,24 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
         s.w_last = w
         s.age_s = 0.0
     s.coasting = coast
+    refining = False
     if not coast:
         if w_switched or abs(w - s.w_last) > p.w_step_mps:   # no force moves a hull that fast:
             s.w_hat += w - s.w_last           # a sensor step (a bias, the source changing) is
             s.w_offset_mps += w - s.w_last    # carried over, and the hull's w in the model is
             s.w_steps += 1                    # the measured one less it
+            s.refine_s = p.step_refine_s
+            s.refine_sum_mps = 0.0
+            s.refine_n = 0
+        elif s.refine_s > 0.0:                # the step's size from the mean over the window,
+            s.refine_sum_mps += w - s.w_hat   # the model alone carrying ŵ meanwhile (4.5 cm/s
+            s.refine_n += 1                   # of a 31 cm/s step left by one tick's noise read
+            s.refine_s -= dt                  # as 11 t: seed 22 runs 286 and 7980)
+            refining = True
+            if s.refine_s <= 0.0:
+                rest = s.refine_sum_mps / s.refine_n
+                s.w_hat += rest
+                s.w_offset_mps += rest
         s.w_last = w
     c = p.c
     wh = s.w_hat - s.w_offset_mps
@@ -172,7 +197,7 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
          + c[TERM.p_r] * p_roll * r)
     dq = q - s.q_prev                         # the q̇ term, integrated: c·Δq this tick
     s.q_prev = q
-    e = 0.0 if coast else w - s.w_hat
+    e = 0.0 if coast or refining else w - s.w_hat
     s.innovation_mps += dt / (p.innovation_filter_s + dt) * (e - s.innovation_mps)
     s.inconsistent = abs(s.innovation_mps) > p.innovation_max_mps
     om = p.bandwidth_radps

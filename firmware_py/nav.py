@@ -12,14 +12,15 @@ filter on x = (z, c, b) estimates it from
 * the INS/DVL velocity where the boat has one and it is usable, folded into its vertical share
   c_dvl = v_dvl·cosθ·sinφ + w_dvl·cosθ·cosφ = c + b + n_v (σ_v), b a slowly drifting bias;
 
-with c and b random walks (``heave_accel_mps2``, ``dvl_bias_drift``). Without the DVL the
-filter runs on depth alone (b is then unobservable and is left where it is). Outputs: the depth
-ẑ, the depth rate ż = −u·sinθ + ĉ — for the loops smoothed once more by a critically damped
-second-order filter (``depth_rate_filter_s``), so that the depth gauge's noise does not reach
-the planes — and, for the heaviness observer, which needs the heave velocity without the
-smoothing's lag, w = the INS/DVL heave velocity itself where it is usable (its bias makes an
-offset in the heaviness, not a rate; b̂ would carry a pitch or depth-gauge fault into it),
-else ĉ/(cosθ·cosφ).
+with c and b random walks (``heave_accel_mps2``, ``dvl_bias_drift``); a change of c_dvl in one
+tick that no force could make (``dvl_step_mps``) is a bias step and goes into b̂ at once.
+Without the DVL the filter runs on depth alone (b is then unobservable and is left where it
+is). Outputs: the depth ẑ, the depth rate ż = −u·sinθ + ĉ — for the loops smoothed once more
+by a critically damped second-order filter (``depth_rate_filter_s``), so that the depth
+gauge's noise does not reach the planes — and, for the heaviness observer, which needs the
+heave velocity without the smoothing's lag, w = the INS/DVL heave velocity itself where it is
+usable (its bias makes an offset in the heaviness, not a rate; b̂ would carry a pitch or
+depth-gauge fault into it), else ĉ/(cosθ·cosφ).
 
 Pitch for the loops: the INS pitch θ_m and pitch rate q_m are blended by a complementary filter,
 θ̂ ← θ̂ + dt·θ̇_m + (dt/τ_θ)(θ_m − θ̂) (``pitch_filter_s`` = τ_θ), θ̇_m = q·cosφ − r·sinφ (the
@@ -66,6 +67,8 @@ PARAMS = Record("nav_params", (
     F("attitude_innovation_filter_s", "s", "smoothing of the pitch innovation θ_m − θ̂", lo=0.0),
     F("attitude_innovation_max_rad", "rad", "the smoothed pitch innovation beyond this: the gyro "
       "and the INS pitch disagree", lo=0.0),
+    F("dvl_step_mps", "m/s", "the INS/DVL's vertical share changing by more in one tick is a "
+      "sensor step: carried into the bias b̂ at once, not into ĉ", lo=0.0),
     F("w_from_c_min_cos", "1", "without the DVL, w = ĉ/(cosθ·cosφ) only while cosθ·cosφ exceeds "
       "this (else NaN: near vertical the division magnifies ĉ's error)", lo=0.0),
 ))
@@ -96,6 +99,9 @@ STATE = Record("nav_state", (
       "out, a pitch step)", "?"),
     F("started", "", "the filter has been initialised", "?"),
     F("dvl_updates", "", "DVL updates taken", "i8"),
+    F("c_dvl_last", "m/s", "the INS/DVL's vertical share of the last tick (NaN: none)",
+      init=math.nan),
+    F("dvl_steps", "", "INS/DVL steps carried into the bias", "i8"),
     F("skipped", "", "updates skipped for a non-finite input", "i8"),
 ))
 
@@ -213,10 +219,17 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
     from_dvl = dvl_ok and abs(v_dvl + w_dvl) < math.inf
     if from_dvl:
         c_dvl = v_dvl * ct * sp + w_dvl * ct * cp
+        step = c_dvl - s.c_dvl_last
+        if abs(step) > p.dvl_step_mps:          # no force moves the hull that fast: a bias
+            s.bias_mps += step                  # step, not heave (in ĉ it was 0.3 m/s of
+            P[2, 2] += 2.0 * p.dvl_noise_mps ** 2   # depth rate for seconds: seed 22 run 286)
+            s.dvl_steps += 1
+        s.c_dvl_last = c_dvl
         _update(s, 0.0, 1.0, 1.0, c_dvl, p.dvl_noise_mps ** 2)
         s.dvl_updates += 1
         s.w_mps = w_dvl
     else:
+        s.c_dvl_last = math.nan
         s.w_mps = s.c_mps / cc if cc > p.w_from_c_min_cos else math.nan
     s.w_switched = from_dvl != s.w_from_dvl
     s.w_from_dvl = from_dvl

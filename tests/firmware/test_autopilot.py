@@ -71,6 +71,24 @@ def test_the_depth_rate_is_estimated_not_read():
     assert np.sqrt(np.mean((est - zd_true)[settled] ** 2)) < 0.03
 
 
+
+@pytest.mark.parametrize("bias", [0.3, -0.3])
+def test_a_dvl_bias_step_is_not_depth_rate(bias):
+    """A DVL heave bias of ±0.3 m/s setting in at once in a dive: no force moves the hull that
+    fast, so the navigation filter takes the step into its DVL-bias estimate and the depth rate
+    stays within 5 cm/s of the truth (taken as heave, it was 0.3 m/s off for seconds and moved
+    the planes: seed 22 run 286)."""
+    rec = fly(speed_kn=12, duration_s=120.0, orders=[{"t_s": 5.0, "depth_m": 160.0}],
+              faults=[{"t_s": 60.0, "kind": "sensor_bias", "channel": "w_mps", "value": bias,
+                       "duration_s": math.inf}])
+    t = rec.truth
+    zd_true = (-t["u_mps"] * np.sin(t["theta_rad"])
+               + t["v_mps"] * np.cos(t["theta_rad"]) * np.sin(t["phi_rad"])
+               + t["w_mps"] * np.cos(t["theta_rad"]) * np.cos(t["phi_rad"]))
+    err = np.abs(rec.log["depth_rate_est_mps"] - zd_true)[after(rec, 58.0)]
+    assert zd_true[after(rec, 58.0)].max() > 0.5                   # still diving at the step
+    assert err.max() < 0.05, err.max()
+
 @pytest.mark.parametrize("kn", [4.0, 8.0, 12.0, 18.0])
 def test_depth_keeping_spares_the_planes(kn):
     """With the default sensor noise the stern-plane command chattered by ±2° at 20 Hz: rms

@@ -46,6 +46,38 @@ def test_a_gap_in_the_plane_feedback_is_not_flooding():
 
 
 
+def _peak_after_dvl_step(seed: int, bias: float, refine_s: float | None = None) -> float:
+    """A DVL heave bias from tick 400 on a still hull at 5 m/s, the datasheet noise: the largest
+    heaviness estimate from then on."""
+    fw = Firmware("suboff70", 20, eps=False)
+    p, s = fw.p["heave"], heave.STATE.new()[0]
+    if refine_s is not None:
+        p["step_refine_s"] = refine_s
+    noise = np.random.default_rng(seed).normal(0.0, 0.02, 1000)
+    peak = 0.0
+    for k in range(1000):
+        w = noise[k] + (bias if k >= 400 else 0.0)
+        heave.update(s, p, 0.05, 5.0, w, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        if k >= 400:
+            peak = max(peak, abs(float(s["heaviness_t"])))
+    return peak
+
+
+def test_a_dvl_step_is_taken_over_whole_not_read_as_weight():
+    """A DVL bias step is carried over from one tick's difference and then refined over the
+    next second (the observer coasting meanwhile): over 40 noise seeds the heaviness estimate
+    after a 0.3 m/s step is what it is without one. Carried over from the one tick alone, the
+    two ticks' noise is left in the offset and read as tonnes (seed 22 run 286: 4.5 cm/s,
+    11 t, an emergency blow), and so is every noise tick taken for a step."""
+    def median_peak(bias: float, refine_s: float | None = None) -> float:
+        return float(np.median([_peak_after_dvl_step(seed, bias, refine_s)
+                                for seed in range(40)]))
+
+    assert median_peak(0.3) < median_peak(0.0) + 0.5
+    assert median_peak(0.3) < 4.5
+    assert median_peak(0.3, refine_s=0.0) > 6.0             # what the refinement takes out
+
+
 def test_the_observers_guards_are_the_data_files():
     """An update beyond casualty_suboff70.toml's [heave_observer] tilt_min_cos (cosθ·cosφ) or
     plane_max_rad is dropped; inside them it is taken."""

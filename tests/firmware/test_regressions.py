@@ -43,7 +43,8 @@ def test_every_class_has_its_scenario():
                               "regress_turn_at_deep_limit", "regress_pitch_order_trim",
                               "regress_start_past_cliff", "regress_turn_speed_bleed",
                               "regress_pitch_order_accelerating", "regress_plane_feedback_dropout",
-                              "regress_pitch_dropout_in_rise", "regress_link_loss_not_flooding"}
+                              "regress_pitch_dropout_in_rise", "regress_link_loss_not_flooding",
+                              "regress_dvl_bias_step"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -219,3 +220,18 @@ def test_a_short_link_loss_without_a_flood_raises_no_alarm(flown):
     assert (rec.log["mode"] == int(Mode.FAILSAFE)).any()         # the link loss did happen
     assert casualties(rec) == []
     assert not (rec.log["mode"] == int(Mode.RECOVERY)).any()
+
+
+def test_a_dvl_bias_step_is_neither_weight_nor_depth_rate(flown):
+    """A DVL heave bias of +0.31 m/s at once at 3.75 kn (and gone 56 s later): no alarm, the
+    heaviness estimate under 4 t and the depth rate within 5 cm/s of the truth through both
+    steps (the observer read 11 t and blew the tanks: seed 22 run 286)."""
+    rec, _ = flown["regress_dvl_bias_step"]
+    assert casualties(rec) == [] and (rec.log["mode"] == int(Mode.NORMAL)).all()
+    t = rec.truth
+    zd_true = (-t["u_mps"] * np.sin(t["theta_rad"])
+               + t["v_mps"] * np.cos(t["theta_rad"]) * np.sin(t["phi_rad"])
+               + t["w_mps"] * np.cos(t["theta_rad"]) * np.cos(t["phi_rad"]))
+    biased = (rec.log["t_s"] > 89.0) & (rec.log["t_s"] < 170.0)
+    assert np.abs(rec.log["heaviness_t"][biased]).max() < 4.0
+    assert np.abs(rec.log["depth_rate_est_mps"] - zd_true)[biased].max() < 0.05
