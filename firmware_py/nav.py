@@ -119,6 +119,7 @@ def reset(s, p, z: float, q: float) -> None:
     s.P[1, 1] = p.heave_init_mps ** 2
     s.P[2, 2] = p.dvl_bias_init_mps ** 2
     s.q_last = q
+    s.c_dvl_last = math.nan                   # a change across the gap is no step
     s.q_bias_radps = 0.0
     s.theta_b_rad = math.nan
     s.depth_rate_mps = s.depth_rate1_mps = s.depth_rate_smooth_mps = 0.0

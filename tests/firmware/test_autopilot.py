@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 from harness import after, fly
 
+from subeps.firmware_py import nav
+from subeps.firmware_py.firmware import Firmware
 from subeps.firmware_py.signals import KNOT_MPS
 
 
@@ -88,6 +90,24 @@ def test_a_dvl_bias_step_is_not_depth_rate(bias):
     err = np.abs(rec.log["depth_rate_est_mps"] - zd_true)[after(rec, 58.0)]
     assert zd_true[after(rec, 58.0)].max() > 0.5                   # still diving at the step
     assert err.max() < 0.05, err.max()
+
+
+def test_a_dvl_change_across_a_restart_is_not_a_step():
+    """The navigation filter compares the DVL with its last tick only while it runs: after a
+    restart (a link loss) the heave velocity may have changed by anything, and that is heave,
+    not a bias step; a step while it runs goes into the bias."""
+    p, s = Firmware("suboff70", 20, eps=False).p["nav"], nav.STATE.new()[0]
+
+    def tick(w: float) -> None:
+        nav.update(s, p, 0.05, 100.0, True, 0.0, 0.0, 5.0, 0.0, 0.0, 0.0, w, True)
+
+    for _ in range(100):
+        tick(0.0)
+    tick(0.3)
+    assert s["dvl_steps"] == 1 and abs(float(s["bias_mps"]) - 0.3) < 0.05
+    nav.reset(s, p, 100.0, 0.0)
+    tick(-0.3)
+    assert s["dvl_steps"] == 1 and float(s["bias_mps"]) == pytest.approx(0.0, abs=0.05)
 
 @pytest.mark.parametrize("kn", [4.0, 8.0, 12.0, 18.0])
 def test_depth_keeping_spares_the_planes(kn):
