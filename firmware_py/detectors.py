@@ -19,6 +19,9 @@
   than ``heaviness_t`` and growing by more than ``rate_tps`` for ``persist_s``, deeper than
   ``min_depth_m``, once the observer has settled. A disagreeing control surface suspends it
   (``suspended``): a jam's dive or climb is not flooding, and the jam detector answers first.
+  A surface disagrees for this rule once its disagreement has built up (:func:`jam_disagrees`):
+  a plane-feedback bias sitting at the jam threshold flickers across it with the noise, and
+  each flicker suspended the rule afresh, for as long as the bias lasted.
 * :func:`sinking_update` — the backstop: sinking faster than ``sink_rate_mps`` more than
   ``depth_error_m`` below the reference with the bow at or above ``min_pitch_rad`` although the
   depth loop asks for full bow-up, for ``persist_s`` (not under a pitch order, not in the grace
@@ -73,6 +76,9 @@ FLOOD_PARAMS = Record("flood_detector_params", (
     F("settle_s", "s", "not judged this long after the observer (re)starts", lo=0.0),
     F("min_depth_m", "m", "not judged shallower (surface effects)", lo=0.0),
     F("suspend_s", "s", "not judged this long after a control surface disagreed", lo=0.0),
+    F("disagree_min_s", "s", "a surface disagrees for the flood rule once its jam detector's "
+      "leaky timer holds this long (a feedback bias at the threshold flickers across it)",
+      lo=0.0),
 ))
 
 FLOOD_STATE = Record("flood_detector_state", (
@@ -161,6 +167,13 @@ def jam_update(s, p, dt: float, cmd_rad: float, feedback_rad: float, feedback_ok
             s.angle_rad = feedback_rad
             s.direction = 1 if feedback_rad > 0.0 else -1
     return s.detected
+
+
+@kernel
+def jam_disagrees(s, min_s: float) -> bool:
+    """The surface disagrees with its servo model for the flood rule: the leaky disagreement
+    timer holds ``min_s``, or the fast threshold is crossed, or the jam is detected."""
+    return s.detected or s.fast_timer_s > 0.0 or (s.disagree and s.timer_s >= min_s)
 
 
 @kernel

@@ -403,8 +403,8 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
 
     # ---- casualty detectors: feedback against the commands sent last tick
     last = s.cmd
-    sj = detectors.jam_update(s.stern_jam, p.stern_jam, dt, last[CMD.stern_plane_cmd_rad],
-                              h[SNS.stern_plane_rad], validate.current(vs, SNS.stern_plane_rad))
+    detectors.jam_update(s.stern_jam, p.stern_jam, dt, last[CMD.stern_plane_cmd_rad],
+                         h[SNS.stern_plane_rad], validate.current(vs, SNS.stern_plane_rad))
     detectors.jam_update(s.sail_jam, p.sail_jam, dt, last[CMD.sail_plane_cmd_rad],
                          h[SNS.sail_plane_rad], validate.current(vs, SNS.sail_plane_rad))
     detectors.jam_update(s.rudder_jam, p.rudder_jam, dt, last[CMD.rudder_cmd_rad],
@@ -424,8 +424,12 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
                  stern, sail, v_dvl, r,                                    # no filter lag
                  h[SNS.p_radps], s.nav.w_switched,
                  not s.nav.w_from_dvl and s.nav.dvl_lost_s < p.heave.coast_s)
+    dmin = p.flood.disagree_min_s
+    jam_like = (detectors.jam_disagrees(s.stern_jam, dmin)
+                or detectors.jam_disagrees(s.sail_jam, dmin)
+                or detectors.jam_disagrees(s.rudder_jam, dmin))
     detectors.flood_update(s.flood, p.flood, dt, hv.heaviness_t, hv.heaviness_rate_tps,
-                           hv.age_s, z, disagree or sj or hv.inconsistent or hv.coasting
+                           hv.age_s, z, jam_like or hv.inconsistent or hv.coasting
                            or s.nav.attitude_inconsistent)
     full_rise = (ap.stern_cmd_rad <= -p.sinking.full_rise_share * p.autopilot.stern_max_rad
                  or ap.pitch_cmd_rad >= p.sinking.full_rise_share

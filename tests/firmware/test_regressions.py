@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from subeps.firmware_py.signals import KNOT_MPS, Casualty, Mode
+from subeps.firmware_py.signals import KNOT_MPS, Casualty, Failsafe, Mode
 from subeps.hil.loop import run
 from subeps.hil.scenario import SCENARIO_DIR, load_scenario
 from subeps.tools.campaign.envelope import load_envelope
@@ -44,7 +44,7 @@ def test_every_class_has_its_scenario():
                               "regress_start_past_cliff", "regress_turn_speed_bleed",
                               "regress_pitch_order_accelerating", "regress_plane_feedback_dropout",
                               "regress_pitch_dropout_in_rise", "regress_link_loss_not_flooding",
-                              "regress_dvl_bias_step"}
+                              "regress_dvl_bias_step", "regress_bias_flicker_flood"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -235,3 +235,16 @@ def test_a_dvl_bias_step_is_neither_weight_nor_depth_rate(flown):
     biased = (rec.log["t_s"] > 89.0) & (rec.log["t_s"] < 170.0)
     assert np.abs(rec.log["heaviness_t"][biased]).max() < 4.0
     assert np.abs(rec.log["depth_rate_est_mps"] - zd_true)[biased].max() < 0.05
+
+
+def test_a_feedback_bias_at_the_jam_threshold_does_not_hold_off_a_flood(flown):
+    """A sail-plane feedback bias of -2.85° flickering across the 3° jam threshold while a
+    0.043 m² flood comes in: the flood is found as flooding within its allowed delay, while the
+    bias is still on (it was found 65 s late, when the bias ended: seed 24 run 183)."""
+    rec, v = flown["regress_bias_flicker_flood"]
+    d = v["detection"]
+    assert d["response"] == "FLOODING" and not d["late"]
+    assert d["delay_from_onset_s"] < d["allowed_delay_s"]
+    before = (rec.log["t_s"] > 159.4) & (rec.log["t_s"] < 158.63 + d["delay_from_onset_s"])
+    flicker = (rec.log["failsafe"][before] & int(Failsafe.ACTUATOR_DISAGREE)) != 0
+    assert 0 < flicker.sum() < 0.5 * flicker.size               # the bias did flicker
