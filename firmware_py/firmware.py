@@ -254,6 +254,16 @@ def _safe_state(s, p) -> None:
 
 
 @kernel
+def _detect_jam(s, p, now_s: float) -> None:
+    """In the stale-sensor safe state: start the recovery of a newly detected jam (the flood
+    detector does not run without the sensors)."""
+    if ((s.stern_jam.detected and not s.stern_jam.answered)
+            or (s.sail_jam.detected and not s.sail_jam.answered)
+            or (s.rudder_jam.detected and not s.rudder_jam.answered)):
+        _detect(s, p, now_s)
+
+
+@kernel
 def _detect(s, p, now_s: float) -> None:
     """Start the recovery of a newly detected casualty (a jam first: it explains the rest)."""
     c = CASUALTY_NONE
@@ -279,6 +289,18 @@ def _detect(s, p, now_s: float) -> None:
         s.detected_s = now_s
         s.hold_depth_m = s.validator.held[SNS.depth_m]
         recovery.start(s.recovery, c, now_s)
+
+
+@kernel
+def _jam_detectors(s, p, dt: float, h) -> None:
+    """The surfaces' feedback against the commands sent last tick (before this tick's)."""
+    last, vs = s.cmd, s.validator
+    detectors.jam_update(s.stern_jam, p.stern_jam, dt, last[CMD.stern_plane_cmd_rad],
+                         h[SNS.stern_plane_rad], validate.current(vs, SNS.stern_plane_rad))
+    detectors.jam_update(s.sail_jam, p.sail_jam, dt, last[CMD.sail_plane_cmd_rad],
+                         h[SNS.sail_plane_rad], validate.current(vs, SNS.sail_plane_rad))
+    detectors.jam_update(s.rudder_jam, p.rudder_jam, dt, last[CMD.rudder_cmd_rad],
+                         h[SNS.rudder_rad], validate.current(vs, SNS.rudder_rad))
 
 
 @kernel
@@ -318,8 +340,15 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         if not s.failsafe & FS_SENSOR_STALE:
             s.failsafe_entries += 1
         s.failsafe_ticks += 1
+        # the planes report on their own link: a jam in the safe state (a gyro out, say) is
+        # found and answered now, not after the sensors are back (the stern planes jammed 24°
+        # to dive for 5.7 s with the roll gyro out and were found 5.8 s late: seed 23 run 1991)
+        _jam_detectors(s, p, dt, h)
         _safe_state(s, p)
+        if s.mode == MODE_FAILSAFE:
+            _detect_jam(s, p, now_s)
         if s.mode == MODE_RECOVERY:
+            _name_jam(s)
             # the pitch sensor out: the pitch carried on the gyro (a pitch held for 9 s let an
             # aft-flood rise blow the bow up to 54°: seed 16 run 2931)
             vs = s.validator
@@ -401,14 +430,8 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     autopilot.speed_stage(ap, p.autopilot, speed_order, u, r)
     timing.mark(tp, timing.ST_ATTITUDE)
 
-    # ---- casualty detectors: feedback against the commands sent last tick
-    last = s.cmd
-    detectors.jam_update(s.stern_jam, p.stern_jam, dt, last[CMD.stern_plane_cmd_rad],
-                         h[SNS.stern_plane_rad], validate.current(vs, SNS.stern_plane_rad))
-    detectors.jam_update(s.sail_jam, p.sail_jam, dt, last[CMD.sail_plane_cmd_rad],
-                         h[SNS.sail_plane_rad], validate.current(vs, SNS.sail_plane_rad))
-    detectors.jam_update(s.rudder_jam, p.rudder_jam, dt, last[CMD.rudder_cmd_rad],
-                         h[SNS.rudder_rad], validate.current(vs, SNS.rudder_rad))
+    # ---- casualty detectors
+    _jam_detectors(s, p, dt, h)
     disagree = s.stern_jam.disagree or s.sail_jam.disagree or s.rudder_jam.disagree
     if disagree:
         fs |= FS_ACTUATOR_DISAGREE

@@ -44,7 +44,8 @@ def test_every_class_has_its_scenario():
                               "regress_start_past_cliff", "regress_turn_speed_bleed",
                               "regress_pitch_order_accelerating", "regress_plane_feedback_dropout",
                               "regress_pitch_dropout_in_rise", "regress_link_loss_not_flooding",
-                              "regress_dvl_bias_step", "regress_bias_flicker_flood"}
+                              "regress_dvl_bias_step", "regress_bias_flicker_flood",
+                              "regress_jam_in_sensor_failsafe"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -248,3 +249,16 @@ def test_a_feedback_bias_at_the_jam_threshold_does_not_hold_off_a_flood(flown):
     before = (rec.log["t_s"] > 159.4) & (rec.log["t_s"] < 158.63 + d["delay_from_onset_s"])
     flicker = (rec.log["failsafe"][before] & int(Failsafe.ACTUATOR_DISAGREE)) != 0
     assert 0 < flicker.sum() < 0.5 * flicker.size               # the bias did flicker
+
+
+def test_a_jam_in_the_stale_sensor_safe_state_is_answered_there(flown):
+    """The stern planes jam to dive while the roll gyro is out (the stale-sensor safe state):
+    the jam is found within 2 s of its onset and its crash stop runs while the gyro is still
+    out (it was found 5.8 s late, once the gyro was back: seed 23 run 1991)."""
+    rec, v = flown["regress_jam_in_sensor_failsafe"]
+    d = v["detection"]
+    assert d["response"] in ("STERN_JAM", "STERN_JAM_DIVE") and d["delay_from_onset_s"] < 2.0
+    stale = (rec.log["failsafe"] & int(Failsafe.SENSOR_STALE)) != 0
+    rescue = rec.log["mode"] == int(Mode.RECOVERY)
+    assert (stale & rescue).any() and rec.log["t_s"][stale & rescue][0] < 151.2
+    assert (rec.log["rpm_cmd"][stale & rescue] < 0.0).any()        # full astern in the gap
