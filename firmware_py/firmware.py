@@ -377,7 +377,8 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     nav.update(s.nav, p.nav, dt, z, validate.usable(vs, SNS.depth_m), th, phi, u,
                h[SNS.q_radps], r,
                h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else 0.0,   # w without v: the
-               h[SNS.w_mps], validate.usable(vs, SNS.w_mps))              # roll term is small
+               h[SNS.w_mps], validate.usable(vs, SNS.w_mps),              # roll term is small
+               h[SNS.p_radps])
     zd = s.nav.depth_rate_smooth_mps
     q = s.nav.q_radps
     th_f = s.nav.theta_rad                   # the loops fly the filtered pitch and depth
@@ -445,7 +446,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
             else s.sail_jam.model_rad)
     heave.update(hv, p.heave, dt, u, s.nav.w_mps, th, phi, s.nav.q_hull_radps,  # unsmoothed:
                  stern, sail, v_dvl, r,                                    # no filter lag
-                 h[SNS.p_radps], s.nav.w_switched,
+                 s.nav.p_hull_radps, s.nav.w_switched,
                  not s.nav.w_from_dvl and s.nav.dvl_lost_s < p.heave.coast_s)
     dmin = p.flood.disagree_min_s
     jam_like = (detectors.jam_disagrees(s.stern_jam, dmin)

@@ -38,7 +38,10 @@ gives ``q_hull_radps`` = q − b̂_q. A change of q in one tick no moment could 
 (``gyro_step_radps``) is a gyro step, carried into b̂_q at once (the filter corrects it if it
 was noise); a smaller bias setting in shows as a pitch innovation θ_m − θ̂_b growing toward
 b·τ_θ, and while its smoothed value exceeds ``attitude_innovation_max_rad`` the gyro and the INS
-pitch disagree (``attitude_inconsistent``: the heaviness observer is not to be trusted).
+pitch disagree (``attitude_inconsistent``: the heaviness observer is not to be trusted). The
+roll gyro gets the same filter on the Euler roll rate φ̇ = p + tanθ·(q·sinφ + r·cosφ)
+(``p_hull_radps``, its innovation joining ``attitude_inconsistent``): the heave model's v·p
+and p·r terms read a roll-rate bias in a turn as weight.
 
 Compiled; a non-finite input skips that update and counts it.
 """
@@ -95,8 +98,16 @@ STATE = Record("nav_state", (
     F("q_hull_radps", "rad/s", "the gyro's q less its bias estimate (unfiltered)"),
     F("gyro_steps", "", "gyro steps carried into the bias estimate", "i8"),
     F("attitude_innovation_rad", "rad", "smoothed pitch innovation θ_m − θ̂"),
-    F("attitude_inconsistent", "", "the gyro and the INS pitch disagree (a bias not yet taken "
-      "out, a pitch step)", "?"),
+    F("phi_b_rad", "rad", "roll of the roll-gyro-bias filter", init=math.nan),
+    F("p_bias_radps", "rad/s", "roll-gyro bias estimate b̂_p"),
+    F("p_last", "rad/s", "the gyro's p of the last tick", init=math.nan),
+    F("p_hull_radps", "rad/s", "the gyro's p less its bias estimate (unfiltered)",
+      init=math.nan),
+    F("roll_innovation_rad", "rad", "smoothed roll innovation φ_m − φ̂_b"),
+    F("pitch_inconsistent", "", "the pitch gyro and the INS pitch disagree", "?"),
+    F("roll_inconsistent", "", "the roll gyro and the INS roll disagree", "?"),
+    F("attitude_inconsistent", "", "the gyros and the INS attitude disagree (a bias not yet "
+      "taken out, an attitude step)", "?"),
     F("started", "", "the filter has been initialised", "?"),
     F("dvl_updates", "", "DVL updates taken", "i8"),
     F("c_dvl_last", "m/s", "the INS/DVL's vertical share of the last tick (NaN: none)",
@@ -122,6 +133,8 @@ def reset(s, p, z: float, q: float) -> None:
     s.c_dvl_last = math.nan                   # a change across the gap is no step
     s.q_bias_radps = 0.0
     s.theta_b_rad = math.nan
+    s.p_bias_radps = 0.0
+    s.p_last = s.phi_b_rad = math.nan
     s.depth_rate_mps = s.depth_rate1_mps = s.depth_rate_smooth_mps = 0.0
     s.q_radps = s.q1_radps = q if q == q else 0.0
     s.theta_rad = math.nan
@@ -168,14 +181,46 @@ def _gyro_bias(s, p, dt: float, q_meas: float, th: float, cphi: float, yaw_tilt:
     err = th - s.theta_b_rad
     s.attitude_innovation_rad += (dt / (p.attitude_innovation_filter_s + dt)
                                   * (err - s.attitude_innovation_rad))
-    s.attitude_inconsistent = abs(s.attitude_innovation_rad) > p.attitude_innovation_max_rad
+    s.pitch_inconsistent = abs(s.attitude_innovation_rad) > p.attitude_innovation_max_rad
     s.theta_b_rad += dt * (qh * cphi - yaw_tilt) + dt / p.pitch_filter_s * err
     s.q_bias_radps -= dt / (p.gyro_bias_filter_s * p.gyro_bias_filter_s) * err
 
 
 @kernel
+def _roll_gyro_bias(s, p, dt: float, p_meas: float, phi: float, th: float, q: float,
+                    r: float) -> None:
+    """The roll gyro's bias b̂_p, as the pitch gyro's (:func:`_gyro_bias`), on the Euler roll
+    rate φ̇ = p + tanθ·(q·sinφ + r·cosφ): the heave model's v·p and p·r terms read a roll-rate
+    bias in a turn as weight (−0.008 rad/s at 12.7 kn in a turn read as 9 t: seed 24 run
+    5411). Sets ``p_hull_radps`` and ``roll_inconsistent``."""
+    if not abs(p_meas + phi + th) < math.inf:
+        s.p_hull_radps = math.nan
+        s.p_last = math.nan
+        s.phi_b_rad = math.nan
+        return
+    if s.p_last == s.p_last and abs(p_meas - s.p_last) > p.gyro_step_radps:
+        s.p_bias_radps += p_meas - s.p_last
+        s.gyro_steps += 1
+    s.p_last = p_meas
+    ph = p_meas - s.p_bias_radps
+    s.p_hull_radps = ph
+    if not s.phi_b_rad == s.phi_b_rad:
+        s.phi_b_rad = phi
+        return
+    err = phi - s.phi_b_rad
+    s.roll_innovation_rad += (dt / (p.attitude_innovation_filter_s + dt)
+                              * (err - s.roll_innovation_rad))
+    s.roll_inconsistent = abs(s.roll_innovation_rad) > p.attitude_innovation_max_rad
+    cross = math.tan(th) * (q * math.sin(phi) + r * math.cos(phi)) if abs(q + r) < math.inf \
+        else 0.0
+    s.phi_b_rad += dt * (ph + cross) + dt / p.pitch_filter_s * err
+    s.p_bias_radps -= dt / (p.gyro_bias_filter_s * p.gyro_bias_filter_s) * err
+
+
+@kernel
 def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float, u: float,
-           q_meas: float, r_meas: float, v_dvl: float, w_dvl: float, dvl_ok: bool) -> None:
+           q_meas: float, r_meas: float, v_dvl: float, w_dvl: float, dvl_ok: bool,
+           p_meas: float = math.nan) -> None:
     """One tick: predict with the log speed and attitude, then take the depth gauge and (if
     usable) the INS/DVL velocity."""
     if not (abs(th + phi + u + dt) < math.inf and dt > 0.0):
@@ -198,6 +243,8 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
     else:
         s.theta_rad = th
         s.q_hull_radps = math.nan
+    _roll_gyro_bias(s, p, dt, p_meas, phi, th, q_meas, r_meas)
+    s.attitude_inconsistent = s.pitch_inconsistent or s.roll_inconsistent
     th = s.theta_rad                          # the kinematics use the filtered pitch too
     st, ct = math.sin(th), math.cos(th)
     sp, cp = math.sin(phi), math.cos(phi)

@@ -109,6 +109,26 @@ def test_a_dvl_change_across_a_restart_is_not_a_step():
     tick(-0.3)
     assert s["dvl_steps"] == 1 and float(s["bias_mps"]) == pytest.approx(0.0, abs=0.05)
 
+
+def test_a_roll_gyro_bias_is_estimated_and_flagged():
+    """A roll gyro reading 0.005 rad/s on a boat that does not roll: the filter flags the roll
+    gyro and the INS roll as disagreeing while the bias is new, and takes it out (``p_hull``
+    back near zero) within a minute; a true roll rate, the roll following it, is no bias."""
+    p = Firmware("suboff70", 20, eps=False).p["nav"]
+    s = nav.STATE.new()[0]
+    flagged = False
+    for _ in range(1200):
+        nav.update(s, p, 0.05, 100.0, True, 0.0, 0.0, 5.0, 0.0, 0.0, 0.0, 0.0, True, 0.005)
+        flagged = flagged or bool(s["roll_inconsistent"])
+    assert flagged and abs(float(s["p_bias_radps"]) - 0.005) < 0.0005
+    assert abs(float(s["p_hull_radps"])) < 0.0005 and not s["attitude_inconsistent"]
+    s = nav.STATE.new()[0]
+    for k in range(1200):
+        nav.update(s, p, 0.05, 100.0, True, 0.0, 0.002 * k * 0.05, 5.0, 0.0, 0.0, 0.0, 0.0,
+                   True, 0.002)
+        assert not s["roll_inconsistent"]
+    assert abs(float(s["p_bias_radps"])) < 0.0002
+
 @pytest.mark.parametrize("kn", [4.0, 8.0, 12.0, 18.0])
 def test_depth_keeping_spares_the_planes(kn):
     """With the default sensor noise the stern-plane command chattered by ±2° at 20 Hz: rms

@@ -45,7 +45,7 @@ def test_every_class_has_its_scenario():
                               "regress_pitch_order_accelerating", "regress_plane_feedback_dropout",
                               "regress_pitch_dropout_in_rise", "regress_link_loss_not_flooding",
                               "regress_dvl_bias_step", "regress_bias_flicker_flood",
-                              "regress_jam_in_sensor_failsafe"}
+                              "regress_jam_in_sensor_failsafe", "regress_roll_gyro_bias_turn"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -262,3 +262,16 @@ def test_a_jam_in_the_stale_sensor_safe_state_is_answered_there(flown):
     rescue = rec.log["mode"] == int(Mode.RECOVERY)
     assert (stale & rescue).any() and rec.log["t_s"][stale & rescue][0] < 151.2
     assert (rec.log["rpm_cmd"][stale & rescue] < 0.0).any()        # full astern in the gap
+
+
+def test_a_roll_gyro_bias_in_a_turn_is_not_weight(flown):
+    """A roll-gyro bias of -0.0082 rad/s for 20 s in a turn at 12.7 kn: no alarm (the flood
+    rule waits while the roll gyro and the INS roll disagree; the heaviness read 8 t, and the
+    firmware before blew the tanks: seed 24 run 5411), and once the bias is out of the
+    estimate the heaviness is back under 4 t."""
+    rec, _ = flown["regress_roll_gyro_bias_turn"]
+    assert casualties(rec) == [] and (rec.log["mode"] == int(Mode.NORMAL)).all()
+    t = rec.log["t_s"]
+    assert np.abs(np.degrees(rec.truth["r_radps"][t > 42.7])).max() > 2.0     # turning
+    assert np.abs(rec.log["heaviness_t"][t > 42.7]).max() < 10.0
+    assert np.abs(rec.log["heaviness_t"][t > 75.0]).max() < 4.0
