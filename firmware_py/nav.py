@@ -166,55 +166,56 @@ def _update(s, h0: float, h1: float, h2: float, y: float, r: float) -> None:
 
 
 @kernel
+def _pi_gyro(p, dt: float, rate: float, gain: float, coupling: float, angle: float, est: float,
+             bias: float, last: float, innov: float):
+    """One tick of a gyro-bias filter (a complementary filter of the PI form, Mahony et al.
+    2008) on one axis: the gyro ``rate`` (times ``gain``, plus ``coupling``: the axis's Euler
+    rate) against the INS ``angle``. A change of the rate in one tick no moment could make is a
+    step, carried into the bias at once. Returns (est, bias, innovation, hull rate, step)."""
+    step = last == last and abs(rate - last) > p.gyro_step_radps
+    if step:
+        bias += rate - last
+    hull = rate - bias
+    if not est == est:
+        return angle, bias, innov, hull, step
+    err = angle - est
+    innov += dt / (p.attitude_innovation_filter_s + dt) * (err - innov)
+    est += dt * (hull * gain + coupling) + dt / p.pitch_filter_s * err
+    bias -= dt / (p.gyro_bias_filter_s * p.gyro_bias_filter_s) * err
+    return est, bias, innov, hull, step
+
+
+@kernel
 def _gyro_bias(s, p, dt: float, q_meas: float, th: float, cphi: float, yaw_tilt: float) -> None:
-    """The gyro-bias estimate b̂_q and the gyro/INS-pitch consistency (a second complementary
-    filter, PI, beside the loops' one: the loops keep their tuned filter)."""
-    if s.q_last == s.q_last and abs(q_meas - s.q_last) > p.gyro_step_radps:
-        s.q_bias_radps += q_meas - s.q_last     # no moment pitches a 70 m hull that fast
-        s.gyro_steps += 1
+    """The pitch gyro's bias b̂_q and the gyro/INS-pitch consistency (a second complementary
+    filter beside the loops' one: the loops keep their tuned filter), on θ̇ = q·cosφ − r·sinφ."""
+    est, bias, innov, hull, step = _pi_gyro(p, dt, q_meas, cphi, -yaw_tilt, th, s.theta_b_rad,
+                                            s.q_bias_radps, s.q_last, s.attitude_innovation_rad)
+    s.gyro_steps += step
     s.q_last = q_meas
-    qh = q_meas - s.q_bias_radps
-    s.q_hull_radps = qh
-    if not s.theta_b_rad == s.theta_b_rad:
-        s.theta_b_rad = th
-        return
-    err = th - s.theta_b_rad
-    s.attitude_innovation_rad += (dt / (p.attitude_innovation_filter_s + dt)
-                                  * (err - s.attitude_innovation_rad))
-    s.pitch_inconsistent = abs(s.attitude_innovation_rad) > p.attitude_innovation_max_rad
-    s.theta_b_rad += dt * (qh * cphi - yaw_tilt) + dt / p.pitch_filter_s * err
-    s.q_bias_radps -= dt / (p.gyro_bias_filter_s * p.gyro_bias_filter_s) * err
+    s.q_bias_radps, s.q_hull_radps, s.theta_b_rad, s.attitude_innovation_rad = (bias, hull, est,
+                                                                                innov)
+    s.pitch_inconsistent = abs(innov) > p.attitude_innovation_max_rad
 
 
 @kernel
 def _roll_gyro_bias(s, p, dt: float, p_meas: float, phi: float, th: float, q: float,
                     r: float) -> None:
-    """The roll gyro's bias b̂_p, as the pitch gyro's (:func:`_gyro_bias`), on the Euler roll
-    rate φ̇ = p + tanθ·(q·sinφ + r·cosφ): the heave model's v·p and p·r terms read a roll-rate
-    bias in a turn as weight (−0.008 rad/s at 12.7 kn in a turn read as 9 t: seed 24 run
-    5411). Sets ``p_hull_radps`` and ``roll_inconsistent``."""
+    """The roll gyro's bias b̂_p, as the pitch gyro's, on the Euler roll rate
+    φ̇ = p + tanθ·(q·sinφ + r·cosφ): the heave model's v·p and p·r terms read a roll-rate bias
+    in a turn as weight (−0.008 rad/s at 12.7 kn in a turn read as 9 t: seed 24 run 5411)."""
     if not abs(p_meas + phi + th) < math.inf:
-        s.p_hull_radps = math.nan
-        s.p_last = math.nan
-        s.phi_b_rad = math.nan
+        s.p_hull_radps = s.p_last = s.phi_b_rad = math.nan
         return
-    if s.p_last == s.p_last and abs(p_meas - s.p_last) > p.gyro_step_radps:
-        s.p_bias_radps += p_meas - s.p_last
-        s.gyro_steps += 1
+    coupling = math.tan(th) * (q * math.sin(phi) + r * math.cos(phi))
+    est, bias, innov, hull, step = _pi_gyro(p, dt, p_meas, 1.0,
+                                            coupling if abs(coupling) < math.inf else 0.0, phi,
+                                            s.phi_b_rad, s.p_bias_radps, s.p_last,
+                                            s.roll_innovation_rad)
+    s.gyro_steps += step
     s.p_last = p_meas
-    ph = p_meas - s.p_bias_radps
-    s.p_hull_radps = ph
-    if not s.phi_b_rad == s.phi_b_rad:
-        s.phi_b_rad = phi
-        return
-    err = phi - s.phi_b_rad
-    s.roll_innovation_rad += (dt / (p.attitude_innovation_filter_s + dt)
-                              * (err - s.roll_innovation_rad))
-    s.roll_inconsistent = abs(s.roll_innovation_rad) > p.attitude_innovation_max_rad
-    cross = math.tan(th) * (q * math.sin(phi) + r * math.cos(phi)) if abs(q + r) < math.inf \
-        else 0.0
-    s.phi_b_rad += dt * (ph + cross) + dt / p.pitch_filter_s * err
-    s.p_bias_radps -= dt / (p.gyro_bias_filter_s * p.gyro_bias_filter_s) * err
+    s.p_bias_radps, s.p_hull_radps, s.phi_b_rad, s.roll_innovation_rad = bias, hull, est, innov
+    s.roll_inconsistent = abs(innov) > p.attitude_innovation_max_rad
 
 
 @kernel
