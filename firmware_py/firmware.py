@@ -20,7 +20,10 @@ Order of a tick (DESIGN.md "The firmware loop"):
    sinking backstop); a detection starts the recovery the SOE assumed, which takes the
    actuators until its end, then the boat is held safe until the operator acknowledges;
 6. failsafe: with stale sensors the planes go to zero and the shaft to slow ahead (a running
-   recovery goes on).
+   recovery goes on). The jam detectors go on (the plane feedback has its own link), and so do
+   the navigation and the heaviness observer while the log and the rate gyros are live (the
+   depth carried on the INS/DVL, the attitude on the gyros): a casualty in the gap is found
+   and answered in it, and a restart after it keeps their estimates.
 """
 
 from __future__ import annotations
@@ -128,6 +131,9 @@ STATE = Record("firmware_state", (
     F("since_start_s", "s", "time since the control loop (re)started"),
     F("pitch_dr_rad", "rad", "the pitch carried on the pitch rate while the sensors are stale "
       "(the last good pitch otherwise)", init=math.nan),
+    F("estimators_live", "", "the navigation and the heaviness observer have run on every tick "
+      "since the control loop last started (in the stale-sensor state too, while their own "
+      "sensors were live): a restart keeps them", "?"),
     F("ticks", "", "ticks run", "i8"),
     F("failsafe_ticks", "", "ticks in the stale-sensor safe state", "i8"),
     F("failsafe_entries", "", "entries into the stale-sensor safe state", "i8"),
@@ -223,9 +229,11 @@ def _restart(s, p, h) -> None:
     """(Re)start the control loop from the live state (bumpless)."""
     z, u = h[SNS.depth_m], h[SNS.speed_mps]
     autopilot.reset(s.autopilot, p.autopilot, z, u)
-    nav.reset(s.nav, p.nav, z, h[SNS.q_radps])
-    heave.reset(s.heave)
-    s.flood.timer_s = 0.0
+    if not s.estimators_live:               # a gap in their inputs: start them afresh
+        nav.reset(s.nav, p.nav, z, h[SNS.q_radps])
+        heave.reset(s.heave)
+        s.flood.timer_s = 0.0
+    s.estimators_live = True
     s.sinking.timer_s = 0.0
     detectors.jam_reset(s.stern_jam, h[SNS.stern_plane_rad])
     detectors.jam_reset(s.sail_jam, h[SNS.sail_plane_rad])
@@ -254,16 +262,6 @@ def _safe_state(s, p) -> None:
 
 
 @kernel
-def _detect_jam(s, p, now_s: float) -> None:
-    """In the stale-sensor safe state: start the recovery of a newly detected jam (the flood
-    detector does not run without the sensors)."""
-    if ((s.stern_jam.detected and not s.stern_jam.answered)
-            or (s.sail_jam.detected and not s.sail_jam.answered)
-            or (s.rudder_jam.detected and not s.rudder_jam.answered)):
-        _detect(s, p, now_s)
-
-
-@kernel
 def _detect(s, p, now_s: float) -> None:
     """Start the recovery of a newly detected casualty (a jam first: it explains the rest)."""
     c = CASUALTY_NONE
@@ -289,6 +287,55 @@ def _detect(s, p, now_s: float) -> None:
         s.detected_s = now_s
         s.hold_depth_m = s.validator.held[SNS.depth_m]
         recovery.start(s.recovery, c, now_s)
+
+
+@kernel
+def _navigate(s, p, dt: float, h) -> None:
+    """The navigation estimate of this tick (:mod:`subeps.firmware_py.nav`)."""
+    vs = s.validator
+    nav.update(s.nav, p.nav, dt, h[SNS.depth_m], validate.usable(vs, SNS.depth_m),
+               h[SNS.pitch_rad], h[SNS.roll_rad], h[SNS.speed_mps], h[SNS.q_radps],
+               h[SNS.r_radps],
+               h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else 0.0,   # w without v: the
+               h[SNS.w_mps], validate.usable(vs, SNS.w_mps),              # roll term is small
+               h[SNS.p_radps],
+               validate.current(vs, SNS.pitch_rad) and validate.current(vs, SNS.roll_rad))
+
+
+@kernel
+def _own_sensors_live(vs) -> bool:
+    """What the navigation and the heaviness observer cannot do without is current this tick:
+    the log and the rate gyros (the depth gauge the navigation carries on the INS/DVL, the
+    attitude on the gyros; the heading they do not use)."""
+    return (validate.current(vs, SNS.speed_mps) and validate.current(vs, SNS.p_radps)
+            and validate.current(vs, SNS.q_radps) and validate.current(vs, SNS.r_radps))
+
+
+@kernel
+def _heaviness(s, p, dt: float, h, z: float) -> None:
+    """The heaviness observer and the flood rule of this tick (after the jam detectors)."""
+    vs, hv = s.validator, s.heave
+    v_dvl = h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else 0.0
+    # a plane whose feedback is out is where its servo model is, not at the held feedback (held
+    # 5.6° off the moving plane at 17 kn it read as 9 t: a false flood alarm, seed 16 run 5691)
+    stern = (h[SNS.stern_plane_rad] if validate.current(vs, SNS.stern_plane_rad)
+             else s.stern_jam.model_rad)
+    sail = (h[SNS.sail_plane_rad] if validate.current(vs, SNS.sail_plane_rad)
+            else s.sail_jam.model_rad)
+    attitude = validate.current(vs, SNS.pitch_rad) and validate.current(vs, SNS.roll_rad)
+    heave.update(hv, p.heave, dt, h[SNS.speed_mps], s.nav.w_mps,
+                 h[SNS.pitch_rad] if attitude else s.nav.theta_rad,
+                 h[SNS.roll_rad] if attitude else s.nav.phi_b_rad, s.nav.q_hull_radps,
+                 stern, sail, v_dvl, h[SNS.r_radps],
+                 s.nav.p_hull_radps, s.nav.w_switched,
+                 not s.nav.w_from_dvl and s.nav.dvl_lost_s < p.heave.coast_s)
+    dmin = p.flood.disagree_min_s
+    jam_like = (detectors.jam_disagrees(s.stern_jam, dmin)
+                or detectors.jam_disagrees(s.sail_jam, dmin)
+                or detectors.jam_disagrees(s.rudder_jam, dmin))
+    detectors.flood_update(s.flood, p.flood, dt, hv.heaviness_t, hv.heaviness_rate_tps,
+                           hv.age_s, z, jam_like or hv.inconsistent or hv.coasting
+                           or s.nav.attitude_inconsistent)
 
 
 @kernel
@@ -328,7 +375,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     timing.begin(tp)
     status = validate.validate(s.validator, p.validator, sensor, frame_time_s, now_s)
     h = s.validator.held
-    z, th, phi, psi = h[SNS.depth_m], h[SNS.pitch_rad], h[SNS.roll_rad], h[SNS.yaw_rad]
+    z, th, psi = h[SNS.depth_m], h[SNS.pitch_rad], h[SNS.yaw_rad]
     r, u = h[SNS.r_radps], h[SNS.speed_mps]
     fs = 0
     if status & (validate.STALE | validate.FRAME_STALE) or not finite(z + th + u):
@@ -345,8 +392,18 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         # to dive for 5.7 s with the roll gyro out and were found 5.8 s late: seed 23 run 1991)
         _jam_detectors(s, p, dt, h)
         _safe_state(s, p)
+        # and while their own sensors are live (the depth gauge or the heading out) the
+        # navigation and the heaviness observer go on: a flood is not lost in the gap and
+        # its estimate not restarted after it (a depth-gauge dropout just after a hole
+        # opened: found 19.6 s after the onset, 4.7 s late, seed 23 run 773)
+        if s.estimators_live and _own_sensors_live(s.validator):
+            _navigate(s, p, dt, h)
+            _heaviness(s, p, dt, h, z if validate.usable(s.validator, SNS.depth_m)
+                       else s.nav.z_m)
+        else:
+            s.estimators_live = False
         if s.mode == MODE_FAILSAFE:
-            _detect_jam(s, p, now_s)
+            _detect(s, p, now_s)
         if s.mode == MODE_RECOVERY:
             _name_jam(s)
             # the pitch sensor out: the pitch carried on the gyro (a pitch held for 9 s let an
@@ -374,11 +431,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         _restart(s, p, h)
     s.since_start_s += dt
     vs = s.validator
-    nav.update(s.nav, p.nav, dt, z, validate.usable(vs, SNS.depth_m), th, phi, u,
-               h[SNS.q_radps], r,
-               h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else 0.0,   # w without v: the
-               h[SNS.w_mps], validate.usable(vs, SNS.w_mps),              # roll term is small
-               h[SNS.p_radps])
+    _navigate(s, p, dt, h)
     zd = s.nav.depth_rate_smooth_mps
     q = s.nav.q_radps
     th_f = s.nav.theta_rad                   # the loops fly the filtered pitch and depth
@@ -436,25 +489,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     disagree = s.stern_jam.disagree or s.sail_jam.disagree or s.rudder_jam.disagree
     if disagree:
         fs |= FS_ACTUATOR_DISAGREE
-    hv = s.heave
-    v_dvl = h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else 0.0
-    # a plane whose feedback is out is where its servo model is, not at the held feedback (held
-    # 5.6° off the moving plane at 17 kn it read as 9 t: a false flood alarm, seed 16 run 5691)
-    stern = (h[SNS.stern_plane_rad] if validate.current(vs, SNS.stern_plane_rad)
-             else s.stern_jam.model_rad)
-    sail = (h[SNS.sail_plane_rad] if validate.current(vs, SNS.sail_plane_rad)
-            else s.sail_jam.model_rad)
-    heave.update(hv, p.heave, dt, u, s.nav.w_mps, th, phi, s.nav.q_hull_radps,  # unsmoothed:
-                 stern, sail, v_dvl, r,                                    # no filter lag
-                 s.nav.p_hull_radps, s.nav.w_switched,
-                 not s.nav.w_from_dvl and s.nav.dvl_lost_s < p.heave.coast_s)
-    dmin = p.flood.disagree_min_s
-    jam_like = (detectors.jam_disagrees(s.stern_jam, dmin)
-                or detectors.jam_disagrees(s.sail_jam, dmin)
-                or detectors.jam_disagrees(s.rudder_jam, dmin))
-    detectors.flood_update(s.flood, p.flood, dt, hv.heaviness_t, hv.heaviness_rate_tps,
-                           hv.age_s, z, jam_like or hv.inconsistent or hv.coasting
-                           or s.nav.attitude_inconsistent)
+    _heaviness(s, p, dt, h, z)
     full_rise = (ap.stern_cmd_rad <= -p.sinking.full_rise_share * p.autopilot.stern_max_rad
                  or ap.pitch_cmd_rad >= p.sinking.full_rise_share
                  * p.autopilot.pitch_cmd_max_rad)

@@ -219,17 +219,44 @@ def _roll_gyro_bias(s, p, dt: float, p_meas: float, phi: float, th: float, q: fl
 
 
 @kernel
+def _dead_reckon(s, dt: float, q: float, p_meas: float, r: float) -> bool:
+    """The INS attitude out: θ̂ and φ̂ carried on the Euler rates of the gyros less their bias
+    estimates (held: no angle to correct them on). False (nothing carried) without them."""
+    if not (abs(q + p_meas + r + s.theta_rad + s.phi_b_rad) < math.inf):
+        return False
+    th, phi = s.theta_rad, s.phi_b_rad
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    qh, ph = q - s.q_bias_radps, p_meas - s.p_bias_radps
+    s.theta_rad = s.theta_b_rad = th + dt * (qh * cphi - r * sphi)
+    s.phi_b_rad = phi + dt * (ph + math.tan(th) * (q * sphi + r * cphi))
+    s.q_hull_radps, s.p_hull_radps = qh, ph
+    s.q_last, s.p_last = q, p_meas
+    return True
+
+
+@kernel
 def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float, u: float,
            q_meas: float, r_meas: float, v_dvl: float, w_dvl: float, dvl_ok: bool,
-           p_meas: float = math.nan) -> None:
+           p_meas: float = math.nan, attitude_ok: bool = True) -> None:
     """One tick: predict with the log speed and attitude, then take the depth gauge and (if
-    usable) the INS/DVL velocity."""
+    usable) the INS/DVL velocity. Without a current INS attitude (``attitude_ok`` False) pitch
+    and roll are carried on the gyros, less their bias estimates, which are held."""
+    if not attitude_ok and s.started:
+        dr = _dead_reckon(s, dt, q_meas, p_meas, r_meas)
+        if dr:
+            th, phi = s.theta_rad, s.phi_b_rad
+    else:
+        dr = False
     if not (abs(th + phi + u + dt) < math.inf and dt > 0.0):
         s.skipped += 1
         return
     if not s.started:
         reset(s, p, z_meas, q_meas)
-    if abs(q_meas) < math.inf:
+    if dr:
+        a = dt / (p.rate_filter_s + dt)
+        s.q1_radps += a * (q_meas - s.q1_radps)
+        s.q_radps += a * (s.q1_radps - s.q_radps)
+    elif abs(q_meas) < math.inf:
         a = dt / (p.rate_filter_s + dt)
         s.q1_radps += a * (q_meas - s.q1_radps)
         s.q_radps += a * (s.q1_radps - s.q_radps)
@@ -244,7 +271,8 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
     else:
         s.theta_rad = th
         s.q_hull_radps = math.nan
-    _roll_gyro_bias(s, p, dt, p_meas, phi, th, q_meas, r_meas)
+    if not dr:
+        _roll_gyro_bias(s, p, dt, p_meas, phi, th, q_meas, r_meas)
     s.attitude_inconsistent = s.pitch_inconsistent or s.roll_inconsistent
     th = s.theta_rad                          # the kinematics use the filtered pitch too
     st, ct = math.sin(th), math.cos(th)

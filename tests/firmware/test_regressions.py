@@ -45,7 +45,9 @@ def test_every_class_has_its_scenario():
                               "regress_pitch_order_accelerating", "regress_plane_feedback_dropout",
                               "regress_pitch_dropout_in_rise", "regress_link_loss_not_flooding",
                               "regress_dvl_bias_step", "regress_bias_flicker_flood",
-                              "regress_jam_in_sensor_failsafe", "regress_roll_gyro_bias_turn"}
+                              "regress_jam_in_sensor_failsafe", "regress_roll_gyro_bias_turn",
+                              "regress_depth_gauge_out_in_flood",
+                              "regress_attitude_out_in_flood"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -275,3 +277,20 @@ def test_a_roll_gyro_bias_in_a_turn_is_not_weight(flown):
     assert np.abs(np.degrees(rec.truth["r_radps"][t > 42.7])).max() > 2.0     # turning
     assert np.abs(rec.log["heaviness_t"][t > 42.7]).max() < 10.0
     assert np.abs(rec.log["heaviness_t"][t > 75.0]).max() < 4.0
+
+
+@pytest.mark.parametrize("name,gap", [("regress_depth_gauge_out_in_flood", (54.6, 61.4)),
+                                      ("regress_attitude_out_in_flood", (78.1, 81.7))])
+def test_a_flood_behind_a_sensor_gap_is_found_in_time(flown, name, gap):
+    """A hole, and just after it the depth gauge (or the INS attitude) out for seconds: the
+    stale-sensor safe state flies the boat, and the navigation and the heaviness observer go on
+    through it (depth on the INS/DVL, attitude on the gyros), so the flood is found within its
+    allowed delay (a cold restart after the gap found it 4.7 s and 2 s late: seed 23 run 773,
+    seed 24 run 7500)."""
+    rec, v = flown[name]
+    d = v["detection"]
+    assert d["response"] == "FLOODING" and d["delay_from_onset_s"] < d["allowed_delay_s"]
+    t = rec.log["t_s"]
+    in_gap = (t > gap[0]) & (t < gap[1])
+    assert ((rec.log["failsafe"][in_gap] & int(Failsafe.SENSOR_STALE)) != 0).all()
+    assert np.ptp(rec.log["heaviness_t"][in_gap]) > 1.0          # the observer ran in the gap
