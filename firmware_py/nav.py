@@ -67,6 +67,9 @@ PARAMS = Record("nav_params", (
     F("gyro_bias_filter_s", "s", "complementary filter: time constant of the gyro-bias estimate",
       lo=1e-3),
     F("gyro_step_radps", "rad/s", "a change of q in one tick beyond this is a gyro step", lo=0.0),
+    F("attitude_step_rad", "rad", "the INS pitch or roll changing in one tick by more than this "
+      "beyond what the gyro says is a sensor step: carried into that angle's offset for the "
+      "gyro-bias filter, not into the gyro's bias", lo=0.0),
     F("attitude_innovation_filter_s", "s", "smoothing of the pitch innovation θ_m − θ̂", lo=0.0),
     F("attitude_innovation_max_rad", "rad", "the smoothed pitch innovation beyond this: the gyro "
       "and the INS pitch disagree", lo=0.0),
@@ -98,6 +101,14 @@ STATE = Record("nav_state", (
     F("q_hull_radps", "rad/s", "the gyro's q less its bias estimate (unfiltered)"),
     F("gyro_steps", "", "gyro steps carried into the bias estimate", "i8"),
     F("attitude_innovation_rad", "rad", "smoothed pitch innovation θ_m − θ̂"),
+    F("theta_m_last", "rad", "the INS pitch of the last tick (NaN: none to compare)",
+      init=math.nan),
+    F("pitch_offset_rad", "rad", "INS pitch steps carried over (the gyro-bias filter's pitch is "
+      "the INS pitch less it)"),
+    F("phi_m_last", "rad", "the INS roll of the last tick (NaN: none to compare)",
+      init=math.nan),
+    F("roll_offset_rad", "rad", "INS roll steps carried over"),
+    F("attitude_steps", "", "INS attitude steps carried over", "i8"),
     F("phi_b_rad", "rad", "roll of the roll-gyro-bias filter", init=math.nan),
     F("p_bias_radps", "rad/s", "roll-gyro bias estimate b̂_p"),
     F("p_last", "rad/s", "the gyro's p of the last tick", init=math.nan),
@@ -135,6 +146,8 @@ def reset(s, p, z: float, q: float) -> None:
     s.theta_b_rad = math.nan
     s.p_bias_radps = 0.0
     s.p_last = s.phi_b_rad = math.nan
+    s.theta_m_last = s.phi_m_last = math.nan
+    s.pitch_offset_rad = s.roll_offset_rad = 0.0
     s.depth_rate_mps = s.depth_rate1_mps = s.depth_rate_smooth_mps = 0.0
     s.q_radps = s.q1_radps = q if q == q else 0.0
     s.theta_rad = math.nan
@@ -167,32 +180,42 @@ def _update(s, h0: float, h1: float, h2: float, y: float, r: float) -> None:
 
 @kernel
 def _pi_gyro(p, dt: float, rate: float, gain: float, coupling: float, angle: float, est: float,
-             bias: float, last: float, innov: float):
+             bias: float, last: float, innov: float, angle_last: float, offset: float):
     """One tick of a gyro-bias filter (a complementary filter of the PI form, Mahony et al.
     2008) on one axis: the gyro ``rate`` (times ``gain``, plus ``coupling``: the axis's Euler
     rate) against the INS ``angle``. A change of the rate in one tick no moment could make is a
-    step, carried into the bias at once. Returns (est, bias, innovation, hull rate, step)."""
+    gyro step, carried into the bias at once; a change of the angle in one tick beyond what the
+    gyro says (``attitude_step_rad``) an INS step, carried into the angle's ``offset`` (taken
+    for gyro bias, a 2.5° pitch bias held the flood rule for 20 s and read as weight: seed 24
+    run 5175). Returns (est, bias, innovation, hull rate, gyro step, offset, angle step)."""
     step = last == last and abs(rate - last) > p.gyro_step_radps
     if step:
         bias += rate - last
     hull = rate - bias
+    jump = angle - angle_last - dt * (rate * gain + coupling)
+    angle_step = angle_last == angle_last and abs(jump) > p.attitude_step_rad
+    if angle_step:
+        offset += jump
+    angle -= offset
     if not est == est:
-        return angle, bias, innov, hull, step
+        return angle, bias, innov, hull, step, offset, angle_step
     err = angle - est
     innov += dt / (p.attitude_innovation_filter_s + dt) * (err - innov)
     est += dt * (hull * gain + coupling) + dt / p.pitch_filter_s * err
     bias -= dt / (p.gyro_bias_filter_s * p.gyro_bias_filter_s) * err
-    return est, bias, innov, hull, step
+    return est, bias, innov, hull, step, offset, angle_step
 
 
 @kernel
 def _gyro_bias(s, p, dt: float, q_meas: float, th: float, cphi: float, yaw_tilt: float) -> None:
     """The pitch gyro's bias b̂_q and the gyro/INS-pitch consistency (a second complementary
     filter beside the loops' one: the loops keep their tuned filter), on θ̇ = q·cosφ − r·sinφ."""
-    est, bias, innov, hull, step = _pi_gyro(p, dt, q_meas, cphi, -yaw_tilt, th, s.theta_b_rad,
-                                            s.q_bias_radps, s.q_last, s.attitude_innovation_rad)
+    est, bias, innov, hull, step, offset, jump = _pi_gyro(
+        p, dt, q_meas, cphi, -yaw_tilt, th, s.theta_b_rad, s.q_bias_radps, s.q_last,
+        s.attitude_innovation_rad, s.theta_m_last, s.pitch_offset_rad)
     s.gyro_steps += step
-    s.q_last = q_meas
+    s.attitude_steps += jump
+    s.q_last, s.theta_m_last, s.pitch_offset_rad = q_meas, th, offset
     s.q_bias_radps, s.q_hull_radps, s.theta_b_rad, s.attitude_innovation_rad = (bias, hull, est,
                                                                                 innov)
     s.pitch_inconsistent = abs(innov) > p.attitude_innovation_max_rad
@@ -205,15 +228,15 @@ def _roll_gyro_bias(s, p, dt: float, p_meas: float, phi: float, th: float, q: fl
     φ̇ = p + tanθ·(q·sinφ + r·cosφ): the heave model's v·p and p·r terms read a roll-rate bias
     in a turn as weight (−0.008 rad/s at 12.7 kn in a turn read as 9 t: seed 24 run 5411)."""
     if not abs(p_meas + phi + th) < math.inf:
-        s.p_hull_radps = s.p_last = s.phi_b_rad = math.nan
+        s.p_hull_radps = s.p_last = s.phi_b_rad = s.phi_m_last = math.nan
         return
     coupling = math.tan(th) * (q * math.sin(phi) + r * math.cos(phi))
-    est, bias, innov, hull, step = _pi_gyro(p, dt, p_meas, 1.0,
-                                            coupling if abs(coupling) < math.inf else 0.0, phi,
-                                            s.phi_b_rad, s.p_bias_radps, s.p_last,
-                                            s.roll_innovation_rad)
+    est, bias, innov, hull, step, offset, jump = _pi_gyro(
+        p, dt, p_meas, 1.0, coupling if abs(coupling) < math.inf else 0.0, phi, s.phi_b_rad,
+        s.p_bias_radps, s.p_last, s.roll_innovation_rad, s.phi_m_last, s.roll_offset_rad)
     s.gyro_steps += step
-    s.p_last = p_meas
+    s.attitude_steps += jump
+    s.p_last, s.phi_m_last, s.roll_offset_rad = p_meas, phi, offset
     s.p_bias_radps, s.p_hull_radps, s.phi_b_rad, s.roll_innovation_rad = bias, hull, est, innov
     s.roll_inconsistent = abs(innov) > p.attitude_innovation_max_rad
 
@@ -227,10 +250,13 @@ def _dead_reckon(s, dt: float, q: float, p_meas: float, r: float) -> bool:
     th, phi = s.theta_rad, s.phi_b_rad
     cphi, sphi = math.cos(phi), math.sin(phi)
     qh, ph = q - s.q_bias_radps, p_meas - s.p_bias_radps
-    s.theta_rad = s.theta_b_rad = th + dt * (qh * cphi - r * sphi)
+    pitch_rate = qh * cphi - r * sphi
+    s.theta_rad = th + dt * pitch_rate
+    s.theta_b_rad = (s.theta_b_rad if s.theta_b_rad == s.theta_b_rad else th) + dt * pitch_rate
     s.phi_b_rad = phi + dt * (ph + math.tan(th) * (q * sphi + r * cphi))
     s.q_hull_radps, s.p_hull_radps = qh, ph
     s.q_last, s.p_last = q, p_meas
+    s.theta_m_last = s.phi_m_last = math.nan     # the INS angles after the gap: no step
     return True
 
 

@@ -129,6 +129,25 @@ def test_a_roll_gyro_bias_is_estimated_and_flagged():
         assert not s["roll_inconsistent"]
     assert abs(float(s["p_bias_radps"])) < 0.0002
 
+
+def test_an_ins_pitch_step_is_an_offset_and_a_fast_pitch_is_not():
+    """The INS pitch jumping 1.7° in one tick with a still gyro is a sensor step: carried over
+    as an offset, the gyro's bias estimate untouched and the two consistent; a boat pitching at
+    0.15 rad/s, the gyro showing it, takes no step."""
+    p = Firmware("suboff70", 20, eps=False).p["nav"]
+    s = nav.STATE.new()[0]
+    for k in range(600):
+        th = 0.03 if k >= 200 else 0.0
+        nav.update(s, p, 0.05, 100.0, True, th, 0.0, 5.0, 0.0, 0.0, 0.0, 0.0, True, 0.0)
+        assert not s["attitude_inconsistent"]
+    assert s["attitude_steps"] == 1 and float(s["pitch_offset_rad"]) == pytest.approx(0.03)
+    assert abs(float(s["q_bias_radps"])) < 1e-4
+    s = nav.STATE.new()[0]
+    for k in range(100):
+        nav.update(s, p, 0.05, 100.0, True, 0.15 * 0.05 * k, 0.0, 5.0, 0.15, 0.0, 0.0, 0.0,
+                   True, 0.0)
+    assert s["attitude_steps"] == 0
+
 @pytest.mark.parametrize("kn", [4.0, 8.0, 12.0, 18.0])
 def test_depth_keeping_spares_the_planes(kn):
     """With the default sensor noise the stern-plane command chattered by ±2° at 20 Hz: rms

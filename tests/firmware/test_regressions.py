@@ -47,7 +47,7 @@ def test_every_class_has_its_scenario():
                               "regress_dvl_bias_step", "regress_bias_flicker_flood",
                               "regress_jam_in_sensor_failsafe", "regress_roll_gyro_bias_turn",
                               "regress_depth_gauge_out_in_flood",
-                              "regress_attitude_out_in_flood"}
+                              "regress_attitude_out_in_flood", "regress_pitch_bias_step_flood"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -294,3 +294,16 @@ def test_a_flood_behind_a_sensor_gap_is_found_in_time(flown, name, gap):
     in_gap = (t > gap[0]) & (t < gap[1])
     assert ((rec.log["failsafe"][in_gap] & int(Failsafe.SENSOR_STALE)) != 0).all()
     assert np.ptp(rec.log["heaviness_t"][in_gap]) > 1.0          # the observer ran in the gap
+
+
+def test_an_ins_pitch_step_is_an_offset_not_gyro_bias(flown):
+    """An INS pitch bias of -2.46° sets in at once 13 s before a 0.044 m² hole: the step is
+    carried over as an offset (the gyro does not show it), the gyro-bias filter stays
+    consistent, and the flood is found within its allowed delay (it waited for the filter and
+    was 4.8 s late: seed 24 run 5175)."""
+    rec, v = flown["regress_pitch_bias_step_flood"]
+    d = v["detection"]
+    assert d["response"] == "FLOODING" and d["delay_from_onset_s"] < d["allowed_delay_s"]
+    before = (rec.log["t_s"] > 65.0) & (rec.log["t_s"] < 78.6)
+    assert not (rec.log["mode"][before] != int(Mode.NORMAL)).any()
+    assert np.abs(rec.log["heaviness_t"][before]).max() < 4.0
