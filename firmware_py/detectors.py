@@ -178,14 +178,17 @@ def jam_disagrees(s, min_s: float) -> bool:
 
 @kernel
 def flood_update(s, p, dt: float, heaviness_t: float, rate_tps: float, observer_age_s: float,
-                 depth_m: float, surface_disagrees: bool) -> bool:
-    """The heaviness rule; returns ``detected``."""
+                 depth_m: float, surface_disagrees: bool, settling: bool = False) -> bool:
+    """The heaviness rule; returns ``detected``. ``surface_disagrees`` suspends it for
+    ``suspend_s`` after; ``settling`` (the observer just resumed warm) holds it, its timer
+    paused, while it lasts."""
     s.since_disagree_s = 0.0 if surface_disagrees else s.since_disagree_s + dt
     s.suspended = s.since_disagree_s < p.suspend_s
     heavy = (heaviness_t > p.heaviness_t and rate_tps > p.rate_tps
              and depth_m > p.min_depth_m and observer_age_s > p.settle_s
              and not s.suspended)
-    s.timer_s = s.timer_s + dt if heavy else 0.0
+    if not settling:
+        s.timer_s = s.timer_s + dt if heavy else 0.0
     if s.timer_s >= p.persist_s:
         s.detected = True
     return s.detected

@@ -134,6 +134,7 @@ STATE = Record("firmware_state", (
     F("estimators_live", "", "the navigation and the heaviness observer have run on every tick "
       "since the control loop last started (in the stale-sensor state too, while their own "
       "sensors were live): a restart keeps them", "?"),
+    F("stale_s", "s", "length of the present (or the last) stale-sensor state"),
     F("ticks", "", "ticks run", "i8"),
     F("failsafe_ticks", "", "ticks in the stale-sensor safe state", "i8"),
     F("failsafe_entries", "", "entries into the stale-sensor safe state", "i8"),
@@ -231,8 +232,11 @@ def _restart(s, p, h) -> None:
     autopilot.reset(s.autopilot, p.autopilot, z, u)
     if not s.estimators_live:               # a gap in their inputs: start them afresh
         nav.reset(s.nav, p.nav, z, h[SNS.q_radps])
-        heave.reset(s.heave)
-        s.flood.timer_s = 0.0
+        if s.stale_s <= p.heave.resume_gap_max_s:    # the flood rule's timer resumes too
+            heave.suspend(s.heave)
+        else:
+            heave.reset(s.heave)
+            s.flood.timer_s = 0.0
     s.estimators_live = True
     s.sinking.timer_s = 0.0
     detectors.jam_reset(s.stern_jam, h[SNS.stern_plane_rad])
@@ -323,19 +327,23 @@ def _heaviness(s, p, dt: float, h, z: float) -> None:
     sail = (h[SNS.sail_plane_rad] if validate.current(vs, SNS.sail_plane_rad)
             else s.sail_jam.model_rad)
     attitude = validate.current(vs, SNS.pitch_rad) and validate.current(vs, SNS.roll_rad)
-    heave.update(hv, p.heave, dt, h[SNS.speed_mps], s.nav.w_mps,
-                 h[SNS.pitch_rad] if attitude else s.nav.theta_rad,
-                 h[SNS.roll_rad] if attitude else s.nav.phi_b_rad, s.nav.q_hull_radps,
+    th = h[SNS.pitch_rad] if attitude else s.nav.theta_rad
+    phi = h[SNS.roll_rad] if attitude else s.nav.phi_b_rad
+    cc = math.cos(th) * math.cos(phi)
+    heave.update(hv, p.heave, dt, h[SNS.speed_mps], s.nav.w_mps, th, phi, s.nav.q_hull_radps,
                  stern, sail, v_dvl, h[SNS.r_radps],
                  s.nav.p_hull_radps, s.nav.w_switched,
-                 not s.nav.w_from_dvl and s.nav.dvl_lost_s < p.heave.coast_s)
+                 (s.nav.w_from_dvl and not validate.current(vs, SNS.w_mps))   # a held frame
+                 or (not s.nav.w_from_dvl and s.nav.dvl_lost_s < p.heave.coast_s),
+                 s.nav.bias_mps / cc if s.nav.w_from_dvl and cc > 0.5 else 0.0)
     dmin = p.flood.disagree_min_s
     jam_like = (detectors.jam_disagrees(s.stern_jam, dmin)
                 or detectors.jam_disagrees(s.sail_jam, dmin)
                 or detectors.jam_disagrees(s.rudder_jam, dmin))
     detectors.flood_update(s.flood, p.flood, dt, hv.heaviness_t, hv.heaviness_rate_tps,
                            hv.age_s, z, jam_like or hv.inconsistent or hv.coasting
-                           or s.nav.attitude_inconsistent)
+                           or s.nav.attitude_inconsistent,
+                           hv.since_resume_s < p.heave.resume_settle_s)
 
 
 @kernel
@@ -386,6 +394,8 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     if fs & FS_SENSOR_STALE:
         if not s.failsafe & FS_SENSOR_STALE:
             s.failsafe_entries += 1
+            s.stale_s = 0.0
+        s.stale_s += dt
         s.failsafe_ticks += 1
         # the planes report on their own link: a jam in the safe state (a gyro out, say) is
         # found and answered now, not after the sensors are back (the stern planes jammed 24°
@@ -579,7 +589,8 @@ def load_params(vehicle: str = "suboff70", rate_hz: float = 20.0, *, eps_enabled
          "sinking_backstop.")
     hv = _table(raw, "heave_observer", str(f))
     keys = ("bandwidth_radps", "w_step_mps", "innovation_max_mps", "innovation_filter_s",
-            "coast_s", "step_refine_s")
+            "coast_s", "step_refine_s", "resume_max_mps", "resume_settle_s",
+            "resume_gap_max_s")
     guards = ("tilt_min_cos", "plane_max_rad")
     if set(hv) != {*keys, *guards}:
         raise ParameterError(f"{f}: [heave_observer] needs exactly {', '.join(keys + guards)}")

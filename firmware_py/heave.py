@@ -66,6 +66,11 @@ PARAMS = Record("heave_params", (
     F("innovation_filter_s", "s", "smoothing of the innovation", lo=0.0),
     F("coast_s", "s", "the INS/DVL lost for up to this: the observer coasts on its model",
       lo=0.0),
+    F("resume_max_mps", "m/s", "w back after a gap within this of ŵ: the observer resumes warm "
+      "(its estimate kept), else it settles afresh", lo=0.0),
+    F("resume_settle_s", "s", "not judged this long after a warm resume", lo=0.0),
+    F("resume_gap_max_s", "s", "only a gap up to this long resumes warm (a longer one has "
+      "changed the boat more than the estimate knows)", lo=0.0),
     F("tilt_min_cos", "1", "cosθ·cosφ at or below this: outside the heave model, the update is "
       "dropped", lo=0.0),
     F("plane_max_rad", "rad", "a plane feedback at or beyond this is implausible: the update is "
@@ -91,13 +96,20 @@ STATE = Record("heave_state", (
     F("innovation_mps", "m/s", "smoothed innovation w − ŵ"),
     F("inconsistent", "", "the measured w departs from what the model and ΔŴ explain", "?"),
     F("coasting", "", "no w to correct on: the model alone carries ŵ", "?"),
+    F("resume", "", "the observer was stopped for a gap (a link loss): the next update takes "
+      "w up again", "?"),
+    F("since_resume_s", "s", "time since the last warm resume", init=1e9),
+    F("resumes", "", "warm resumes after a gap", "i8"),
+    F("coast_time_s", "s", "time the observer has coasted (0: it has a measurement)"),
 ))
 
 
 def load_params(p, vehicle: str = "suboff70", bandwidth_radps: float = 0.5,
                 w_step_mps: float = math.inf, innovation_max_mps: float = math.inf,
                 innovation_filter_s: float = 0.5, coast_s: float = 0.0,
-                step_refine_s: float = 0.0, path: str | Path | None = None) -> dict:
+                step_refine_s: float = 0.0, resume_max_mps: float = 0.0,
+                resume_settle_s: float = 0.0, resume_gap_max_s: float = 0.0,
+                path: str | Path | None = None) -> dict:
     """Fill the observer's parameter record from ``heave_model_<vehicle>.json``."""
     f = Path(path) if path else DATA_DIR / f"heave_model_{vehicle}.json"
     m = json.loads(f.read_text())
@@ -119,6 +131,9 @@ def load_params(p, vehicle: str = "suboff70", bandwidth_radps: float = 0.5,
     p["innovation_filter_s"] = innovation_filter_s
     p["coast_s"] = coast_s
     p["step_refine_s"] = step_refine_s
+    p["resume_max_mps"] = resume_max_mps
+    p["resume_settle_s"] = resume_settle_s
+    p["resume_gap_max_s"] = resume_gap_max_s
     return m
 
 
@@ -133,17 +148,32 @@ def reset(s) -> None:
     s.heaviness_t = 0.0
     s.heaviness_rate_tps = 0.0
     s.refine_s = 0.0
+    s.resume = False
+
+
+@kernel
+def suspend(s) -> None:
+    """The firmware restarts after a gap in which the observer did not run (a link loss): the
+    next update resumes it warm if w is where it was (a weight coming aboard does not go away
+    in a gap; a cold restart waited ``settle_s`` again), else it settles afresh."""
+    if s.started:
+        s.resume = True
+    else:
+        reset(s)
 
 
 @kernel
 def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: float,
            stern_rad: float, sail_rad: float, v: float, r: float, p_roll: float,
-           w_switched: bool = False, coast: bool = False) -> bool:
+           w_switched: bool = False, coast: bool = False, w_bias: float = 0.0) -> bool:
     """One tick; False (and the estimate dropped) when an input is implausible.
     ``w_switched``: w comes from another source from this tick on (a step carried over);
-    ``coast``: w is no measurement to correct on (the INS/DVL briefly lost): ŵ, ΔŴ and its rate
-    go on by the model alone, and once w is back the observer takes it up afresh (``age_s`` from
-    0: the flood detector waits for it to settle) with the sensor's offset as it was."""
+    ``coast``: w is no measurement to correct on (the INS/DVL briefly lost, a held frame): ŵ,
+    ΔŴ and its rate go on by the model alone. Once w is back (or after :func:`suspend`) the
+    observer takes it up where it is, with the sensor's offset as it was: warm if it is within
+    ``resume_max_mps`` of ŵ (the flood rule waits ``resume_settle_s``), else afresh (``age_s``
+    from 0: the flood detector waits ``settle_s``). ``w_bias``: the bias of w's sensor as far as
+    it is known (the navigation's INS/DVL bias), the offset a (re)start begins with."""
     cp = math.cos(pitch) * math.cos(roll)
     if not (cp > p.tilt_min_cos and abs(stern_rad) < p.plane_max_rad
             and abs(sail_rad) < p.plane_max_rad
@@ -151,10 +181,10 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
         s.rejected += 1
         reset(s)
         return False
-    if not s.started:
+    if not s.started:                         # the sensor's bias as the navigation has it
         s.w_hat = w
         s.w_last = w
-        s.w_offset_mps = 0.0
+        s.w_offset_mps = w_bias
         s.q_prev = q
         s.d_hat = 0.0
         s.r_hat = 0.0
@@ -162,11 +192,26 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
         s.age_s = 0.0
         return True
     s.age_s += dt
-    if s.coasting and not coast:              # w is back, from the same sensor: take it up
-        s.w_hat = w                           # where it is, its bias (the offset) unchanged
-        s.w_last = w
-        s.age_s = 0.0
+    s.since_resume_s += dt
+    if (s.coasting or s.resume) and not coast:   # w is back, from the same sensor: take it up
+        # where it is, with its offset; a change from the last measurement beyond the step
+        # size is a sensor step in the gap (a bias that began or ended, a sample the validator
+        # held back), carried into the offset below (taken as heave, a 0.3 m/s bias step the
+        # validator held for a tick read as 10 t and blew the tanks: seed 25 run 2313)
+        step = w - s.w_last if abs(w - s.w_last) > p.w_step_mps else 0.0
+        if (abs(w - step - s.w_hat) <= p.resume_max_mps
+                and s.coast_time_s <= p.resume_gap_max_s):
+            s.since_resume_s = 0.0
+            s.resumes += 1
+        else:
+            s.age_s = 0.0
+        s.w_hat = w - step
+        s.w_last = w - step
+        s.q_prev = q
+        s.refine_s = 0.0
+        s.resume = False
     s.coasting = coast
+    s.coast_time_s = s.coast_time_s + dt if coast else 0.0
     refining = False
     if not coast:
         if w_switched or abs(w - s.w_last) > p.w_step_mps:   # no force moves a hull that fast:

@@ -130,16 +130,19 @@ STATE = Record("nav_state", (
 
 @kernel
 def reset(s, p, z: float, q: float) -> None:
-    """Start at the measured depth, at rest in heave, the DVL bias unknown."""
+    """Start at the measured depth, at rest in heave; the DVL bias as far as it is known (a
+    sensor's bias outlasts a link loss; at the first start it is unknown)."""
     s.z_m = z
     s.c_mps = 0.0
-    s.bias_mps = 0.0
+    p22 = s.P[2, 2] if s.started and s.P[2, 2] > 0.0 else p.dvl_bias_init_mps ** 2
+    if not s.started:
+        s.bias_mps = 0.0
     for i in range(3):
         for j in range(3):
             s.P[i, j] = 0.0
     s.P[0, 0] = p.depth_noise_m ** 2
     s.P[1, 1] = p.heave_init_mps ** 2
-    s.P[2, 2] = p.dvl_bias_init_mps ** 2
+    s.P[2, 2] = p22
     s.q_last = q
     s.c_dvl_last = math.nan                   # a change across the gap is no step
     s.q_bias_radps = 0.0

@@ -95,7 +95,8 @@ def test_a_dvl_bias_step_is_not_depth_rate(bias):
 def test_a_dvl_change_across_a_restart_is_not_a_step():
     """The navigation filter compares the DVL with its last tick only while it runs: after a
     restart (a link loss) the heave velocity may have changed by anything, and that is heave,
-    not a bias step; a step while it runs goes into the bias."""
+    not a bias step; a step while it runs goes into the bias, and the bias estimate outlasts
+    the restart (a sensor's bias does not end with a link loss)."""
     p, s = Firmware("suboff70", 20, eps=False).p["nav"], nav.STATE.new()[0]
 
     def tick(w: float) -> None:
@@ -106,8 +107,9 @@ def test_a_dvl_change_across_a_restart_is_not_a_step():
     tick(0.3)
     assert s["dvl_steps"] == 1 and abs(float(s["bias_mps"]) - 0.3) < 0.05
     nav.reset(s, p, 100.0, 0.0)
+    assert float(s["bias_mps"]) == pytest.approx(0.3, abs=0.05)
     tick(-0.3)
-    assert s["dvl_steps"] == 1 and float(s["bias_mps"]) == pytest.approx(0.0, abs=0.05)
+    assert s["dvl_steps"] == 1 and float(s["bias_mps"]) == pytest.approx(0.3, abs=0.05)
 
 
 def test_a_roll_gyro_bias_is_estimated_and_flagged():
