@@ -590,7 +590,7 @@ def load_params(vehicle: str = "suboff70", rate_hz: float = 20.0, *, eps_enabled
     hv = _table(raw, "heave_observer", str(f))
     keys = ("bandwidth_radps", "w_step_mps", "innovation_max_mps", "innovation_filter_s",
             "coast_s", "step_refine_s", "resume_max_mps", "resume_settle_s",
-            "resume_gap_max_s")
+            "resume_gap_max_s", "step_gap_max_s")
     guards = ("tilt_min_cos", "plane_max_rad")
     if set(hv) != {*keys, *guards}:
         raise ParameterError(f"{f}: [heave_observer] needs exactly {', '.join(keys + guards)}")

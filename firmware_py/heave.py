@@ -69,6 +69,8 @@ PARAMS = Record("heave_params", (
     F("resume_max_mps", "m/s", "w back after a gap within this of ŵ: the observer resumes warm "
       "(its estimate kept), else it settles afresh", lo=0.0),
     F("resume_settle_s", "s", "not judged this long after a warm resume", lo=0.0),
+    F("step_gap_max_s", "s", "after a hold of w up to this long a change beyond w_step_mps is a "
+      "sensor step (longer: the hull may have changed as much)", lo=0.0),
     F("resume_gap_max_s", "s", "only a gap up to this long resumes warm (a longer one has "
       "changed the boat more than the estimate knows)", lo=0.0),
     F("tilt_min_cos", "1", "cosθ·cosφ at or below this: outside the heave model, the update is "
@@ -109,7 +111,7 @@ def load_params(p, vehicle: str = "suboff70", bandwidth_radps: float = 0.5,
                 innovation_filter_s: float = 0.5, coast_s: float = 0.0,
                 step_refine_s: float = 0.0, resume_max_mps: float = 0.0,
                 resume_settle_s: float = 0.0, resume_gap_max_s: float = 0.0,
-                path: str | Path | None = None) -> dict:
+                step_gap_max_s: float = 0.0, path: str | Path | None = None) -> dict:
     """Fill the observer's parameter record from ``heave_model_<vehicle>.json``."""
     f = Path(path) if path else DATA_DIR / f"heave_model_{vehicle}.json"
     m = json.loads(f.read_text())
@@ -134,6 +136,7 @@ def load_params(p, vehicle: str = "suboff70", bandwidth_radps: float = 0.5,
     p["resume_max_mps"] = resume_max_mps
     p["resume_settle_s"] = resume_settle_s
     p["resume_gap_max_s"] = resume_gap_max_s
+    p["step_gap_max_s"] = step_gap_max_s
     return m
 
 
@@ -194,11 +197,14 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
     s.age_s += dt
     s.since_resume_s += dt
     if (s.coasting or s.resume) and not coast:   # w is back, from the same sensor: take it up
-        # where it is, with its offset; a change from the last measurement beyond the step
-        # size is a sensor step in the gap (a bias that began or ended, a sample the validator
-        # held back), carried into the offset below (taken as heave, a 0.3 m/s bias step the
-        # validator held for a tick read as 10 t and blew the tanks: seed 25 run 2313)
-        step = w - s.w_last if abs(w - s.w_last) > p.w_step_mps else 0.0
+        # where it is, with its offset; after a short hold (a sample the validator held back)
+        # a change from the last measurement beyond the step size is a sensor step, carried
+        # into the offset below (taken as heave, a 0.3 m/s bias step the validator held for a
+        # tick read as 10 t and blew the tanks: seed 25 run 2313); across a longer gap the
+        # hull itself may have changed that much (0.2 m/s in a 2.9 s link loss: seed 24 run
+        # 2489), and a change beyond resume_max_mps restarts the estimate instead
+        held = not s.resume and s.coast_time_s <= p.step_gap_max_s
+        step = w - s.w_last if held and abs(w - s.w_last) > p.w_step_mps else 0.0
         if (abs(w - step - s.w_hat) <= p.resume_max_mps
                 and s.coast_time_s <= p.resume_gap_max_s):
             s.since_resume_s = 0.0

@@ -78,6 +78,45 @@ def test_a_dvl_step_is_taken_over_whole_not_read_as_weight():
     assert median_peak(0.3, refine_s=0.0) > 6.0             # what the refinement takes out
 
 
+
+def test_a_short_gap_resumes_the_observer_warm_and_a_step_in_it_is_an_offset():
+    """A hull sinking ever faster (w growing at 0.01 m/s², 5 t unexplained): after a link loss
+    (the firmware's suspend) the observer takes w up where it is with its weight estimate kept
+    (the flood rule held only for ``resume_settle_s``) if w is within ``resume_max_mps`` of
+    where it was, else it restarts its settling; after a one-tick hold of w (a sample the
+    validator held back) a 0.3 m/s change is a sensor step and goes into the offset."""
+    fw = Firmware("suboff70", 20, eps=False)
+    p = fw.p["heave"]
+
+    def tick(s, k: int, extra: float = 0.0, coast: bool = False) -> None:
+        heave.update(s, p, 0.05, 5.0, 0.0005 * k + extra, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                     0.0, False, coast)
+
+    def flown() -> tuple:
+        s = heave.STATE.new()[0]
+        for k in range(1200):
+            tick(s, k)
+        return s, float(s["heaviness_t"]), float(s["age_s"])
+
+    s, before, age = flown()
+    heave.suspend(s)
+    tick(s, 1230)
+    assert before > 4.0 and s["resumes"] == 1 and float(s["since_resume_s"]) < 0.1
+    assert float(s["age_s"]) > age and float(s["heaviness_t"]) == pytest.approx(before, rel=0.1)
+    s, before, _ = flown()
+    heave.suspend(s)
+    tick(s, 1230, 0.3)                                 # changed too much across the gap
+    assert s["resumes"] == 0 and float(s["age_s"]) < 0.1 and float(s["w_offset_mps"]) == 0.0
+    s, before, _ = flown()
+    tick(s, 1200, coast=True)                          # one sample held back
+    tick(s, 1201, 0.3)
+    assert float(s["w_offset_mps"]) == pytest.approx(0.3, abs=0.02)
+    assert float(s["heaviness_t"]) == pytest.approx(before, rel=0.1)
+    cold = heave.STATE.new()[0]
+    heave.suspend(cold)                                # never started: nothing to resume
+    assert not cold["started"] and not cold["resume"]
+
+
 def test_the_observers_guards_are_the_data_files():
     """An update beyond casualty_suboff70.toml's [heave_observer] tilt_min_cos (cosθ·cosφ) or
     plane_max_rad is dropped; inside them it is taken."""

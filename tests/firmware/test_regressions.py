@@ -47,7 +47,9 @@ def test_every_class_has_its_scenario():
                               "regress_dvl_bias_step", "regress_bias_flicker_flood",
                               "regress_jam_in_sensor_failsafe", "regress_roll_gyro_bias_turn",
                               "regress_depth_gauge_out_in_flood",
-                              "regress_attitude_out_in_flood", "regress_pitch_bias_step_flood"}
+                              "regress_attitude_out_in_flood", "regress_pitch_bias_step_flood",
+                              "regress_flood_behind_link_loss",
+                              "regress_dvl_bias_then_link_loss"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -307,3 +309,25 @@ def test_an_ins_pitch_step_is_an_offset_not_gyro_bias(flown):
     before = (rec.log["t_s"] > 65.0) & (rec.log["t_s"] < 78.6)
     assert not (rec.log["mode"][before] != int(Mode.NORMAL)).any()
     assert np.abs(rec.log["heaviness_t"][before]).max() < 4.0
+
+
+def test_a_flood_behind_a_short_link_loss_is_found_without_a_cold_settle(flown):
+    """A hole, and 2.2 s later a 1.5 s link loss: the heaviness observer resumes warm after the
+    gap, so the flood is found within its allowed delay and before a cold restart's 10 s
+    settle could have ended (it was 1.4 s late: seed 24 run 9549)."""
+    rec, v = flown["regress_flood_behind_link_loss"]
+    d = v["detection"]
+    assert d["response"] == "FLOODING" and d["delay_from_onset_s"] < d["allowed_delay_s"]
+    gap_end = rec.log["t_s"][rec.log["mode"] == int(Mode.FAILSAFE)].max()
+    assert 179.94 + d["delay_from_onset_s"] < gap_end + 10.0
+
+
+def test_a_dvl_bias_before_a_link_loss_is_kept_as_a_bias(flown):
+    """A 0.3 m/s DVL bias, its first sample held back by the validator, then a 1.1 s link loss:
+    no alarm, and the heaviness estimate stays under the detector's 6 t after the gap
+    (restarted cold, the observer took the biased w for the hull's and read 10 t: seed 25 run
+    2313)."""
+    rec, _ = flown["regress_dvl_bias_then_link_loss"]
+    assert (rec.log["mode"] == int(Mode.FAILSAFE)).any() and casualties(rec) == []
+    after_gap = rec.log["t_s"] > 194.6
+    assert np.abs(rec.log["heaviness_t"][after_gap & (rec.log["t_s"] < 213.6)]).max() < 6.0
