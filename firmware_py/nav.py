@@ -31,13 +31,16 @@ pitch rate itself is smoothed by a critically damped second-order filter (``rate
 The gyro bias, for what rests on q unsmoothed (the heaviness observer's u·q force): a second
 complementary filter of the PI form (Mahony et al. 2008) beside the loops' one,
 
-    θ̂_b ← θ̂_b + dt·((q − b̂_q)·cosφ − r·sinφ) + (dt/τ_θ)(θ_m − θ̂_b),
-    b̂_q ← b̂_q − (dt/τ_b²)(θ_m − θ̂_b)                       (``gyro_bias_filter_s`` = τ_b),
+    θ̂_b ← θ̂_b + dt·((q − b̂_q)·cosφ − r·sinφ) + (dt/τ_a)(θ_m − θ̂_b),
+    b̂_q ← b̂_q − (dt/τ_b²)(θ_m − θ̂_b)
+
+(``gyro_bias_angle_filter_s`` = τ_a, faster than the loops' τ_θ so that a bias is out before
+the flood rule has waited long; ``gyro_bias_filter_s`` = τ_b = 2τ_a, critically damped),
 
 gives ``q_hull_radps`` = q − b̂_q. A change of q in one tick no moment could make
 (``gyro_step_radps``) is a gyro step, carried into b̂_q at once (the filter corrects it if it
 was noise); a smaller bias setting in shows as a pitch innovation θ_m − θ̂_b growing toward
-b·τ_θ, and while its smoothed value exceeds ``attitude_innovation_max_rad`` the gyro and the INS
+b·τ_a, and while its smoothed value exceeds ``attitude_innovation_max_rad`` the gyro and the INS
 pitch disagree (``attitude_inconsistent``: the heaviness observer is not to be trusted). The
 roll gyro gets the same filter on the Euler roll rate φ̇ = p + tanθ·(q·sinφ + r·cosφ)
 (``p_hull_radps``, its innovation joining ``attitude_inconsistent``): the heave model's v·p
@@ -64,6 +67,8 @@ PARAMS = Record("nav_params", (
       lo=1e-3),
     F("depth_rate_filter_s", "s", "smoothing of the loops' depth rate (two first-order stages)",
       lo=0.0),
+    F("gyro_bias_angle_filter_s", "s", "gyro-bias filter: time constant of its angle correction "
+      "(its own, not the loops' pitch_filter_s)", lo=1e-3),
     F("gyro_bias_filter_s", "s", "complementary filter: time constant of the gyro-bias estimate",
       lo=1e-3),
     F("gyro_step_radps", "rad/s", "a change of q in one tick beyond this is a gyro step", lo=0.0),
@@ -204,7 +209,7 @@ def _pi_gyro(p, dt: float, rate: float, gain: float, coupling: float, angle: flo
         return angle, bias, innov, hull, step, offset, angle_step
     err = angle - est
     innov += dt / (p.attitude_innovation_filter_s + dt) * (err - innov)
-    est += dt * (hull * gain + coupling) + dt / p.pitch_filter_s * err
+    est += dt * (hull * gain + coupling) + dt / p.gyro_bias_angle_filter_s * err
     bias -= dt / (p.gyro_bias_filter_s * p.gyro_bias_filter_s) * err
     return est, bias, innov, hull, step, offset, angle_step
 
