@@ -49,7 +49,7 @@ def test_every_class_has_its_scenario():
                               "regress_depth_gauge_out_in_flood",
                               "regress_attitude_out_in_flood", "regress_pitch_bias_step_flood",
                               "regress_flood_behind_link_loss",
-                              "regress_dvl_bias_then_link_loss"}
+                              "regress_dvl_bias_then_link_loss", "regress_gyro_bias_flood"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -331,3 +331,12 @@ def test_a_dvl_bias_before_a_link_loss_is_kept_as_a_bias(flown):
     assert (rec.log["mode"] == int(Mode.FAILSAFE)).any() and casualties(rec) == []
     after_gap = rec.log["t_s"] > 194.6
     assert np.abs(rec.log["heaviness_t"][after_gap & (rec.log["t_s"] < 213.6)]).max() < 6.0
+
+
+def test_a_gyro_bias_before_a_flood_does_not_hold_it_off(flown):
+    """A pitch-gyro bias of -0.0079 rad/s 18 s before a 0.043 m² hole: the gyro-bias filter
+    takes it out in seconds, so the flood rule is not held for long and the flood is found
+    within its allowed delay (the slow filter held it 30 s: 16.6 s late, seed 26 run 5904)."""
+    _, v = flown["regress_gyro_bias_flood"]
+    d = v["detection"]
+    assert d["response"] == "FLOODING" and d["delay_from_onset_s"] < d["allowed_delay_s"]
