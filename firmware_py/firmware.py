@@ -294,6 +294,12 @@ def _detect(s, p, now_s: float) -> None:
 
 
 @kernel
+def _attitude_current(vs) -> bool:
+    """The INS attitude (pitch and roll) is a measurement of this tick."""
+    return validate.current(vs, SNS.pitch_rad) and validate.current(vs, SNS.roll_rad)
+
+
+@kernel
 def _navigate(s, p, dt: float, h) -> None:
     """The navigation estimate of this tick (:mod:`subeps.firmware_py.nav`)."""
     vs = s.validator
@@ -302,8 +308,7 @@ def _navigate(s, p, dt: float, h) -> None:
                h[SNS.r_radps],
                h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else 0.0,   # w without v: the
                h[SNS.w_mps], validate.usable(vs, SNS.w_mps),              # roll term is small
-               h[SNS.p_radps],
-               validate.current(vs, SNS.pitch_rad) and validate.current(vs, SNS.roll_rad))
+               h[SNS.p_radps], _attitude_current(vs))
 
 
 @kernel
@@ -326,16 +331,15 @@ def _heaviness(s, p, dt: float, h, z: float) -> None:
              else s.stern_jam.model_rad)
     sail = (h[SNS.sail_plane_rad] if validate.current(vs, SNS.sail_plane_rad)
             else s.sail_jam.model_rad)
-    attitude = validate.current(vs, SNS.pitch_rad) and validate.current(vs, SNS.roll_rad)
+    attitude = _attitude_current(vs)
     th = h[SNS.pitch_rad] if attitude else s.nav.theta_rad
     phi = h[SNS.roll_rad] if attitude else s.nav.phi_b_rad
-    cc = math.cos(th) * math.cos(phi)
     heave.update(hv, p.heave, dt, h[SNS.speed_mps], s.nav.w_mps, th, phi, s.nav.q_hull_radps,
                  stern, sail, v_dvl, h[SNS.r_radps],
                  s.nav.p_hull_radps, s.nav.w_switched,
                  (s.nav.w_from_dvl and not validate.current(vs, SNS.w_mps))   # a held frame
                  or (not s.nav.w_from_dvl and s.nav.dvl_lost_s < p.heave.coast_s),
-                 s.nav.bias_mps / cc if s.nav.w_from_dvl and cc > 0.5 else 0.0)
+                 s.nav.bias_mps if s.nav.w_from_dvl else 0.0)
     dmin = p.flood.disagree_min_s
     jam_like = (detectors.jam_disagrees(s.stern_jam, dmin)
                 or detectors.jam_disagrees(s.sail_jam, dmin)

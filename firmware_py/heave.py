@@ -168,15 +168,16 @@ def suspend(s) -> None:
 @kernel
 def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: float,
            stern_rad: float, sail_rad: float, v: float, r: float, p_roll: float,
-           w_switched: bool = False, coast: bool = False, w_bias: float = 0.0) -> bool:
+           w_switched: bool = False, coast: bool = False, bias_c: float = 0.0) -> bool:
     """One tick; False (and the estimate dropped) when an input is implausible.
     ``w_switched``: w comes from another source from this tick on (a step carried over);
     ``coast``: w is no measurement to correct on (the INS/DVL briefly lost, a held frame): ŵ,
     ΔŴ and its rate go on by the model alone. Once w is back (or after :func:`suspend`) the
     observer takes it up where it is, with the sensor's offset as it was: warm if it is within
     ``resume_max_mps`` of ŵ (the flood rule waits ``resume_settle_s``), else afresh (``age_s``
-    from 0: the flood detector waits ``settle_s``). ``w_bias``: the bias of w's sensor as far as
-    it is known (the navigation's INS/DVL bias), the offset a (re)start begins with."""
+    from 0: the flood detector waits ``settle_s``). ``bias_c``: the vertical share of the bias of
+    w's sensor as far as it is known (the navigation's INS/DVL bias b̂); a (re)start begins with
+    the offset bias_c/(cosθ·cosφ)."""
     cp = math.cos(pitch) * math.cos(roll)
     if not (cp > p.tilt_min_cos and abs(stern_rad) < p.plane_max_rad
             and abs(sail_rad) < p.plane_max_rad
@@ -187,7 +188,7 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
     if not s.started:                         # the sensor's bias as the navigation has it
         s.w_hat = w
         s.w_last = w
-        s.w_offset_mps = w_bias
+        s.w_offset_mps = bias_c / cp
         s.q_prev = q
         s.d_hat = 0.0
         s.r_hat = 0.0
