@@ -228,10 +228,10 @@ def log_row(S, row, t_s: float) -> None:
 @kernel
 def _restart(s, p, h) -> None:
     """(Re)start the control loop from the live state (bumpless)."""
-    z, u = h[SNS.depth_m], h[SNS.speed_mps]
+    z, u = h[SNS.depth_m] - s.nav.depth_offset_m, h[SNS.speed_mps]
     autopilot.reset(s.autopilot, p.autopilot, z, u)
     if not s.estimators_live:               # a gap in their inputs: start them afresh
-        nav.reset(s.nav, p.nav, z, h[SNS.q_radps])
+        nav.reset(s.nav, p.nav, h[SNS.depth_m], h[SNS.q_radps])
         if s.stale_s <= p.heave.resume_gap_max_s:    # the flood rule's timer resumes too
             heave.suspend(s.heave)
         else:
@@ -289,7 +289,7 @@ def _detect(s, p, now_s: float) -> None:
         s.mode = MODE_RECOVERY
         s.casualty = c
         s.detected_s = now_s
-        s.hold_depth_m = s.validator.held[SNS.depth_m]
+        s.hold_depth_m = s.validator.held[SNS.depth_m] - s.nav.depth_offset_m
         recovery.start(s.recovery, c, now_s)
 
 
@@ -308,7 +308,7 @@ def _navigate(s, p, dt: float, h) -> None:
                h[SNS.r_radps],
                h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else 0.0,   # w without v: the
                h[SNS.w_mps], validate.usable(vs, SNS.w_mps),              # roll term is small
-               h[SNS.p_radps], _attitude_current(vs))
+               h[SNS.p_radps], _attitude_current(vs), validate.current(vs, SNS.depth_m))
 
 
 @kernel
@@ -412,8 +412,8 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         # opened: found 19.6 s after the onset, 4.7 s late, seed 23 run 773)
         if s.estimators_live and _own_sensors_live(s.validator):
             _navigate(s, p, dt, h)
-            _heaviness(s, p, dt, h, z if validate.usable(s.validator, SNS.depth_m)
-                       else s.nav.z_m)
+            _heaviness(s, p, dt, h, z - s.nav.depth_offset_m
+                       if validate.usable(s.validator, SNS.depth_m) else s.nav.z_m)
         else:
             s.estimators_live = False
         if s.mode == MODE_FAILSAFE:
@@ -429,7 +429,8 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
             elif finite(q + s.pitch_dr_rad):
                 s.pitch_dr_rad += q * dt
             recovery.update(s.recovery, p.recovery, dt, s.cmd,
-                            s.pitch_dr_rad if finite(s.pitch_dr_rad) else th, q, z,
+                            s.pitch_dr_rad if finite(s.pitch_dr_rad) else th, q,
+                            z - s.nav.depth_offset_m,
                             s.nav.depth_rate_mps, u)
         elif s.mode == MODE_HOLD:
             recovery.hold(s.recovery, p.recovery, s.cmd, h[SNS.mbt_fwd_water_frac],
@@ -446,6 +447,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     s.since_start_s += dt
     vs = s.validator
     _navigate(s, p, dt, h)
+    z -= s.nav.depth_offset_m               # the gauge less its steps (nav.depth_offset_m)
     zd = s.nav.depth_rate_smooth_mps
     q = s.nav.q_radps
     th_f = s.nav.theta_rad                   # the loops fly the filtered pitch and depth
@@ -711,7 +713,8 @@ class Firmware:
             return False, f"acknowledge: nothing to acknowledge (mode {self.mode_name})"
         held = s["validator"]["held"]
         o = self.orders
-        o[ORD.depth_m] = held[SNS.depth_m]
+        z = float(held[SNS.depth_m] - s["nav"]["depth_offset_m"])
+        o[ORD.depth_m] = z
         o[ORD.speed_mps] = held[SNS.speed_mps]
         o[ORD.heading_rad] = held[SNS.yaw_rad]
         o[ORD.pitch_rad] = math.nan
@@ -721,7 +724,7 @@ class Firmware:
             detectors.flood_rearm(s["flood"], s["sinking"])
         s["started"] = False                  # bumpless restart of the loops from the state
         return True, (f"acknowledged {Casualty(int(s['casualty'])).name} recovery at "
-                      f"t={now_s:.2f}s: autopilot holding {held[SNS.depth_m]:.1f} m")
+                      f"t={now_s:.2f}s: autopilot holding {z:.1f} m")
 
     # ---- the tick -------------------------------------------------------------------------
     def tick(self, now_s: float, sensor: np.ndarray, frame_time_s: float) -> None:

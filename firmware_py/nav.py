@@ -8,7 +8,9 @@ with u the log speed and θ, φ the INS attitude; c, the vertical share of the s
 velocities, changes slowly (the heave acceleration of a 70 m boat is a few cm/s²). A Kalman
 filter on x = (z, c, b) estimates it from
 
-* the depth gauge, z_m = z + n_z (σ_z), every tick the depth field is usable;
+* the depth gauge, z_m = z + o + n_z (σ_z), every tick the depth field is usable, o the
+  gauge's offset: a change of z_m in one tick beyond what ż could make (``depth_step_m``) is a
+  step of o, carried into ô (``depth_offset_m``) at once — the firmware flies z_m − ô;
 * the INS/DVL velocity where the boat has one and it is usable, folded into its vertical share
   c_dvl = v_dvl·cosθ·sinφ + w_dvl·cosθ·cosφ = c + b + n_v (σ_v), b a slowly drifting bias;
 
@@ -23,10 +25,13 @@ usable (its bias makes an offset in the heaviness, not a rate; b̂ would carry a
 depth-gauge fault into it), else ĉ/(cosθ·cosφ).
 
 Pitch for the loops: the INS pitch θ_m and pitch rate q_m are blended by a complementary filter,
-θ̂ ← θ̂ + dt·θ̇_m + (dt/τ_θ)(θ_m − θ̂) (``pitch_filter_s`` = τ_θ), θ̇_m = q·cosφ − r·sinφ (the
-Euler rate: in a heeled turn the yaw rate tilts into pitch): the gyros carry the fast motion,
-the pitch the slow, so the white noise of neither reaches the planes as chatter. The
-pitch rate itself is smoothed by a critically damped second-order filter (``rate_filter_s``).
+θ̂ ← θ̂ + dt·θ̇_m + (dt/τ_θ)(θ_m − θ̂) (``pitch_filter_s`` = τ_θ), θ̇_m = (q − b̄_q)·cosφ − r·sinφ
+(the Euler rate: in a heeled turn the yaw rate tilts into pitch; b̄_q the gyro-bias estimate
+below, smoothed once more by ``loop_gyro_bias_filter_s`` and less a soft dead band
+``loop_gyro_bias_deadband_radps``): the gyros carry the fast motion,
+the pitch the slow, so the white noise of neither reaches the planes as chatter. The pitch
+rate itself, q − b̄_q, is smoothed by a critically damped second-order filter
+(``rate_filter_s``).
 
 The gyro bias, for what rests on q unsmoothed (the heaviness observer's u·q force): a second
 complementary filter of the PI form (Mahony et al. 2008) beside the loops' one,
@@ -71,6 +76,10 @@ PARAMS = Record("nav_params", (
       "(its own, not the loops' pitch_filter_s)", lo=1e-3),
     F("gyro_bias_filter_s", "s", "complementary filter: time constant of the gyro-bias estimate",
       lo=1e-3),
+    F("loop_gyro_bias_filter_s", "s", "smoothing of b̂_q for the loops' pitch and pitch rate",
+      lo=0.0),
+    F("loop_gyro_bias_deadband_radps", "rad/s", "the loops take the smoothed b̂_q less this "
+      "(a soft dead band: a gyro without a bias leaves the loops as they were tuned)", lo=0.0),
     F("gyro_step_radps", "rad/s", "a change of q in one tick beyond this is a gyro step", lo=0.0),
     F("attitude_step_rad", "rad", "the INS pitch or roll changing in one tick by more than this "
       "beyond what the gyro says is a sensor step: carried into that angle's offset for the "
@@ -80,6 +89,10 @@ PARAMS = Record("nav_params", (
       "and the INS pitch disagree", lo=0.0),
     F("dvl_step_mps", "m/s", "the INS/DVL's vertical share changing by more in one tick is a "
       "sensor step: carried into the bias b̂ at once, not into ĉ", lo=0.0),
+    F("depth_step_m", "m", "the depth gauge changing in one tick by more than this beyond what "
+      "the kinematics say is a gauge step: carried into its offset, not into ẑ", lo=0.0),
+    F("depth_step_window_s", "s", "a fresh gauge sample is compared with the last one carried "
+      "on the kinematics for up to this long", lo=0.0),
     F("w_from_c_min_cos", "1", "without the DVL, w = ĉ/(cosθ·cosφ) only while cosθ·cosφ exceeds "
       "this (else NaN: near vertical the division magnifies ĉ's error)", lo=0.0),
 ))
@@ -102,6 +115,8 @@ STATE = Record("nav_state", (
     F("theta_rad", "rad", "complementary-filter pitch θ̂"),
     F("theta_b_rad", "rad", "pitch of the gyro-bias filter", init=math.nan),
     F("q_bias_radps", "rad/s", "pitch-gyro bias estimate b̂_q"),
+    F("q_bias_loop_radps", "rad/s", "the loops' pitch-gyro bias: b̂_q smoothed (its steps at "
+      "once)"),
     F("q_last", "rad/s", "the gyro's q of the last tick"),
     F("q_hull_radps", "rad/s", "the gyro's q less its bias estimate (unfiltered)"),
     F("gyro_steps", "", "gyro steps carried into the bias estimate", "i8"),
@@ -129,19 +144,27 @@ STATE = Record("nav_state", (
     F("c_dvl_last", "m/s", "the INS/DVL's vertical share of the last tick (NaN: none)",
       init=math.nan),
     F("dvl_steps", "", "INS/DVL steps carried into the bias", "i8"),
+    F("z_gauge_m", "m", "the last fresh depth-gauge sample carried on the kinematics",
+      init=math.nan),
+    F("z_gauge_s", "s", "time since that sample (inf: none to compare)", init=math.inf),
+    F("depth_offset_m", "m", "depth-gauge steps carried over: ẑ is the gauge less it"),
+    F("depth_steps", "", "depth-gauge steps carried into the offset", "i8"),
     F("skipped", "", "updates skipped for a non-finite input", "i8"),
 ))
 
 
 @kernel
 def reset(s, p, z: float, q: float) -> None:
-    """Start at the measured depth, at rest in heave; the DVL bias as far as it is known (a
-    sensor's bias outlasts a link loss; at the first start it is unknown)."""
-    s.z_m = z
-    s.c_mps = 0.0
+    """Start at the measured depth, at rest in heave; the DVL bias and the depth gauge's
+    offset as far as they are known (a sensor's bias outlasts a link loss; at the first start
+    it is unknown)."""
     p22 = s.P[2, 2] if s.started and s.P[2, 2] > 0.0 else p.dvl_bias_init_mps ** 2
     if not s.started:
         s.bias_mps = 0.0
+        s.depth_offset_m = 0.0
+    s.z_m = z - s.depth_offset_m
+    s.z_gauge_s = math.inf
+    s.c_mps = 0.0
     for i in range(3):
         for j in range(3):
             s.P[i, j] = 0.0
@@ -150,7 +173,7 @@ def reset(s, p, z: float, q: float) -> None:
     s.P[2, 2] = p22
     s.q_last = q
     s.c_dvl_last = math.nan                   # a change across the gap is no step
-    s.q_bias_radps = 0.0
+    s.q_bias_radps = s.q_bias_loop_radps = 0.0
     s.theta_b_rad = math.nan
     s.p_bias_radps = 0.0
     s.p_last = s.phi_b_rad = math.nan
@@ -271,10 +294,11 @@ def _dead_reckon(s, dt: float, q: float, p_meas: float, r: float) -> bool:
 @kernel
 def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float, u: float,
            q_meas: float, r_meas: float, v_dvl: float, w_dvl: float, dvl_ok: bool,
-           p_meas: float = math.nan, attitude_ok: bool = True) -> None:
-    """One tick: predict with the log speed and attitude, then take the depth gauge and (if
-    usable) the INS/DVL velocity. Without a current INS attitude (``attitude_ok`` False) pitch
-    and roll are carried on the gyros, less their bias estimates, which are held."""
+           p_meas: float = math.nan, attitude_ok: bool = True, depth_new: bool = True) -> None:
+    """One tick: predict with the log speed and attitude, then take the depth gauge (its fresh
+    samples, ``depth_new``, checked for steps) and (if usable) the INS/DVL velocity. Without a
+    current INS attitude (``attitude_ok`` False) pitch and roll are carried on the gyros, less
+    their bias estimates, which are held."""
     if not attitude_ok and s.started:
         dr = _dead_reckon(s, dt, q_meas, p_meas, r_meas)
         if dr:
@@ -286,22 +310,39 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
         return
     if not s.started:
         reset(s, p, z_meas, q_meas)
+    # the loops fly the gyro less a smoothed bias estimate: a raw 0.009 rad/s bias put 2.5°
+    # into their pitch and 5° of plane through the rate term, and the boat 0.7 m past the
+    # SOE's deep boundary at 17 kn (seed 27 run 1913); the filter's own estimate, unsmoothed,
+    # made the pitch ring in depth changes
+    a = dt / (p.rate_filter_s + dt)
     if dr:
-        a = dt / (p.rate_filter_s + dt)
-        s.q1_radps += a * (q_meas - s.q1_radps)
+        bl = s.q_bias_loop_radps
+        db = p.loop_gyro_bias_deadband_radps
+        qh = q_meas - (bl - db if bl > db else (bl + db if bl < -db else 0.0))
+        s.q1_radps += a * (qh - s.q1_radps)
         s.q_radps += a * (s.q1_radps - s.q_radps)
     elif abs(q_meas) < math.inf:
-        a = dt / (p.rate_filter_s + dt)
-        s.q1_radps += a * (q_meas - s.q1_radps)
-        s.q_radps += a * (s.q1_radps - s.q_radps)
         cphi, sphi = math.cos(phi), math.sin(phi)
         yaw_tilt = r_meas * sphi if r_meas == r_meas else 0.0
+        b0, steps0 = s.q_bias_radps, s.gyro_steps
+        _gyro_bias(s, p, dt, q_meas, th, cphi, yaw_tilt)
+        if s.gyro_steps != steps0:            # a gyro step: at once, as in b̂_q
+            s.q_bias_loop_radps += s.q_bias_radps - b0
+        else:
+            s.q_bias_loop_radps += dt / (p.loop_gyro_bias_filter_s + dt) * (
+                s.q_bias_radps - s.q_bias_loop_radps)
+        bl = s.q_bias_loop_radps
+        db = p.loop_gyro_bias_deadband_radps
+        qh = q_meas - (bl - db if bl > db else (bl + db if bl < -db else 0.0))
+        s.q1_radps += a * (qh - s.q1_radps)
+        s.q_radps += a * (s.q1_radps - s.q_radps)
         if s.theta_rad == s.theta_rad:
-            s.theta_rad += dt * (q_meas * cphi - yaw_tilt) + dt / p.pitch_filter_s * (
-                th - s.theta_rad)
+            # while the gyro and the INS pitch disagree (a bias not yet out) the INS pitch
+            # corrects faster, so the bias's lag does not reach the planes as pitch
+            tau = p.gyro_bias_angle_filter_s if s.pitch_inconsistent else p.pitch_filter_s
+            s.theta_rad += dt * (qh * cphi - yaw_tilt) + dt / tau * (th - s.theta_rad)
         else:
             s.theta_rad = th
-        _gyro_bias(s, p, dt, q_meas, th, cphi, yaw_tilt)
     else:
         s.theta_rad = th
         s.q_hull_radps = math.nan
@@ -313,6 +354,9 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
     sp, cp = math.sin(phi), math.cos(phi)
     # predict: z += dt·(−u sinθ + c); c, b random walks
     s.z_m += dt * (-u * st + s.c_mps)
+    if s.z_gauge_s <= p.depth_step_window_s:
+        s.z_gauge_m += dt * (-u * st + s.c_mps)
+        s.z_gauge_s += dt
     P = s.P
     p00 = P[0, 0] + dt * (P[1, 0] + P[0, 1]) + dt * dt * P[1, 1]
     p01 = P[0, 1] + dt * P[1, 1]
@@ -323,7 +367,18 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
     P[1, 1] += p.heave_accel_mps2 ** 2 * dt
     P[2, 2] += p.dvl_bias_drift ** 2 * dt
     if depth_ok and abs(z_meas) < math.inf:
-        _update(s, 1.0, 0.0, 0.0, z_meas, p.depth_noise_m ** 2)
+        # a gauge step no motion could make (a bias setting in or ending: 4.9 m at 17 kn let
+        # the EPS take the boat 5 m past the SOE's 47 m boundary, seed 27 run 8524); the
+        # validator holds a big step back for a few ticks, so the comparison is with the last
+        # fresh sample carried on the kinematics
+        if depth_new:
+            jump = z_meas - s.z_gauge_m
+            if s.z_gauge_s <= p.depth_step_window_s and abs(jump) > p.depth_step_m:
+                s.depth_offset_m += jump
+                s.depth_steps += 1
+            s.z_gauge_m = z_meas
+            s.z_gauge_s = 0.0
+        _update(s, 1.0, 0.0, 0.0, z_meas - s.depth_offset_m, p.depth_noise_m ** 2)
     elif depth_ok:
         s.skipped += 1
     cc = ct * cp

@@ -112,6 +112,33 @@ def test_a_dvl_change_across_a_restart_is_not_a_step():
     assert s["dvl_steps"] == 1 and float(s["bias_mps"]) == pytest.approx(0.3, abs=0.05)
 
 
+def test_a_depth_gauge_step_is_an_offset_even_when_held_back():
+    """A depth gauge jumping 4 m on a boat at constant depth, held back by the validator for
+    six ticks (held values, not fresh): the step goes into the gauge's offset, ẑ stays at the
+    true depth; the step back ends the offset. A descent at 1 m/s (20 m in 20 s, pitch -5.7°
+    at 10 m/s) is motion, not a step."""
+    p, s = Firmware("suboff70", 20, eps=False).p["nav"], nav.STATE.new()[0]
+
+    def tick(z: float, new: bool = True, th: float = 0.0, u: float = 5.0) -> None:
+        nav.update(s, p, 0.05, z, True, th, 0.0, u, 0.0, 0.0, 0.0, 0.0, True, 0.0, True, new)
+
+    for _ in range(100):
+        tick(100.0)
+    for _ in range(6):
+        tick(100.0, new=False)
+    tick(96.0)
+    assert s["depth_steps"] == 1 and float(s["depth_offset_m"]) == pytest.approx(-4.0, abs=0.05)
+    for _ in range(100):
+        tick(96.0)
+    assert float(s["z_m"]) == pytest.approx(100.0, abs=0.05)
+    tick(100.0)
+    assert s["depth_steps"] == 2 and abs(float(s["depth_offset_m"])) < 0.05
+    th = -math.asin(0.1)
+    for k in range(400):
+        tick(100.0 + 0.05 * (k + 1), th=th, u=10.0)
+    assert s["depth_steps"] == 2 and float(s["z_m"]) == pytest.approx(120.0, abs=0.5)
+
+
 def test_a_roll_gyro_bias_is_estimated_and_flagged():
     """A roll gyro reading 0.005 rad/s on a boat that does not roll: the filter flags the roll
     gyro and the INS roll as disagreeing while the bias is new, and takes it out (``p_hull``

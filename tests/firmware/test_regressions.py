@@ -49,7 +49,8 @@ def test_every_class_has_its_scenario():
                               "regress_depth_gauge_out_in_flood",
                               "regress_attitude_out_in_flood", "regress_pitch_bias_step_flood",
                               "regress_flood_behind_link_loss",
-                              "regress_dvl_bias_then_link_loss", "regress_gyro_bias_flood"}
+                              "regress_dvl_bias_then_link_loss", "regress_gyro_bias_flood",
+                              "regress_depth_gauge_bias", "regress_gyro_bias_depth_keeping"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -340,3 +341,27 @@ def test_a_gyro_bias_before_a_flood_does_not_hold_it_off(flown):
     _, v = flown["regress_gyro_bias_flood"]
     d = v["detection"]
     assert d["response"] == "FLOODING" and d["delay_from_onset_s"] < d["allowed_delay_s"]
+
+
+def test_a_depth_gauge_step_is_an_offset_and_the_boat_stays_in(flown):
+    """A depth-gauge bias of -4.9 m at 17 kn with the order held at the EPS deep limit: the
+    step and its end are carried into the gauge's offset, the firmware's depth stays within
+    0.3 m of the truth, and the boat inside the SOE (the raw gauge took it 0.8 m past the deep
+    boundary: seed 27 run 8524)."""
+    rec, v = flown["regress_depth_gauge_bias"]
+    assert v["failures"] == [] and v["exit"]["worst_soe_margin_m"] > 0.0
+    t = rec.log["t_s"]
+    assert np.abs(rec.log["depth_est_m"] - rec.truth["z_m"])[t > 5.0].max() < 0.3
+    assert casualties(rec) == []
+
+
+def test_the_loops_fly_the_pitch_gyro_less_its_bias(flown):
+    """A pitch-gyro bias of +0.0089 rad/s at 18 kn, depth-keeping at 33 m near the SOE's deep
+    boundary: the loops take the bias out (and lean on the INS pitch while the gyro disagrees),
+    so the boat stays within 5 m of its order and inside the SOE until the hole opens (flown raw,
+    the bias took it 8.5 m down, 0.7 m past the boundary: seed 27 run 1913)."""
+    rec, v = flown["regress_gyro_bias_depth_keeping"]
+    assert v["failures"] == [] and v["exit"]["worst_soe_margin_m"] > 0.0
+    before_hole = rec.truth["t_s"] < 93.0
+    assert rec.truth["z_m"][before_hole].max() - 33.1 < 5.0
+
