@@ -38,6 +38,8 @@ PARAMS = Record("autopilot_params", (
     F("pitch_kq", "rad/(rad/s)", "stern plane per rad/s of pitch rate (positive: up → dive)"),
     F("pitch_ref_rate_radps", "rad/s", "the pitch reference follows the command at most this fast",
       lo=1e-6),
+    F("pitch_integrator_band_rad", "rad", "the pitch integrator only shrinks while the pitch is "
+      "more than this off the reference", lo=0.0),
     F("sail_kzdot", "rad/(m/s)", "sail plane per m/s of depth-rate error"),
     F("sail_pitch_share", "1", "sail planes' share of a pitch command when the stern "
       "planes are out", lo=0.0),
@@ -96,7 +98,7 @@ STATE = Record("autopilot_state", (
 ))
 
 _SCALARS = ("depth_ki", "pitch_cmd_max_rad", "pitch_kp", "pitch_ki", "pitch_kq",
-            "pitch_ref_rate_radps", "sail_kzdot",
+            "pitch_ref_rate_radps", "pitch_integrator_band_rad", "sail_kzdot",
             "sail_pitch_share", "plane_filter_s", "stern_max_rad", "sail_max_rad", "heading_kp",
             "heading_kr",
             "rudder_max_rad", "speed_kp", "speed_ki", "speed_accel_mps2", "speed_turn_gain",
@@ -253,7 +255,10 @@ def attitude_stage(s, p, pitch_cmd_rad: float, pitch_rad: float, q_radps: float,
     """The stern planes fly the pitch command, the sail planes damp the depth-rate error;
     with the stern planes out, the sail planes fly the pitch. The pitch loop's reference follows
     the command at no more than ``pitch_ref_rate_radps`` and its integrator may only shrink
-    while the reference moves: a 20° step of a pitch order flown at once overshot by 5°. The
+    while the reference moves (a 20° step of a pitch order flown at once overshot by 5°) or
+    the pitch is more than ``pitch_integrator_band_rad`` off it (a dive pitched 6° past its
+    command wound 7° of rise plane into it, and the pitch order after it overshot by 6°:
+    campaign seed 28 run 4354). The
     integrator's plane is scaled with the plane gain, so that it stands for the same moment as
     the speed changes: held as an angle, the rise plane built at 6.5 kn pitched a boat
     speeding up to 10 kn 5.6° over its command (campaign seed 15 run 1045)."""
@@ -270,8 +275,9 @@ def attitude_stage(s, p, pitch_cmd_rad: float, pitch_rad: float, q_radps: float,
         d = pitch_cmd_rad - s.pitch_ref_rad
         moving = abs(d) > step
         s.pitch_ref_rad += clip(d, -step, step)
+    held = moving or not abs(s.pitch_ref_rad - pitch_rad) <= p.pitch_integrator_band_rad
     pitch = pid.update(s.pitch_pid, p.pitch_pid, s.pitch_ref_rad, pitch_rad, p.dt_s,
-                       k * p.pitch_kq * q_radps, moving)
+                       k * p.pitch_kq * q_radps, held)
     sail = p.sail_kzdot * k * (s.depth_filter.rate - depth_rate_mps)
     if not stern_ok:
         sail = p.sail_pitch_share * pitch

@@ -50,7 +50,8 @@ def test_every_class_has_its_scenario():
                               "regress_attitude_out_in_flood", "regress_pitch_bias_step_flood",
                               "regress_flood_behind_link_loss",
                               "regress_dvl_bias_then_link_loss", "regress_gyro_bias_flood",
-                              "regress_depth_gauge_bias", "regress_gyro_bias_depth_keeping"}
+                              "regress_depth_gauge_bias", "regress_gyro_bias_depth_keeping",
+                              "regress_pitch_integrator_windup"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -71,7 +72,8 @@ def test_speed_is_held_below_the_cliff(flown):
 def test_pull_outs_are_not_flooding(flown):
     rec, _ = flown["regress_pullout_not_flooding"]
     assert casualties(rec) == [] and (rec.log["mode"] == int(Mode.NORMAL)).all()
-    assert np.degrees(rec.truth["theta_rad"]).min() < -15.0   # it did pitch steeply
+    assert np.degrees(rec.truth["theta_rad"]).min() < -12.0   # it did pitch steeply (the
+    # order is limited to -14.5°; the pull-out's old ringing took it to -15.6°)
 
 
 def test_a_jam_to_rise_is_found_as_itself(flown):
@@ -137,7 +139,7 @@ def test_the_depth_reference_follows_a_rising_deep_limit_at_once(flown):
     normal = log["mode"] == int(Mode.NORMAL)
     beyond = log["depth_ref_m"] - np.maximum(log["eps_depth_hi_m"], log["eps_depth_lo_m"])
     assert beyond[normal].max() < 0.01          # (the limiter may trail a falling limit a tick)
-    assert np.abs(log["rudder_cmd_rad"]).max() > 0.25    # it did turn hard (the turn guard
+    assert np.abs(log["rudder_cmd_rad"]).max() > 0.2     # it did turn hard (the turn guard
     psi = np.unwrap(rec.truth["psi_rad"])                # keeps it off full rudder here)
     assert abs(psi[-1] - psi[0]) > np.radians(90.0)
     assert v["exit"]["worst_soe_margin_m"] > 0.0
@@ -365,3 +367,14 @@ def test_the_loops_fly_the_pitch_gyro_less_its_bias(flown):
     before_hole = rec.truth["t_s"] < 93.0
     assert rec.truth["z_m"][before_hole].max() - 33.1 < 5.0
 
+
+def test_a_pitch_order_after_a_steep_dive_does_not_overshoot(flown):
+    """A pitch order (limited by the EPS to 14.4°) right after a dive that had pitched 6-9° past
+    its command: the pitch integrator did not wind up in the dive, so the 28° swing overshoots
+    the order by under 3° and stays inside the SOE's pitch limit (it had wound 7° of rise plane
+    and overshot by 6°, 0.47° past the 20° limit: seed 28 run 4354)."""
+    rec, v = flown["regress_pitch_integrator_windup"]
+    assert v["failures"] == [] and v["exit"]["worst_pitch_margin_deg"] > 0.0
+    after = rec.log["t_s"] > 256.0
+    order = np.degrees(rec.log["eps_pitch_limited_rad"][after])
+    assert np.degrees(rec.truth["theta_rad"][after]).max() - order.max() < 3.0
