@@ -91,6 +91,8 @@ PARAMS = Record("firmware_params", (
     F("dt_s", "s", "tick period", lo=1e-4),
     F("eps_enabled", "", "the EPS limits the orders", "?"),
     F("safe_rpm", "rpm", "shaft order of the stale-sensor safe state"),
+    F("log_hold_s", "s", "in the safe state the estimators go on on the log's last value for "
+      "up to this long", lo=0.0),
     F("validator", dtype=validate.PARAMS),
     F("nav", dtype=nav.PARAMS),
     F("autopilot", dtype=autopilot.PARAMS),
@@ -135,6 +137,9 @@ STATE = Record("firmware_state", (
       "since the control loop last started (in the stale-sensor state too, while their own "
       "sensors were live): a restart keeps them", "?"),
     F("stale_s", "s", "length of the present (or the last) stale-sensor state"),
+    F("log_roll_back_s", "s", "time since the log and the roll gyro were last both usable (the "
+      "flood rule waits while the estimators run on a held log or without the roll gyro)",
+      init=1e9),
     F("ticks", "", "ticks run", "i8"),
     F("failsafe_ticks", "", "ticks in the stale-sensor safe state", "i8"),
     F("failsafe_entries", "", "entries into the stale-sensor safe state", "i8"),
@@ -308,16 +313,22 @@ def _navigate(s, p, dt: float, h) -> None:
                h[SNS.r_radps],
                h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else 0.0,   # w without v: the
                h[SNS.w_mps], validate.usable(vs, SNS.w_mps),              # roll term is small
-               h[SNS.p_radps], _attitude_current(vs), validate.current(vs, SNS.depth_m))
+               h[SNS.p_radps] if validate.usable(vs, SNS.p_radps) else math.nan,
+               _attitude_current(vs), validate.current(vs, SNS.depth_m))
 
 
 @kernel
-def _own_sensors_live(vs) -> bool:
+def _own_sensors_live(vs, log_hold_s: float) -> bool:
     """What the navigation and the heaviness observer cannot do without is current this tick:
-    the log and the rate gyros (the depth gauge the navigation carries on the INS/DVL, the
-    attitude on the gyros; the heading they do not use)."""
-    return (validate.current(vs, SNS.speed_mps) and validate.current(vs, SNS.p_radps)
-            and validate.current(vs, SNS.q_radps) and validate.current(vs, SNS.r_radps))
+    the pitch and yaw gyros, the log (or its last value, for ``log_hold_s``: the speed changes
+    little in seconds) and the roll gyro (or the INS attitude: then the roll rate is taken as
+    0, and it enters the heave model only with the sway velocity and the yaw rate). The
+    depth gauge the navigation carries on the INS/DVL, the attitude on the gyros; the heading
+    they do not use."""
+    log = (validate.current(vs, SNS.speed_mps)
+           or vs.last_frame_s - vs.held_time[SNS.speed_mps] <= log_hold_s)
+    roll = validate.current(vs, SNS.p_radps) or _attitude_current(vs)
+    return log and roll and validate.current(vs, SNS.q_radps) and validate.current(vs, SNS.r_radps)
 
 
 @kernel
@@ -336,7 +347,7 @@ def _heaviness(s, p, dt: float, h, z: float) -> None:
     phi = h[SNS.roll_rad] if attitude else s.nav.phi_b_rad
     heave.update(hv, p.heave, dt, h[SNS.speed_mps], s.nav.w_mps, th, phi, s.nav.q_hull_radps,
                  stern, sail, v_dvl, h[SNS.r_radps],
-                 s.nav.p_hull_radps, s.nav.w_switched,
+                 s.nav.p_hull_radps if finite(s.nav.p_hull_radps) else 0.0, s.nav.w_switched,
                  (s.nav.w_from_dvl and not validate.current(vs, SNS.w_mps))   # a held frame
                  or (not s.nav.w_from_dvl and s.nav.dvl_lost_s < p.heave.coast_s),
                  s.nav.bias_mps if s.nav.w_from_dvl else 0.0)
@@ -347,7 +358,8 @@ def _heaviness(s, p, dt: float, h, z: float) -> None:
     detectors.flood_update(s.flood, p.flood, dt, hv.heaviness_t, hv.heaviness_rate_tps,
                            hv.age_s, z, jam_like or hv.inconsistent or hv.coasting
                            or s.nav.attitude_inconsistent,
-                           hv.since_resume_s < p.heave.resume_settle_s)
+                           hv.since_resume_s < p.heave.resume_settle_s
+                           or s.log_roll_back_s < p.heave.resume_settle_s)
 
 
 @kernel
@@ -394,6 +406,9 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         fs |= FS_SENSOR_STALE
     elif status:
         fs |= FS_SENSOR_INVALID
+    vs = s.validator
+    s.log_roll_back_s = (s.log_roll_back_s + dt if validate.usable(vs, SNS.speed_mps)
+                         and validate.usable(vs, SNS.p_radps) else 0.0)
     timing.mark(tp, timing.ST_VALIDATE)
     if fs & FS_SENSOR_STALE:
         if not s.failsafe & FS_SENSOR_STALE:
@@ -410,7 +425,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         # navigation and the heaviness observer go on: a flood is not lost in the gap and
         # its estimate not restarted after it (a depth-gauge dropout just after a hole
         # opened: found 19.6 s after the onset, 4.7 s late, seed 23 run 773)
-        if s.estimators_live and _own_sensors_live(s.validator):
+        if s.estimators_live and _own_sensors_live(s.validator, p.log_hold_s):
             _navigate(s, p, dt, h)
             _heaviness(s, p, dt, h, z - s.nav.depth_offset_m
                        if validate.usable(s.validator, SNS.depth_m) else s.nav.z_m)
@@ -585,7 +600,8 @@ def load_params(vehicle: str = "suboff70", rate_hz: float = 20.0, *, eps_enabled
              "flood_detector", "sinking_backstop", "recovery"}
     if set(raw) - known:
         raise ParameterError(f"{f}: unknown keys {sorted(set(raw) - known)}")
-    fill(Record("failsafe", (PARAMS.field("safe_rpm"),)), p, _table(raw, "failsafe", str(f)),
+    fill(Record("failsafe", (PARAMS.field("safe_rpm"), PARAMS.field("log_hold_s"))), p,
+         _table(raw, "failsafe", str(f)),
          str(f), "failsafe.")
     for name in ("stern_jam", "sail_jam", "rudder_jam"):
         fill(detectors.JAM_PARAMS, p[name], _table(raw, name, str(f)), str(f), name + ".")

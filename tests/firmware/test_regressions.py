@@ -51,7 +51,8 @@ def test_every_class_has_its_scenario():
                               "regress_flood_behind_link_loss",
                               "regress_dvl_bias_then_link_loss", "regress_gyro_bias_flood",
                               "regress_depth_gauge_bias", "regress_gyro_bias_depth_keeping",
-                              "regress_pitch_integrator_windup"}
+                              "regress_pitch_integrator_windup", "regress_log_out_in_flood",
+                              "regress_rate_gyros_out_in_flood"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -285,13 +286,14 @@ def test_a_roll_gyro_bias_in_a_turn_is_not_weight(flown):
 
 
 @pytest.mark.parametrize("name,gap", [("regress_depth_gauge_out_in_flood", (54.6, 61.4)),
-                                      ("regress_attitude_out_in_flood", (78.1, 81.7))])
+                                      ("regress_attitude_out_in_flood", (78.1, 81.7)),
+                                      ("regress_log_out_in_flood", (185.4, 189.5))])
 def test_a_flood_behind_a_sensor_gap_is_found_in_time(flown, name, gap):
-    """A hole, and just after it the depth gauge (or the INS attitude) out for seconds: the
-    stale-sensor safe state flies the boat, and the navigation and the heaviness observer go on
-    through it (depth on the INS/DVL, attitude on the gyros), so the flood is found within its
-    allowed delay (a cold restart after the gap found it 4.7 s and 2 s late: seed 23 run 773,
-    seed 24 run 7500)."""
+    """A hole, and just after it the depth gauge (or the INS attitude, or the log) out for
+    seconds: the stale-sensor safe state flies the boat, and the navigation and the heaviness
+    observer go on through it (depth on the INS/DVL, attitude on the gyros, speed on the log's
+    last value), so the flood is found within its allowed delay (a cold restart after the gap
+    found it 4.7, 2 and 6 s late: seed 23 run 773, seed 24 run 7500, seed 28 run 6405)."""
     rec, v = flown[name]
     d = v["detection"]
     assert d["response"] == "FLOODING" and d["delay_from_onset_s"] < d["allowed_delay_s"]
@@ -378,3 +380,17 @@ def test_a_pitch_order_after_a_steep_dive_does_not_overshoot(flown):
     after = rec.log["t_s"] > 256.0
     order = np.degrees(rec.log["eps_pitch_limited_rad"][after])
     assert np.degrees(rec.truth["theta_rad"][after]).max() - order.max() < 3.0
+
+
+def test_a_flood_behind_a_rate_gyro_dropout_resumes_warm(flown):
+    """A hole, and 12 s later the rate gyros out for 7 s (the safe state; the observer cannot
+    run without them): after the gap it resumes with its estimate and its flood timer, not
+    cold, so the flood is found in time (a cold restart: 4.7 s late, seed 28 run 7951)."""
+    rec, v = flown["regress_rate_gyros_out_in_flood"]
+    d = v["detection"]
+    assert d["response"] == "FLOODING" and d["delay_from_onset_s"] < d["allowed_delay_s"]
+    t, hv = rec.log["t_s"], rec.log["heaviness_t"]
+    in_gap = (t > 99.2) & (t < 105.5)
+    assert ((rec.log["failsafe"][in_gap] & int(Failsafe.SENSOR_STALE)) != 0).all()
+    after = (t > 105.7) & (t < 106.5)                 # taken up where it was, not from zero
+    assert hv[after].min() > 0.5 * hv[in_gap][-1] > 1.0
