@@ -39,7 +39,7 @@ PARAMS = Record("autopilot_params", (
     F("pitch_ref_rate_radps", "rad/s", "the pitch reference follows the command at most this fast",
       lo=1e-6),
     F("pitch_integrator_band_rad", "rad", "the pitch integrator only shrinks while the pitch is "
-      "more than this off the reference", lo=0.0),
+      "more than this off the reference (while the depth loop flies)", lo=0.0),
     F("sail_kzdot", "rad/(m/s)", "sail plane per m/s of depth-rate error"),
     F("sail_pitch_share", "1", "sail planes' share of a pitch command when the stern "
       "planes are out", lo=0.0),
@@ -251,14 +251,16 @@ def pitch_command_used(s, p, used_rad: float, depth_loop_flies: bool) -> None:
 @kernel
 def attitude_stage(s, p, pitch_cmd_rad: float, pitch_rad: float, q_radps: float,
                    depth_rate_mps: float, speed_mps: float, stern_ok: bool,
-                   sail_ok: bool) -> None:
+                   sail_ok: bool, depth_loop_flies: bool = True) -> None:
     """The stern planes fly the pitch command, the sail planes damp the depth-rate error;
     with the stern planes out, the sail planes fly the pitch. The pitch loop's reference follows
     the command at no more than ``pitch_ref_rate_radps`` and its integrator may only shrink
-    while the reference moves (a 20° step of a pitch order flown at once overshot by 5°) or
-    the pitch is more than ``pitch_integrator_band_rad`` off it (a dive pitched 6° past its
-    command wound 7° of rise plane into it, and the pitch order after it overshot by 6°:
-    campaign seed 28 run 4354). The
+    while the reference moves (a 20° step of a pitch order flown at once overshot by 5°) and
+    while the pitch is more than ``pitch_integrator_band_rad`` off it (a dive pitched 6° past
+    its command wound 7° of rise plane into it, and the pitch order after it overshot by 6°:
+    campaign seed 28 run 4354) — while the depth loop flies (``depth_loop_flies``): a boat
+    short of a pitch order needs the trim it builds on the way (with the band there too,
+    twice as many pitch orders went unreached, seed 27, and a 6° band did not help). The
     integrator's plane is scaled with the plane gain, so that it stands for the same moment as
     the speed changes: held as an angle, the rise plane built at 6.5 kn pitched a boat
     speeding up to 10 kn 5.6° over its command (campaign seed 15 run 1045)."""
@@ -275,7 +277,8 @@ def attitude_stage(s, p, pitch_cmd_rad: float, pitch_rad: float, q_radps: float,
         d = pitch_cmd_rad - s.pitch_ref_rad
         moving = abs(d) > step
         s.pitch_ref_rad += clip(d, -step, step)
-    held = moving or not abs(s.pitch_ref_rad - pitch_rad) <= p.pitch_integrator_band_rad
+    held = moving or (depth_loop_flies
+                      and not abs(s.pitch_ref_rad - pitch_rad) <= p.pitch_integrator_band_rad)
     pitch = pid.update(s.pitch_pid, p.pitch_pid, s.pitch_ref_rad, pitch_rad, p.dt_s,
                        k * p.pitch_kq * q_radps, held)
     sail = p.sail_kzdot * k * (s.depth_filter.rate - depth_rate_mps)

@@ -49,6 +49,11 @@ JAM_PARAMS = Record("jam_detector_params", (
     F("settle_s", "s", "... for this long has stopped: its direction is named", lo=0.0),
     F("freeze_travel_rad", "rad", "the model moving this far while the feedback stays within "
       "settle_band_rad is a jam", lo=0.0),
+    F("step_rad", "rad", "the disagreement changing by more between fresh feedback samples is "
+      "a feedback step (a bias setting in or ending): carried into the feedback's offset",
+      lo=0.0),
+    F("step_gap_max_s", "s", "... compared across a gap in the feedback of up to this long (a "
+      "sample the validator held back); after a longer one the model restarts", lo=0.0),
 ))
 
 JAM_STATE = Record("jam_detector_state", (
@@ -67,6 +72,11 @@ JAM_STATE = Record("jam_detector_state", (
       init=math.nan),
     F("freeze_model_rad", "rad", "the model then"),
     F("blind", "", "the last tick had no current feedback", "?"),
+    F("blind_s", "s", "how long the feedback has not been current"),
+    F("offset_rad", "rad", "feedback steps carried over: the surface is the feedback less it"),
+    F("err_last_rad", "rad", "feedback less offset less model at the last fresh sample (NaN: "
+      "none)", init=math.nan),
+    F("steps", "", "feedback steps carried into the offset", "i8"),
 ))
 
 FLOOD_PARAMS = Record("flood_detector_params", (
@@ -118,7 +128,11 @@ def flood_rearm(f, k) -> None:
 
 @kernel
 def jam_reset(s, feedback_rad: float) -> None:
-    s.model_rad = feedback_rad if abs(feedback_rad) < 10.0 else 0.0
+    """Restart the servo model where the surface is (the feedback less its offset, which a
+    sensor's bias outlasts)."""
+    fb = feedback_rad - s.offset_rad
+    s.model_rad = fb if abs(fb) < 10.0 else 0.0
+    s.err_last_rad = math.nan
     s.timer_s = 0.0
     s.fast_timer_s = 0.0
     s.disagree = False
@@ -127,20 +141,33 @@ def jam_reset(s, feedback_rad: float) -> None:
 
 @kernel
 def jam_update(s, p, dt: float, cmd_rad: float, feedback_rad: float, feedback_ok: bool) -> bool:
-    """Advance the servo model on the command and compare the feedback; returns ``detected``.
+    """Advance the servo model on the command and compare the feedback (less the offset its
+    steps have left, ``offset_rad``); returns ``detected``.
 
     ``feedback_ok``: the feedback is a measurement of this tick (not a held value). Without it
     nothing is compared, and the model restarts from the first feedback after the gap: in a
     link loss the commands of the gap may never have reached the servo (the plant holds the
     last one it got), so a model that followed them is no reference."""
-    if feedback_ok and s.blind:
+    if feedback_ok and s.blind and s.blind_s > p.step_gap_max_s:
         jam_reset(s, feedback_rad)
     s.blind = not feedback_ok
+    s.blind_s = 0.0 if feedback_ok else s.blind_s + dt
     target = clip(cmd_rad, -p.servo_max_rad, p.servo_max_rad)
     rate = (target - s.model_rad) / p.servo_tau_s
     rate = clip(rate, -p.servo_rate_radps, p.servo_rate_radps)
     if rate == rate:
         s.model_rad += rate * dt
+    if feedback_ok:
+        # a feedback bias is a step no servo makes (it moves at most 0.35° a tick with its
+        # model): carried into the offset, so that the threshold need not sit above the
+        # biases (at 3°, jams held near the command were found 5-12 s late: seeds 27-28)
+        e = feedback_rad - s.offset_rad - s.model_rad
+        if abs(e - s.err_last_rad) > p.step_rad:
+            s.offset_rad += e - s.err_last_rad
+            s.steps += 1
+            e = s.err_last_rad
+        s.err_last_rad = e
+        feedback_rad -= s.offset_rad
     err = abs(feedback_rad - s.model_rad) if feedback_ok else 0.0
     s.disagree = err > p.threshold_rad
     s.timer_s = s.timer_s + dt if s.disagree else max(s.timer_s - dt, 0.0)   # leaky: a

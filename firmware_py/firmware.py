@@ -338,10 +338,10 @@ def _heaviness(s, p, dt: float, h, z: float) -> None:
     v_dvl = h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else 0.0
     # a plane whose feedback is out is where its servo model is, not at the held feedback (held
     # 5.6° off the moving plane at 17 kn it read as 9 t: a false flood alarm, seed 16 run 5691)
-    stern = (h[SNS.stern_plane_rad] if validate.current(vs, SNS.stern_plane_rad)
-             else s.stern_jam.model_rad)
-    sail = (h[SNS.sail_plane_rad] if validate.current(vs, SNS.sail_plane_rad)
-            else s.sail_jam.model_rad)
+    stern = (h[SNS.stern_plane_rad] - s.stern_jam.offset_rad
+             if validate.current(vs, SNS.stern_plane_rad) else s.stern_jam.model_rad)
+    sail = (h[SNS.sail_plane_rad] - s.sail_jam.offset_rad
+            if validate.current(vs, SNS.sail_plane_rad) else s.sail_jam.model_rad)
     attitude = _attitude_current(vs)
     th = h[SNS.pitch_rad] if attitude else s.nav.theta_rad
     phi = h[SNS.roll_rad] if attitude else s.nav.phi_b_rad
@@ -507,7 +507,8 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         pitch_cmd = eps.limit_pitch(e, p.eps, pitch_cmd, th, u, dt)
     timing.mark(tp, timing.ST_EPS_PITCH)
     autopilot.pitch_command_used(ap, p.autopilot, pitch_cmd, not finite(pitch_order))
-    autopilot.attitude_stage(ap, p.autopilot, pitch_cmd, th_f, q, zd, u, s.stern_ok, s.sail_ok)
+    autopilot.attitude_stage(ap, p.autopilot, pitch_cmd, th_f, q, zd, u, s.stern_ok, s.sail_ok,
+                             not finite(pitch_order))
     autopilot.heading_stage(ap, p.autopilot, heading_order, psi, r, u, s.rudder_ok)
     if p.eps_enabled:
         ap.rudder_cmd_rad = eps.guard_rudder(e, p.eps, ap.rudder_cmd_rad,

@@ -149,3 +149,35 @@ def test_a_plane_frozen_near_its_command_is_a_jam_and_a_working_one_is_not(froze
         assert found_at < 5.0 and s["timer_s"] < p["persist_s"]  # not by the persistence rule
     else:
         assert found_at == math.inf
+
+
+@pytest.mark.parametrize("held_back", [False, True])
+def test_a_plane_feedback_bias_is_an_offset_and_a_jam_near_the_command_is_found(held_back):
+    """A working servo on a swinging command, its feedback biased by +2.8° at 5 s (the campaign's
+    biases reach 2.9°; with ``held_back`` the validator holds the step back for a tick) and the
+    bias gone at 25 s: both steps are carried into the offset, and nothing is a jam, although
+    the threshold (2.2°) lies under the bias. Then the plane jams at 15° with the command held
+    2.5° from it: found within 2 s (a 3° threshold never found it)."""
+    p = Firmware("suboff70").p["stern_jam"]
+    s = detectors.JAM_STATE.new()[0]
+    servo = detectors.JAM_STATE.new()[0]
+    detectors.jam_reset(s, 0.0)
+    detectors.jam_reset(servo, 0.0)
+    rng = np.random.default_rng(7)
+    bias = math.radians(2.8)
+    for k in range(800):
+        t = k * 0.05
+        cmd = math.radians(10.0 * math.sin(0.3 * t))
+        detectors.jam_update(servo, p, 0.05, cmd, 0.0, False)
+        fb = servo["model_rad"] + (bias if 5.0 <= t < 25.0 else 0.0) + rng.normal(0, 0.002)
+        ok = not (held_back and (k == 100 or k == 500))
+        assert not detectors.jam_update(s, p, 0.05, cmd, fb, ok)
+        if k == 300:
+            assert s["offset_rad"] == pytest.approx(bias, abs=0.008)   # two ticks' noise
+    assert s["steps"] == 2 and abs(s["offset_rad"]) < 0.008
+    jam, cmd = math.radians(15.0), math.radians(12.5)
+    found_at = math.inf
+    for k in range(200):
+        if detectors.jam_update(s, p, 0.05, cmd, jam + rng.normal(0, 0.002), True):
+            found_at = min(found_at, k * 0.05)
+    assert found_at < 2.0
