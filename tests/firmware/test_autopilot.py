@@ -139,6 +139,27 @@ def test_a_depth_gauge_step_is_an_offset_even_when_held_back():
     assert s["depth_steps"] == 2 and float(s["z_m"]) == pytest.approx(120.0, abs=0.5)
 
 
+def test_the_loops_pitch_is_the_gyro_less_its_bias():
+    """A pitch gyro reading +0.006 rad/s on a level boat: taken raw, the loops' complementary
+    filter (5 s) would carry 1.7° of pitch error; flown less the smoothed bias estimate it is
+    under 0.3° within a minute. A bias-free gyro leaves the loops' pitch rate exactly the
+    filtered gyro (the dead band)."""
+    p = Firmware("suboff70", 20, eps=False).p["nav"]
+    rng = np.random.default_rng(3)
+    for bias in (0.006, 0.0):
+        s = nav.STATE.new()[0]
+        for _ in range(1200):
+            q = bias + rng.normal(0.0, 0.0009)
+            nav.update(s, p, 0.05, 100.0, True, rng.normal(0.0, 0.0017), 0.0, 5.0, q, 0.0,
+                       0.0, 0.0, True, 0.0)
+        if bias:
+            assert abs(float(s["theta_rad"])) < math.radians(0.3)
+            assert abs(float(s["q_radps"])) < 0.001
+        else:
+            assert float(s["q_bias_loop_radps"]) != 0.0
+            assert abs(float(s["q_bias_loop_radps"])) < p["loop_gyro_bias_deadband_radps"]
+
+
 def test_a_roll_gyro_bias_is_estimated_and_flagged():
     """A roll gyro reading 0.005 rad/s on a boat that does not roll: the filter flags the roll
     gyro and the INS roll as disagreeing while the bias is new, and takes it out (``p_hull``
