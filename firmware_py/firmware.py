@@ -231,9 +231,15 @@ def log_row(S, row, t_s: float) -> None:
 
 # ------------------------------------------------------------------------------ the tick
 @kernel
+def _gauge_depth(s, h) -> float:
+    """The depth gauge less the steps the navigation has carried into its offset."""
+    return h[SNS.depth_m] - s.nav.depth_offset_m
+
+
+@kernel
 def _restart(s, p, h) -> None:
     """(Re)start the control loop from the live state (bumpless)."""
-    z, u = h[SNS.depth_m] - s.nav.depth_offset_m, h[SNS.speed_mps]
+    z, u = _gauge_depth(s, h), h[SNS.speed_mps]
     autopilot.reset(s.autopilot, p.autopilot, z, u)
     if not s.estimators_live:               # a gap in their inputs: start them afresh
         nav.reset(s.nav, p.nav, h[SNS.depth_m], h[SNS.q_radps])
@@ -294,7 +300,7 @@ def _detect(s, p, now_s: float) -> None:
         s.mode = MODE_RECOVERY
         s.casualty = c
         s.detected_s = now_s
-        s.hold_depth_m = s.validator.held[SNS.depth_m] - s.nav.depth_offset_m
+        s.hold_depth_m = _gauge_depth(s, s.validator.held)
         recovery.start(s.recovery, c, now_s)
 
 
@@ -427,7 +433,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         # opened: found 19.6 s after the onset, 4.7 s late, seed 23 run 773)
         if s.estimators_live and _own_sensors_live(s.validator, p.log_hold_s):
             _navigate(s, p, dt, h)
-            _heaviness(s, p, dt, h, z - s.nav.depth_offset_m
+            _heaviness(s, p, dt, h, _gauge_depth(s, h)
                        if validate.usable(s.validator, SNS.depth_m) else s.nav.z_m)
         else:
             s.estimators_live = False
@@ -445,7 +451,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
                 s.pitch_dr_rad += q * dt
             recovery.update(s.recovery, p.recovery, dt, s.cmd,
                             s.pitch_dr_rad if finite(s.pitch_dr_rad) else th, q,
-                            z - s.nav.depth_offset_m,
+                            _gauge_depth(s, h),
                             s.nav.depth_rate_mps, u)
         elif s.mode == MODE_HOLD:
             recovery.hold(s.recovery, p.recovery, s.cmd, h[SNS.mbt_fwd_water_frac],
@@ -460,9 +466,8 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     if not s.started:
         _restart(s, p, h)
     s.since_start_s += dt
-    vs = s.validator
     _navigate(s, p, dt, h)
-    z -= s.nav.depth_offset_m               # the gauge less its steps (nav.depth_offset_m)
+    z = _gauge_depth(s, h)
     zd = s.nav.depth_rate_smooth_mps
     q = s.nav.q_radps
     th_f = s.nav.theta_rad                   # the loops fly the filtered pitch and depth

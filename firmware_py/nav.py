@@ -292,6 +292,13 @@ def _dead_reckon(s, dt: float, q: float, p_meas: float, r: float) -> bool:
 
 
 @kernel
+def _loop_gyro_bias(s, p) -> float:
+    """The pitch-gyro bias the loops take out: the smoothed b̂_q less a soft dead band."""
+    b, db = s.q_bias_loop_radps, p.loop_gyro_bias_deadband_radps
+    return b - db if b > db else (b + db if b < -db else 0.0)
+
+
+@kernel
 def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float, u: float,
            q_meas: float, r_meas: float, v_dvl: float, w_dvl: float, dvl_ok: bool,
            p_meas: float = math.nan, attitude_ok: bool = True, depth_new: bool = True) -> None:
@@ -316,9 +323,7 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
     # made the pitch ring in depth changes
     a = dt / (p.rate_filter_s + dt)
     if dr:
-        bl = s.q_bias_loop_radps
-        db = p.loop_gyro_bias_deadband_radps
-        qh = q_meas - (bl - db if bl > db else (bl + db if bl < -db else 0.0))
+        qh = q_meas - _loop_gyro_bias(s, p)
         s.q1_radps += a * (qh - s.q1_radps)
         s.q_radps += a * (s.q1_radps - s.q_radps)
     elif abs(q_meas) < math.inf:
@@ -331,9 +336,7 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
         else:
             s.q_bias_loop_radps += dt / (p.loop_gyro_bias_filter_s + dt) * (
                 s.q_bias_radps - s.q_bias_loop_radps)
-        bl = s.q_bias_loop_radps
-        db = p.loop_gyro_bias_deadband_radps
-        qh = q_meas - (bl - db if bl > db else (bl + db if bl < -db else 0.0))
+        qh = q_meas - _loop_gyro_bias(s, p)
         s.q1_radps += a * (qh - s.q1_radps)
         s.q_radps += a * (s.q1_radps - s.q_radps)
         if s.theta_rad == s.theta_rad:
@@ -353,9 +356,10 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
     st, ct = math.sin(th), math.cos(th)
     sp, cp = math.sin(phi), math.cos(phi)
     # predict: z += dt·(−u sinθ + c); c, b random walks
-    s.z_m += dt * (-u * st + s.c_mps)
+    zdot = -u * st + s.c_mps
+    s.z_m += dt * zdot
     if s.z_gauge_s <= p.depth_step_window_s:
-        s.z_gauge_m += dt * (-u * st + s.c_mps)
+        s.z_gauge_m += dt * zdot
         s.z_gauge_s += dt
     P = s.P
     p00 = P[0, 0] + dt * (P[1, 0] + P[0, 1]) + dt * dt * P[1, 1]
@@ -367,8 +371,8 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
     P[1, 1] += p.heave_accel_mps2 ** 2 * dt
     P[2, 2] += p.dvl_bias_drift ** 2 * dt
     if depth_ok and abs(z_meas) < math.inf:
-        # a gauge step no motion could make (a bias setting in or ending: 4.9 m at 17 kn let
-        # the EPS take the boat 5 m past the SOE's 47 m boundary, seed 27 run 8524); the
+        # a gauge step no motion could make (a bias setting in or ending: −4.9 m at 17 kn let
+        # the EPS take the boat 0.8 m past the SOE's deep boundary, seed 27 run 8524); the
         # validator holds a big step back for a few ticks, so the comparison is with the last
         # fresh sample carried on the kinematics
         if depth_new:
