@@ -317,8 +317,8 @@ def _navigate(s, p, dt: float, h) -> None:
     nav.update(s.nav, p.nav, dt, h[SNS.depth_m], validate.usable(vs, SNS.depth_m),
                h[SNS.pitch_rad], h[SNS.roll_rad], h[SNS.speed_mps], h[SNS.q_radps],
                h[SNS.r_radps],
-               h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else 0.0,   # w without v: the
-               h[SNS.w_mps], validate.usable(vs, SNS.w_mps),              # roll term is small
+               h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else math.nan,
+               h[SNS.w_mps], validate.usable(vs, SNS.w_mps),
                h[SNS.p_radps] if validate.usable(vs, SNS.p_radps) else math.nan,
                _attitude_current(vs), validate.current(vs, SNS.depth_m))
 
@@ -341,7 +341,7 @@ def _own_sensors_live(vs, log_hold_s: float) -> bool:
 def _heaviness(s, p, dt: float, h, z: float) -> None:
     """The heaviness observer and the flood rule of this tick (after the jam detectors)."""
     vs, hv = s.validator, s.heave
-    v_dvl = h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else 0.0
+    v_dvl = s.nav.v_mps if finite(s.nav.v_mps) else 0.0
     # a plane whose feedback is out is where its servo model is, not at the held feedback (held
     # 5.6° off the moving plane at 17 kn it read as 9 t: a false flood alarm, seed 16 run 5691)
     stern = (h[SNS.stern_plane_rad] - s.stern_jam.offset_rad
@@ -805,6 +805,8 @@ class Firmware:
                 "heave_sensor_steps": int(hv["w_steps"]),
                 "nav_skipped": int(s["nav"]["skipped"]),
                 "gyro_steps": int(s["nav"]["gyro_steps"]),
+                "sensor_steps": {k: int(s["nav"][f"{k}_steps"])
+                                 for k in ("attitude", "depth", "dvl", "v")},
                 "eps_override": (override.counters(s["eps"]["override"]) if self.eps_enabled
                                  else None),
                 "validator": validate.counts(s["validator"])}

@@ -15,7 +15,9 @@ filter on x = (z, c, b) estimates it from
   c_dvl = v_dvl·cosθ·sinφ + w_dvl·cosθ·cosφ = c + b + n_v (σ_v), b a slowly drifting bias;
 
 with c and b random walks (``heave_accel_mps2``, ``dvl_bias_drift``); a change of c_dvl in one
-tick that no force could make (``dvl_step_mps``) is a bias step and goes into b̂ at once.
+tick that no force could make (``dvl_step_mps``) is a bias step and goes into b̂ at once; the
+INS/DVL sway velocity itself, which the heaviness observer's heeled-turn terms take, has its
+steps beyond the same size carried into its own offset (``v_mps`` is the sway less it).
 Without the DVL the filter runs on depth alone (b is then unobservable and is left where it
 is). Outputs: the depth ẑ, the depth rate ż = −u·sinθ + ĉ — for the loops smoothed once more
 by a critically damped second-order filter (``depth_rate_filter_s``), so that the depth
@@ -144,6 +146,12 @@ STATE = Record("nav_state", (
     F("c_dvl_last", "m/s", "the INS/DVL's vertical share of the last tick (NaN: none)",
       init=math.nan),
     F("dvl_steps", "", "INS/DVL steps carried into the bias", "i8"),
+    F("v_mps", "m/s", "the INS/DVL sway velocity less its steps (NaN: not usable)",
+      init=math.nan),
+    F("v_last_mps", "m/s", "the INS/DVL sway velocity of the last tick (NaN: none to compare)",
+      init=math.nan),
+    F("v_offset_mps", "m/s", "INS/DVL sway steps carried over"),
+    F("v_steps", "", "INS/DVL sway steps carried into its offset", "i8"),
     F("z_gauge_m", "m", "the last fresh depth-gauge sample carried on the kinematics",
       init=math.nan),
     F("z_gauge_s", "s", "time since that sample (inf: none to compare)", init=math.inf),
@@ -162,6 +170,7 @@ def reset(s, p, z: float, q: float) -> None:
     if not s.started:
         s.bias_mps = 0.0
         s.depth_offset_m = 0.0
+        s.v_offset_mps = 0.0
     s.z_m = z - s.depth_offset_m
     s.z_gauge_s = math.inf
     s.c_mps = 0.0
@@ -172,7 +181,7 @@ def reset(s, p, z: float, q: float) -> None:
     s.P[1, 1] = p.heave_init_mps ** 2
     s.P[2, 2] = p22
     s.q_last = q
-    s.c_dvl_last = math.nan                   # a change across the gap is no step
+    s.c_dvl_last = s.v_last_mps = math.nan    # a change across the gap is no step
     s.q_bias_radps = s.q_bias_loop_radps = 0.0
     s.theta_b_rad = math.nan
     s.p_bias_radps = 0.0
@@ -386,9 +395,20 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
     elif depth_ok:
         s.skipped += 1
     cc = ct * cp
-    from_dvl = dvl_ok and abs(v_dvl + w_dvl) < math.inf
+    # the sway velocity for the heave model's v², v·r and v·p terms, less its steps: a 0.27 m/s
+    # bias setting in read as 3.5 t lighter and a flood was found 2.7 s late (seed 29 run 1827)
+    if abs(v_dvl) < math.inf:
+        if abs(v_dvl - s.v_last_mps) > p.dvl_step_mps:
+            s.v_offset_mps += v_dvl - s.v_last_mps
+            s.v_steps += 1
+        s.v_last_mps = v_dvl
+        s.v_mps = v_dvl - s.v_offset_mps
+    else:
+        s.v_last_mps = s.v_mps = math.nan
+    v_c = v_dvl if abs(v_dvl) < math.inf else 0.0    # w without v: the roll term is small
+    from_dvl = dvl_ok and abs(w_dvl) < math.inf
     if from_dvl:
-        c_dvl = v_dvl * ct * sp + w_dvl * ct * cp
+        c_dvl = v_c * ct * sp + w_dvl * ct * cp
         step = c_dvl - s.c_dvl_last
         if abs(step) > p.dvl_step_mps:          # no force moves the hull that fast: a bias
             s.bias_mps += step                  # step, not heave (in ĉ it was 0.3 m/s of

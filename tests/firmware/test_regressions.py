@@ -52,7 +52,8 @@ def test_every_class_has_its_scenario():
                               "regress_dvl_bias_then_link_loss", "regress_gyro_bias_flood",
                               "regress_depth_gauge_bias", "regress_gyro_bias_depth_keeping",
                               "regress_pitch_integrator_windup", "regress_log_out_in_flood",
-                              "regress_rate_gyros_out_in_flood", "regress_jam_near_command"}
+                              "regress_rate_gyros_out_in_flood", "regress_jam_near_command",
+                              "regress_dvl_sway_bias_flood"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -408,3 +409,17 @@ def test_a_jam_held_near_the_command_is_found_in_time(flown):
     d = v["detection"]
     assert d["response"] == "STERN_JAM_DIVE" and not d["late"]
     assert d["detection_delay_s"] < d["allowed_delay_s"]
+
+
+def test_a_dvl_sway_bias_is_an_offset_not_lift(flown):
+    """A 0.27 m/s bias sets in on the INS/DVL's sway velocity 13.5 s after a 0.032 m² hole: the
+    step is carried into the sway offset (one step, at the bias's onset), the heaviness estimate
+    goes on growing with the inflow, and the flood is found within its allowed delay (the
+    heave model's v² term read the bias as 3.5 t of lift and the flood was 2.7 s late: seed 29
+    run 1827)."""
+    rec, v = flown["regress_dvl_sway_bias_flood"]
+    d = v["detection"]
+    assert d["response"] == "FLOODING" and d["delay_from_onset_s"] < d["allowed_delay_s"]
+    assert rec.counters["sensor_steps"]["v"] == 1
+    t, hv = rec.log["t_s"], rec.log["heaviness_t"]
+    assert hv[(t > 44.0) & (t < 46.0)].mean() > hv[(t > 42.5) & (t < 43.5)].mean()
