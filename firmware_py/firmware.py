@@ -361,10 +361,13 @@ def _heaviness(s, p, dt: float, h, z: float) -> None:
     jam_like = (detectors.jam_disagrees(s.stern_jam, dmin)
                 or detectors.jam_disagrees(s.sail_jam, dmin)
                 or detectors.jam_disagrees(s.rudder_jam, dmin))
+    # coasting (no w to correct on) holds the rule's timer, as a warm resume's settle does; it
+    # suspended the rule for 5 s after the gap, and a flood whose timer was running when a
+    # 1.35 s link loss came was found 1.5 s late (seed 29 run 6571)
     detectors.flood_update(s.flood, p.flood, dt, hv.heaviness_t, hv.heaviness_rate_tps,
-                           hv.age_s, z, jam_like or hv.inconsistent or hv.coasting
+                           hv.age_s, z, jam_like or hv.inconsistent
                            or s.nav.attitude_inconsistent,
-                           hv.since_resume_s < p.heave.resume_settle_s
+                           hv.coasting or hv.since_resume_s < p.heave.resume_settle_s
                            or s.log_roll_back_s < p.heave.resume_settle_s)
 
 

@@ -53,7 +53,7 @@ def test_every_class_has_its_scenario():
                               "regress_depth_gauge_bias", "regress_gyro_bias_depth_keeping",
                               "regress_pitch_integrator_windup", "regress_log_out_in_flood",
                               "regress_rate_gyros_out_in_flood", "regress_jam_near_command",
-                              "regress_dvl_sway_bias_flood"}
+                              "regress_flood_timer_link_loss", "regress_dvl_sway_bias_flood"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -319,15 +319,21 @@ def test_an_ins_pitch_step_is_an_offset_not_gyro_bias(flown):
     assert np.abs(rec.log["heaviness_t"][before]).max() < 4.0
 
 
-def test_a_flood_behind_a_short_link_loss_is_found_without_a_cold_settle(flown):
-    """A hole, and 2.2 s later a 1.5 s link loss: the heaviness observer resumes warm after the
-    gap, so the flood is found within its allowed delay and before a cold restart's 10 s
-    settle could have ended (it was 1.4 s late: seed 24 run 9549)."""
-    rec, v = flown["regress_flood_behind_link_loss"]
+@pytest.mark.parametrize("name, onset_s, bound_s",
+                         [("regress_flood_behind_link_loss", 179.94, 10.0),
+                          ("regress_flood_timer_link_loss", 128.21, 5.0)])
+def test_a_flood_behind_a_short_link_loss_is_found_in_time(flown, name, onset_s, bound_s):
+    """A hole, and seconds later a link loss of 1.35-1.5 s: the heaviness observer resumes warm
+    after the gap, so the flood is found within its allowed delay and before a cold restart's
+    10 s settle could have ended (it was 1.4 s late: seed 24 run 9549); and where the flood
+    rule had begun to count when the gap came, the held frames at its start make the observer
+    coast, which holds the rule's timer but does not suspend it, so the flood is found before a
+    5 s suspension after the gap could have ended (it was 1.5 s late: seed 29 run 6571)."""
+    rec, v = flown[name]
     d = v["detection"]
     assert d["response"] == "FLOODING" and d["delay_from_onset_s"] < d["allowed_delay_s"]
     gap_end = rec.log["t_s"][rec.log["mode"] == int(Mode.FAILSAFE)].max()
-    assert 179.94 + d["delay_from_onset_s"] < gap_end + 10.0
+    assert onset_s + d["delay_from_onset_s"] < gap_end + bound_s
 
 
 def test_a_dvl_bias_before_a_link_loss_is_kept_as_a_bias(flown):
