@@ -137,9 +137,8 @@ STATE = Record("firmware_state", (
       "since the control loop last started (in the stale-sensor state too, while their own "
       "sensors were live): a restart keeps them", "?"),
     F("stale_s", "s", "length of the present (or the last) stale-sensor state"),
-    F("log_roll_back_s", "s", "time since the log and the roll gyro were last both usable (the "
-      "flood rule waits while the estimators run on a held log or without the roll gyro)",
-      init=1e9),
+    F("log_back_s", "s", "time since the log was last usable (the flood rule waits while the "
+      "estimators run on its held value)", init=1e9),
     F("ticks", "", "ticks run", "i8"),
     F("failsafe_ticks", "", "ticks in the stale-sensor safe state", "i8"),
     F("failsafe_entries", "", "entries into the stale-sensor safe state", "i8"),
@@ -315,26 +314,32 @@ def _navigate(s, p, dt: float, h) -> None:
     """The navigation estimate of this tick (:mod:`subeps.firmware_py.nav`)."""
     vs = s.validator
     nav.update(s.nav, p.nav, dt, h[SNS.depth_m], validate.usable(vs, SNS.depth_m),
-               h[SNS.pitch_rad], h[SNS.roll_rad], h[SNS.speed_mps], h[SNS.q_radps],
-               h[SNS.r_radps],
+               h[SNS.pitch_rad], h[SNS.roll_rad], h[SNS.speed_mps],
+               h[SNS.q_radps] if validate.usable(vs, SNS.q_radps) else math.nan,
+               h[SNS.r_radps] if validate.usable(vs, SNS.r_radps) else math.nan,
                h[SNS.v_mps] if validate.usable(vs, SNS.v_mps) else math.nan,
                h[SNS.w_mps], validate.usable(vs, SNS.w_mps),
                h[SNS.p_radps] if validate.usable(vs, SNS.p_radps) else math.nan,
-               _attitude_current(vs), validate.current(vs, SNS.depth_m))
+               _attitude_current(vs), validate.current(vs, SNS.depth_m),
+               h[SNS.yaw_rad] if validate.current(vs, SNS.yaw_rad) else math.nan)
 
 
 @kernel
-def _own_sensors_live(vs, log_hold_s: float) -> bool:
+def _own_sensors_live(s, p) -> bool:
     """What the navigation and the heaviness observer cannot do without is current this tick:
-    the pitch and yaw gyros, the log (or its last value, for ``log_hold_s``: the speed changes
-    little in seconds) and the roll gyro (or the INS attitude: then the roll rate is taken as
-    0, and it enters the heave model only with the sway velocity and the yaw rate). The
-    depth gauge the navigation carries on the INS/DVL, the attitude on the gyros; the heading
-    they do not use."""
+    the log (or its last value, for ``log_hold_s``: the speed changes little in seconds) and
+    the rate gyros, or the INS attitude and heading to take the rates from (once the derived
+    rates have run ``ins_rate_warm_s``: with the gyros out for 9 s 6 s after a hole opened, the
+    observer stopped and restarted cold, and the flood was found 11 s late, seed 31 run 2217).
+    The depth gauge the navigation carries on the INS/DVL, the attitude on the gyros."""
+    vs = s.validator
     log = (validate.current(vs, SNS.speed_mps)
-           or vs.last_frame_s - vs.held_time[SNS.speed_mps] <= log_hold_s)
+           or vs.last_frame_s - vs.held_time[SNS.speed_mps] <= p.log_hold_s)
+    gyros = validate.current(vs, SNS.q_radps) and validate.current(vs, SNS.r_radps)
+    ins = (_attitude_current(vs) and validate.current(vs, SNS.yaw_rad)
+           and s.nav.ins_rate_s >= p.nav.ins_rate_warm_s)
     roll = validate.current(vs, SNS.p_radps) or _attitude_current(vs)
-    return log and roll and validate.current(vs, SNS.q_radps) and validate.current(vs, SNS.r_radps)
+    return log and roll and (gyros or ins)
 
 
 @kernel
@@ -352,11 +357,12 @@ def _heaviness(s, p, dt: float, h, z: float) -> None:
     th = h[SNS.pitch_rad] if attitude else s.nav.theta_rad
     phi = h[SNS.roll_rad] if attitude else s.nav.phi_b_rad
     heave.update(hv, p.heave, dt, h[SNS.speed_mps], s.nav.w_mps, th, phi, s.nav.q_hull_radps,
-                 stern, sail, v_dvl, h[SNS.r_radps],
+                 stern, sail, v_dvl, s.nav.r_hull_radps,
                  s.nav.p_hull_radps if finite(s.nav.p_hull_radps) else 0.0, s.nav.w_switched,
                  (s.nav.w_from_dvl and not validate.current(vs, SNS.w_mps))   # a held frame
                  or (not s.nav.w_from_dvl and s.nav.dvl_lost_s < p.heave.coast_s),
-                 s.nav.bias_mps if s.nav.w_from_dvl else 0.0)
+                 s.nav.bias_mps if s.nav.w_from_dvl else 0.0,
+                 s.nav.q_radps if s.nav.rates_from_ins else math.nan)
     dmin = p.flood.disagree_min_s
     jam_like = (detectors.jam_disagrees(s.stern_jam, dmin)
                 or detectors.jam_disagrees(s.sail_jam, dmin)
@@ -368,7 +374,7 @@ def _heaviness(s, p, dt: float, h, z: float) -> None:
                            hv.age_s, z, jam_like or hv.inconsistent
                            or s.nav.attitude_inconsistent,
                            hv.coasting or hv.since_resume_s < p.heave.resume_settle_s
-                           or s.log_roll_back_s < p.heave.resume_settle_s)
+                           or s.log_back_s < p.heave.resume_settle_s)
 
 
 @kernel
@@ -416,8 +422,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     elif status:
         fs |= FS_SENSOR_INVALID
     vs = s.validator
-    s.log_roll_back_s = (s.log_roll_back_s + dt if validate.usable(vs, SNS.speed_mps)
-                         and validate.usable(vs, SNS.p_radps) else 0.0)
+    s.log_back_s = s.log_back_s + dt if validate.usable(vs, SNS.speed_mps) else 0.0
     timing.mark(tp, timing.ST_VALIDATE)
     if fs & FS_SENSOR_STALE:
         if not s.failsafe & FS_SENSOR_STALE:
@@ -434,7 +439,7 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         # navigation and the heaviness observer go on: a flood is not lost in the gap and
         # its estimate not restarted after it (a depth-gauge dropout just after a hole
         # opened: found 19.6 s after the onset, 4.7 s late, seed 23 run 773)
-        if s.estimators_live and _own_sensors_live(s.validator, p.log_hold_s):
+        if s.estimators_live and _own_sensors_live(s, p):
             _navigate(s, p, dt, h)
             _heaviness(s, p, dt, h, _gauge_depth(s, h)
                        if validate.usable(s.validator, SNS.depth_m) else s.nav.z_m)

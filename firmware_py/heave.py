@@ -168,7 +168,8 @@ def suspend(s) -> None:
 @kernel
 def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: float,
            stern_rad: float, sail_rad: float, v: float, r: float, p_roll: float,
-           w_switched: bool = False, coast: bool = False, bias_c: float = 0.0) -> bool:
+           w_switched: bool = False, coast: bool = False, bias_c: float = 0.0,
+           q_smooth: float = math.nan) -> bool:
     """One tick; False (and the estimate dropped) when an input is implausible.
     ``w_switched``: w comes from another source from this tick on (a step carried over);
     ``coast``: w is no measurement to correct on (the INS/DVL briefly lost, a held frame): ŵ,
@@ -177,8 +178,11 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
     ``resume_max_mps`` of ŵ (the flood rule waits ``resume_settle_s``), else afresh (``age_s``
     from 0: the flood detector waits ``settle_s``). ``bias_c``: the vertical share of the bias of
     w's sensor as far as it is known (the navigation's INS/DVL bias b̂); a (re)start begins with
-    the offset bias_c/(cosθ·cosφ)."""
+    the offset bias_c/(cosθ·cosφ). ``q_smooth``: a smoothed pitch rate for the terms other than
+    u·q (q|q|, w|q|, q|w| and q̇), where q is one differenced from the INS pitch (the gyro out):
+    in u·q, integrated, its noise does not add up; in the others it would (NaN: q itself)."""
     cp = math.cos(pitch) * math.cos(roll)
+    qs = q_smooth if q_smooth == q_smooth else q
     if not (cp > p.tilt_min_cos and abs(stern_rad) < p.plane_max_rad
             and abs(sail_rad) < p.plane_max_rad
             and abs(u + w + q + cp + v + r + p_roll) < math.inf):
@@ -189,7 +193,7 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
         s.w_hat = w
         s.w_last = w
         s.w_offset_mps = bias_c / cp
-        s.q_prev = q
+        s.q_prev = qs
         s.d_hat = 0.0
         s.r_hat = 0.0
         s.started = True
@@ -214,7 +218,7 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
             s.age_s = 0.0
         s.w_hat = w - step
         s.w_last = w - step
-        s.q_prev = q
+        s.q_prev = qs
         s.refine_s = 0.0
         s.resume = False
     s.coasting = coast
@@ -243,12 +247,13 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
     ds = clip(stern_rad, -p.stern_stall_rad, p.stern_stall_rad)
     db = clip(sail_rad, -p.sail_stall_rad, p.sail_stall_rad)
     f = (c[TERM.u_q] * u * q + c[TERM.u_w] * u * wh + c[TERM.w_absw] * wh * abs(wh)
-         + (c[TERM.uu_stern] * ds + c[TERM.uu_sail] * db) * u * u + c[TERM.q_absq] * q * abs(q)
-         + c[TERM.w_absq] * wh * abs(q) + c[TERM.q_absw] * q * abs(wh) + c[TERM.v_v] * v * v
+         + (c[TERM.uu_stern] * ds + c[TERM.uu_sail] * db) * u * u
+         + c[TERM.q_absq] * qs * abs(qs) + c[TERM.w_absq] * wh * abs(qs)
+         + c[TERM.q_absw] * qs * abs(wh) + c[TERM.v_v] * v * v
          + c[TERM.r_r] * r * r + c[TERM.v_r] * v * r + c[TERM.v_p] * v * p_roll
          + c[TERM.p_r] * p_roll * r)
-    dq = q - s.q_prev                         # the q̇ term, integrated: c·Δq this tick
-    s.q_prev = q
+    dq = qs - s.q_prev                        # the q̇ term, integrated: c·Δq this tick
+    s.q_prev = qs
     e = 0.0 if coast or refining else w - s.w_hat
     s.innovation_mps += dt / (p.innovation_filter_s + dt) * (e - s.innovation_mps)
     s.inconsistent = abs(s.innovation_mps) > p.innovation_max_mps

@@ -53,6 +53,16 @@ roll gyro gets the same filter on the Euler roll rate φ̇ = p + tanθ·(q·sin�
 (``p_hull_radps``, its innovation joining ``attitude_inconsistent``): the heave model's v·p
 and p·r terms read a roll-rate bias in a turn as weight.
 
+Rates from the INS attitude: the Euler rates of the INS pitch, roll and heading, differenced
+tick to tick and mapped to the body (p = φ̇ − ψ̇·sinθ, q = θ̇·cosφ + ψ̇·cosθ·sinφ,
+r = −θ̇·sinφ + ψ̇·cosθ·cosφ), stand in for a gyro that is out (the rate gyros share one
+validity bit): p and r smoothed by the same two stages as the loops' rate, the loops' pitch
+rate the same filter on the derived q, and ``q_hull_radps`` the derived q unsmoothed — the
+heaviness observer integrates its u·q force, so its sum over ticks is u times the INS pitch's
+change and the differenced noise does not add up (smoothed, its 1 s lag read a pull-out as
+tonnes). An INS angle changing in one tick by more than ``attitude_step_rad`` (a step, not
+motion) holds the derived rates for that tick.
+
 Compiled; a non-finite input skips that update and counts it.
 """
 
@@ -97,6 +107,8 @@ PARAMS = Record("nav_params", (
       "on the kinematics for up to this long", lo=0.0),
     F("w_from_c_min_cos", "1", "without the DVL, w = ĉ/(cosθ·cosφ) only while cosθ·cosφ exceeds "
       "this (else NaN: near vertical the division magnifies ĉ's error)", lo=0.0),
+    F("ins_rate_warm_s", "s", "the rates derived from the INS attitude stand in for the gyros "
+      "only once their smoothing has run this long", lo=0.0),
 ))
 
 STATE = Record("nav_state", (
@@ -157,6 +169,22 @@ STATE = Record("nav_state", (
     F("z_gauge_s", "s", "time since that sample (inf: none to compare)", init=math.inf),
     F("depth_offset_m", "m", "depth-gauge steps carried over: ẑ is the gauge less it"),
     F("depth_steps", "", "depth-gauge steps carried into the offset", "i8"),
+    F("r_hull_radps", "rad/s", "yaw rate for the heaviness observer: the gyro's, or the "
+      "INS-derived one while the gyro is out (NaN: neither)", init=math.nan),
+    F("ins_theta_last_rad", "rad", "INS pitch of the last tick, for the derived rates",
+      init=math.nan),
+    F("ins_phi_last_rad", "rad", "INS roll of the last tick", init=math.nan),
+    F("ins_psi_last_rad", "rad", "INS heading of the last tick", init=math.nan),
+    F("q_ins_radps", "rad/s", "pitch rate from the INS attitude's change this tick (unsmoothed)",
+      init=math.nan),
+    F("p_ins1_radps", "rad/s", "first stage of the derived roll rate's smoothing"),
+    F("p_ins_radps", "rad/s", "roll rate from the INS attitude, smoothed"),
+    F("r_ins1_radps", "rad/s", "first stage of the derived yaw rate's smoothing"),
+    F("r_ins_radps", "rad/s", "yaw rate from the INS attitude, smoothed"),
+    F("ins_rate_s", "s", "time the derived rates have run without a break"),
+    F("ins_span_s", "s", "time since the INS attitude sample the derived rates last took"),
+    F("rates_from_ins", "", "this tick's pitch rate is the INS-derived one (the gyros out)",
+      "?"),
     F("skipped", "", "updates skipped for a non-finite input", "i8"),
 ))
 
@@ -182,6 +210,8 @@ def reset(s, p, z: float, q: float) -> None:
     s.P[2, 2] = p22
     s.q_last = q
     s.c_dvl_last = s.v_last_mps = math.nan    # a change across the gap is no step
+    s.ins_theta_last_rad = math.nan           # nor a rate
+    s.ins_rate_s = 0.0
     s.q_bias_radps = s.q_bias_loop_radps = 0.0
     s.theta_b_rad = math.nan
     s.p_bias_radps = 0.0
@@ -282,6 +312,43 @@ def _roll_gyro_bias(s, p, dt: float, p_meas: float, phi: float, th: float, q: fl
 
 
 @kernel
+def _ins_rates(s, p, dt: float, th: float, phi: float, psi: float, attitude_ok: bool) -> None:
+    """The body rates from the INS attitude's change since its last sample (see the module
+    docstring); held through a sample the validator held back, restarted after a longer gap
+    (``rate_filter_s``)."""
+    s.ins_span_s += dt
+    if not (attitude_ok and abs(th + phi + psi) < math.inf):
+        if s.ins_span_s > p.rate_filter_s:
+            s.ins_theta_last_rad = math.nan
+            s.ins_rate_s = 0.0
+            s.q_ins_radps = math.nan
+        return
+    dth, dphi = th - s.ins_theta_last_rad, phi - s.ins_phi_last_rad
+    dpsi = psi - s.ins_psi_last_rad
+    dpsi -= 2.0 * math.pi * math.floor((dpsi + math.pi) / (2.0 * math.pi))
+    span = s.ins_span_s
+    if not abs(dth + dphi + dpsi) < math.inf:
+        s.ins_rate_s = 0.0
+        s.q_ins_radps = math.nan
+    elif max(abs(dth), abs(dphi)) <= p.attitude_step_rad * span / dt:   # else a step: held
+        st, ct = math.sin(th), math.cos(th)
+        sp, cp = math.sin(phi), math.cos(phi)
+        pr = (dphi - dpsi * st) / span
+        s.q_ins_radps = (dth * cp + dpsi * ct * sp) / span
+        rr = (-dth * sp + dpsi * ct * cp) / span
+        if s.ins_rate_s == 0.0:
+            s.p_ins1_radps = s.p_ins_radps = s.r_ins1_radps = s.r_ins_radps = 0.0
+        a = span / (p.rate_filter_s + span)
+        s.p_ins1_radps += a * (pr - s.p_ins1_radps)
+        s.p_ins_radps += a * (s.p_ins1_radps - s.p_ins_radps)
+        s.r_ins1_radps += a * (rr - s.r_ins1_radps)
+        s.r_ins_radps += a * (s.r_ins1_radps - s.r_ins_radps)
+        s.ins_rate_s += span
+    s.ins_theta_last_rad, s.ins_phi_last_rad, s.ins_psi_last_rad = th, phi, psi
+    s.ins_span_s = 0.0
+
+
+@kernel
 def _dead_reckon(s, dt: float, q: float, p_meas: float, r: float) -> bool:
     """The INS attitude out: θ̂ and φ̂ carried on the Euler rates of the gyros less their bias
     estimates (held: no angle to correct them on). False (nothing carried) without them."""
@@ -310,22 +377,30 @@ def _loop_gyro_bias(s, p) -> float:
 @kernel
 def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float, u: float,
            q_meas: float, r_meas: float, v_dvl: float, w_dvl: float, dvl_ok: bool,
-           p_meas: float = math.nan, attitude_ok: bool = True, depth_new: bool = True) -> None:
+           p_meas: float = math.nan, attitude_ok: bool = True, depth_new: bool = True,
+           psi: float = math.nan) -> None:
     """One tick: predict with the log speed and attitude, then take the depth gauge (its fresh
     samples, ``depth_new``, checked for steps) and (if usable) the INS/DVL velocity. Without a
     current INS attitude (``attitude_ok`` False) pitch and roll are carried on the gyros, less
-    their bias estimates, which are held."""
+    their bias estimates, which are held; without the gyros (``q_meas``, ``r_meas`` or
+    ``p_meas`` NaN) their rates are taken from the INS attitude and heading ``psi``, the bias
+    estimates held."""
     if not attitude_ok and s.started:
         dr = _dead_reckon(s, dt, q_meas, p_meas, r_meas)
         if dr:
             th, phi = s.theta_rad, s.phi_b_rad
     else:
         dr = False
+    _ins_rates(s, p, dt, th, phi, psi, attitude_ok)
     if not (abs(th + phi + u + dt) < math.inf and dt > 0.0):
         s.skipped += 1
         return
     if not s.started:
         reset(s, p, z_meas, q_meas)
+    warm = s.ins_rate_s >= p.ins_rate_warm_s
+    s.rates_from_ins = not abs(q_meas) < math.inf and warm
+    s.r_hull_radps = (r_meas if abs(r_meas) < math.inf
+                      else (s.r_ins_radps if warm else math.nan))
     # the loops fly the gyro less a smoothed bias estimate: a raw 0.009 rad/s bias put 2.5°
     # into their pitch and 5° of plane through the rate term, and the boat 0.7 m past the
     # SOE's deep boundary at 17 kn (seed 27 run 1913); the filter's own estimate, unsmoothed,
@@ -356,10 +431,19 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
         else:
             s.theta_rad = th
     else:
+        # the gyro out: the loops' rate filter runs on the INS-derived q; the gyro-bias filter
+        # restarts from the INS pitch once the gyro is back (its bias estimate kept), a change
+        # across the gap being no step
         s.theta_rad = th
-        s.q_hull_radps = math.nan
+        s.q_hull_radps = s.q_ins_radps if s.rates_from_ins else math.nan
+        if s.rates_from_ins:
+            s.q1_radps += a * (s.q_ins_radps - s.q1_radps)
+            s.q_radps += a * (s.q1_radps - s.q_radps)
+        s.q_last = s.theta_b_rad = s.theta_m_last = math.nan
     if not dr:
-        _roll_gyro_bias(s, p, dt, p_meas, phi, th, q_meas, r_meas)
+        _roll_gyro_bias(s, p, dt, p_meas, phi, th, q_meas, s.r_hull_radps)
+        if not abs(p_meas) < math.inf and warm:
+            s.p_hull_radps = s.p_ins_radps
     s.attitude_inconsistent = s.pitch_inconsistent or s.roll_inconsistent
     th = s.theta_rad                          # the kinematics use the filtered pitch too
     st, ct = math.sin(th), math.cos(th)

@@ -236,3 +236,37 @@ def test_a_hard_turn_costs_little_speed_and_no_overshoot():
               orders=[{"t_s": 10.0, "heading_deg": 150.0}])
     kn = rec.truth["u_mps"][after(rec, 10.0)] / KNOT_MPS
     assert kn.min() > 10.6 and kn.max() < 12.9
+
+
+def test_the_rates_come_from_the_ins_attitude_while_the_gyros_are_out():
+    """A boat pitching up at 0.3°/s in a 1.1°/s turn at 6° of heel, the INS attitude noisy
+    (σ 0.1°): while the rate gyros are out (NaN) the navigation takes p, q and r from the INS
+    attitude's change, mapped to the body, to within 0.15°/s smoothed; the unsmoothed q sums to
+    the INS pitch's change (its differenced noise does not add up); and when the gyros come
+    back the change of pitch across the gap is neither a gyro step nor an INS step."""
+    p = Firmware("suboff70", 20, eps=False).p["nav"]
+    s = nav.STATE.new()[0]
+    rng = np.random.default_rng(7)
+    dt, thd, psd, phi = 0.05, 0.005, 0.02, 0.1
+    sum_q = sum_true = 0.0
+    for k in range(1400):
+        th = thd * k * dt
+        pt, qt = -psd * math.sin(th), thd * math.cos(phi) + psd * math.cos(th) * math.sin(phi)
+        rt = -thd * math.sin(phi) + psd * math.cos(th) * math.cos(phi)
+        out = 600 <= k < 1000
+        gyro = (math.nan, math.nan, math.nan) if out else (qt, rt, pt)
+        nav.update(s, p, dt, 100.0, True, th + rng.normal(0.0, 0.0017),
+                   phi + rng.normal(0.0, 0.0017), 5.0, gyro[0], gyro[1], 0.0, 0.0, True,
+                   gyro[2], True, True, (psd * k * dt + rng.normal(0.0, 0.0017)) % (2 * math.pi))
+        if out:
+            assert s["rates_from_ins"]
+            sum_q += float(s["q_hull_radps"]) * dt
+            sum_true += qt * dt
+            if k > 650:
+                assert abs(float(s["q_radps"]) - qt) < 0.0025
+                assert abs(float(s["r_hull_radps"]) - rt) < 0.0025
+                assert abs(float(s["p_hull_radps"]) - pt) < 0.0025
+        else:
+            assert not s["rates_from_ins"]
+    assert abs(sum_q - sum_true) < 0.01
+    assert s["gyro_steps"] == 0 and s["attitude_steps"] == 0

@@ -392,18 +392,20 @@ def test_a_pitch_order_after_a_steep_dive_does_not_overshoot(flown):
     assert np.degrees(rec.truth["theta_rad"][after]).max() - order.max() < 5.0
 
 
-def test_a_flood_behind_a_rate_gyro_dropout_resumes_warm(flown):
-    """A hole, and 12 s later the rate gyros out for 7 s (the safe state; the observer cannot
-    run without them): after the gap it resumes with its estimate and its flood timer, not
-    cold, so the flood is found in time (a cold restart: 4.7 s late, seed 28 run 7951)."""
+def test_a_flood_behind_a_rate_gyro_dropout_is_found_in_the_gap(flown):
+    """A hole, and 12 s later the rate gyros out for 7 s (the safe state): the navigation takes
+    the rates from the INS attitude and heading, the heaviness observer runs through the gap,
+    and the flood is found in it (stopped, the observer restarted cold after the gap and was
+    4.7 s late: seed 28 run 7951; resumed warm, it still waited for the gap's end, and after a
+    9 s gap in which w moved past the resume bound it restarted cold: 11 s late, seed 31 run
+    2217)."""
     rec, v = flown["regress_rate_gyros_out_in_flood"]
     d = v["detection"]
     assert d["response"] == "FLOODING" and d["delay_from_onset_s"] < d["allowed_delay_s"]
-    t, hv = rec.log["t_s"], rec.log["heaviness_t"]
+    t = rec.log["t_s"]
     in_gap = (t > 99.2) & (t < 105.5)
     assert ((rec.log["failsafe"][in_gap] & int(Failsafe.SENSOR_STALE)) != 0).all()
-    after = (t > 105.7) & (t < 106.5)                 # taken up where it was, not from zero
-    assert hv[after].min() > 0.5 * hv[in_gap][-1] > 1.0
+    assert 99.2 < rec.counters["detected_at_s"] < 105.5
 
 
 def test_a_jam_held_near_the_command_is_found_in_time(flown):
