@@ -435,7 +435,8 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         # to dive for 5.7 s with the roll gyro out and were found 5.8 s late: seed 23 run 1991)
         _jam_detectors(s, p, dt, h)
         _safe_state(s, p)
-        # and while their own sensors are live (the depth gauge or the heading out) the
+        # and while their own sensors are live (the depth gauge out, or the rate gyros with the
+        # INS attitude and heading in) the
         # navigation and the heaviness observer go on: a flood is not lost in the gap and
         # its estimate not restarted after it (a depth-gauge dropout just after a hole
         # opened: found 19.6 s after the onset, 4.7 s late, seed 23 run 773)

@@ -132,7 +132,8 @@ STATE = Record("nav_state", (
     F("q_bias_loop_radps", "rad/s", "the loops' pitch-gyro bias: b̂_q smoothed (its steps at "
       "once)"),
     F("q_last", "rad/s", "the gyro's q of the last tick"),
-    F("q_hull_radps", "rad/s", "the gyro's q less its bias estimate (unfiltered)"),
+    F("q_hull_radps", "rad/s", "the gyro's q less its bias estimate (unfiltered); the gyros "
+      "out, the INS-derived q"),
     F("gyro_steps", "", "gyro steps carried into the bias estimate", "i8"),
     F("attitude_innovation_rad", "rad", "smoothed pitch innovation θ_m − θ̂"),
     F("theta_m_last", "rad", "the INS pitch of the last tick (NaN: none to compare)",
@@ -146,7 +147,8 @@ STATE = Record("nav_state", (
     F("phi_b_rad", "rad", "roll of the roll-gyro-bias filter", init=math.nan),
     F("p_bias_radps", "rad/s", "roll-gyro bias estimate b̂_p"),
     F("p_last", "rad/s", "the gyro's p of the last tick", init=math.nan),
-    F("p_hull_radps", "rad/s", "the gyro's p less its bias estimate (unfiltered)",
+    F("p_hull_radps", "rad/s", "the gyro's p less its bias estimate (unfiltered); the gyros "
+      "out, the INS-derived p (smoothed)",
       init=math.nan),
     F("roll_innovation_rad", "rad", "smoothed roll innovation φ_m − φ̂_b"),
     F("pitch_inconsistent", "", "the pitch gyro and the INS pitch disagree", "?"),
@@ -299,6 +301,8 @@ def _roll_gyro_bias(s, p, dt: float, p_meas: float, phi: float, th: float, q: fl
     in a turn as weight (−0.008 rad/s at 12.7 kn in a turn read as 9 t: seed 24 run 5411)."""
     if not abs(p_meas + phi + th) < math.inf:
         s.p_hull_radps = s.p_last = s.phi_b_rad = s.phi_m_last = math.nan
+        s.roll_innovation_rad = 0.0
+        s.roll_inconsistent = False
         return
     coupling = math.tan(th) * (q * math.sin(phi) + r * math.cos(phi))
     est, bias, innov, hull, step, offset, jump = _pi_gyro(
@@ -330,7 +334,8 @@ def _ins_rates(s, p, dt: float, th: float, phi: float, psi: float, attitude_ok: 
     if not abs(dth + dphi + dpsi) < math.inf:
         s.ins_rate_s = 0.0
         s.q_ins_radps = math.nan
-    elif max(abs(dth), abs(dphi)) <= p.attitude_step_rad * span / dt:   # else a step: held
+    # an angle changing by more than attitude_step_rad a tick is a step, not motion: held
+    elif max(abs(dth), abs(dphi), abs(dpsi)) <= p.attitude_step_rad * span / dt:
         st, ct = math.sin(th), math.cos(th)
         sp, cp = math.sin(phi), math.cos(phi)
         pr = (dphi - dpsi * st) / span
@@ -383,8 +388,9 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
     samples, ``depth_new``, checked for steps) and (if usable) the INS/DVL velocity. Without a
     current INS attitude (``attitude_ok`` False) pitch and roll are carried on the gyros, less
     their bias estimates, which are held; without the gyros (``q_meas``, ``r_meas`` or
-    ``p_meas`` NaN) their rates are taken from the INS attitude and heading ``psi``, the bias
-    estimates held."""
+    ``p_meas`` NaN) their rates are taken from the INS attitude and heading ``psi`` (once the
+    derived rates have run ``ins_rate_warm_s``), the bias estimates held and the gyro/INS
+    consistency flags clear (there is no gyro to disagree)."""
     if not attitude_ok and s.started:
         dr = _dead_reckon(s, dt, q_meas, p_meas, r_meas)
         if dr:
@@ -440,6 +446,8 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
             s.q1_radps += a * (s.q_ins_radps - s.q1_radps)
             s.q_radps += a * (s.q1_radps - s.q_radps)
         s.q_last = s.theta_b_rad = s.theta_m_last = math.nan
+        s.attitude_innovation_rad = 0.0
+        s.pitch_inconsistent = False
     if not dr:
         _roll_gyro_bias(s, p, dt, p_meas, phi, th, q_meas, s.r_hull_radps)
         if not abs(p_meas) < math.inf and warm:
@@ -489,7 +497,7 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
         s.v_mps = v_dvl - s.v_offset_mps
     else:
         s.v_last_mps = s.v_mps = math.nan
-    v_c = v_dvl if abs(v_dvl) < math.inf else 0.0    # w without v: the roll term is small
+    v_c = s.v_mps if abs(v_dvl) < math.inf else 0.0   # w without v: the roll term is small
     from_dvl = dvl_ok and abs(w_dvl) < math.inf
     if from_dvl:
         c_dvl = v_c * ct * sp + w_dvl * ct * cp

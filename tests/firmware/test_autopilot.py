@@ -239,34 +239,40 @@ def test_a_hard_turn_costs_little_speed_and_no_overshoot():
 
 
 def test_the_rates_come_from_the_ins_attitude_while_the_gyros_are_out():
-    """A boat pitching up at 0.3°/s in a 1.1°/s turn at 6° of heel, the INS attitude noisy
-    (σ 0.1°): while the rate gyros are out (NaN) the navigation takes p, q and r from the INS
-    attitude's change, mapped to the body, to within 0.15°/s smoothed; the unsmoothed q sums to
-    the INS pitch's change (its differenced noise does not add up); and when the gyros come
-    back the change of pitch across the gap is neither a gyro step nor an INS step."""
+    """A boat pitching up at 0.3°/s in a 1.1°/s turn at 17° of heel, the INS attitude noisy
+    (σ 0.1°), its heading crossing 360° and its pitch stepping 1.7° (a bias) in the gap: while
+    the rate gyros are out (NaN) the navigation takes p, q and r from the INS attitude's change,
+    mapped to the body (on average to within 0.02°/s, smoothed); the unsmoothed q sums to the
+    INS pitch's change less the step (its differenced noise does not add up); and when the
+    gyros come back the change of pitch across the gap is neither a gyro step nor an INS step."""
     p = Firmware("suboff70", 20, eps=False).p["nav"]
     s = nav.STATE.new()[0]
     rng = np.random.default_rng(7)
-    dt, thd, psd, phi = 0.05, 0.005, 0.02, 0.1
+    dt, thd, psd, phi, psi0 = 0.05, 0.005, 0.02, 0.3, 2 * math.pi - 0.8
     sum_q = sum_true = 0.0
+    err = []
     for k in range(1400):
         th = thd * k * dt
         pt, qt = -psd * math.sin(th), thd * math.cos(phi) + psd * math.cos(th) * math.sin(phi)
         rt = -thd * math.sin(phi) + psd * math.cos(th) * math.cos(phi)
         out = 600 <= k < 1000
         gyro = (math.nan, math.nan, math.nan) if out else (qt, rt, pt)
-        nav.update(s, p, dt, 100.0, True, th + rng.normal(0.0, 0.0017),
+        bias = 0.03 if k >= 800 else 0.0
+        nav.update(s, p, dt, 100.0, True, th + bias + rng.normal(0.0, 0.0017),
                    phi + rng.normal(0.0, 0.0017), 5.0, gyro[0], gyro[1], 0.0, 0.0, True,
-                   gyro[2], True, True, (psd * k * dt + rng.normal(0.0, 0.0017)) % (2 * math.pi))
+                   gyro[2], True, True,
+                   (psi0 + psd * k * dt + rng.normal(0.0, 0.0017)) % (2 * math.pi))
         if out:
             assert s["rates_from_ins"]
             sum_q += float(s["q_hull_radps"]) * dt
             sum_true += qt * dt
-            if k > 650:
-                assert abs(float(s["q_radps"]) - qt) < 0.0025
-                assert abs(float(s["r_hull_radps"]) - rt) < 0.0025
-                assert abs(float(s["p_hull_radps"]) - pt) < 0.0025
+            if k > 650 and not 800 <= k < 850:
+                err.append((float(s["p_hull_radps"]) - pt, float(s["q_radps"]) - qt,
+                            float(s["r_hull_radps"]) - rt))
         else:
             assert not s["rates_from_ins"]
+    err = np.array(err)
+    assert (np.abs(err).max(axis=0) < 0.0025).all()
+    assert (np.abs(err.mean(axis=0)) < 0.0003).all()
     assert abs(sum_q - sum_true) < 0.01
     assert s["gyro_steps"] == 0 and s["attitude_steps"] == 0
