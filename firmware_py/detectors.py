@@ -89,12 +89,16 @@ FLOOD_PARAMS = Record("flood_detector_params", (
     F("disagree_min_s", "s", "a surface disagrees for the flood rule once its jam detector's "
       "leaky timer holds this long (a feedback bias at the threshold flickers across it)",
       lo=0.0),
+    F("rate_max_tps_per_sqrt_m", "t/(s·√m)", "the heaviness growing faster than this times "
+      "√depth is no flood (more than any hole of the SOE spec lets in): the rule is suspended as "
+      "for a disagreeing surface", lo=0.0),
 ))
 
 FLOOD_STATE = Record("flood_detector_state", (
     F("timer_s", "s", "time the heaviness rule has held"),
     F("since_disagree_s", "s", "time since a control surface last disagreed", init=1e9),
-    F("suspended", "", "suspended by a disagreeing surface", "?"),
+    F("suspended", "", "suspended by a disagreeing surface or a growth no hole could make",
+      "?"),
     F("detected", "", "flooding", "?"),
     F("answered", "", "its recovery has been started (not started again)", "?"),
 ))
@@ -206,10 +210,17 @@ def jam_disagrees(s, min_s: float) -> bool:
 @kernel
 def flood_update(s, p, dt: float, heaviness_t: float, rate_tps: float, observer_age_s: float,
                  depth_m: float, surface_disagrees: bool, settling: bool = False) -> bool:
-    """The heaviness rule; returns ``detected``. ``surface_disagrees`` suspends it for
-    ``suspend_s`` after; ``settling`` (the observer just resumed warm) holds it, its timer
-    paused, while it lasts."""
-    s.since_disagree_s = 0.0 if surface_disagrees else s.since_disagree_s + dt
+    """The heaviness rule; returns ``detected``. ``surface_disagrees``, or a heaviness growing
+    faster than any hole of the SOE spec floods at this depth, suspends it for ``suspend_s``
+    after; ``settling`` (the observer just resumed warm) holds it, its timer paused, while it
+    lasts."""
+    # the orifice law: inflow ∝ √depth. A stern plane that jammed to rise while its feedback
+    # was out pushed down as the observer's servo model did not: 19 t at 2.5 t/s at 34 m, where
+    # the SOE's hole brings 0.8 t/s, and the flood recovery blew the boat to a broach
+    # (seed 34 run 70)
+    too_fast = rate_tps > p.rate_max_tps_per_sqrt_m * math.sqrt(max(depth_m, 0.0))
+    s.since_disagree_s = (0.0 if surface_disagrees or too_fast
+                          else s.since_disagree_s + dt)
     s.suspended = s.since_disagree_s < p.suspend_s
     heavy = (heaviness_t > p.heaviness_t and rate_tps > p.rate_tps
              and depth_m > p.min_depth_m and observer_age_s > p.settle_s

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import json
 import math
+import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +16,8 @@ from harness import after, fly
 from subeps.firmware_py import heave
 from subeps.firmware_py.firmware import Firmware
 from subeps.firmware_py.signals import Mode
+from subeps.hil.loop import run
+from subeps.hil.scenario import load_scenario
 from subeps.sim.vehicle import load_vehicle
 from subeps.tools.soe.spec import load_spec
 
@@ -173,6 +177,37 @@ def test_flooding_is_detected_early_and_the_estimate_is_the_water(kn, z0):
     k = int(np.searchsorted(rec.truth["t_s"], ev[0]["t_s"]))
     water_t = rec.truth["flood_water_m3_mid"][k] * RHO_T
     assert abs(rec.log["heaviness_t"][k] - water_t) < 4.0, (rec.log["heaviness_t"][k], water_t)
+    # the rule's bound on a flood's growth (beyond it: no flood, the rule suspended) is well
+    # above what the observer makes of the SOE's hole
+    bound = Firmware("suboff70", 20, eps=False).p["flood"]["rate_max_tps_per_sqrt_m"]
+    pre = after(rec, HOLE_T) & (rec.truth["t_s"] < ev[0]["t_s"])
+    ratio = rec.log["heaviness_rate_tps"][pre] / (bound * np.sqrt(rec.truth["z_m"][pre]))
+    assert ratio.max() < 0.8, ratio.max()
+
+
+def test_the_growth_bound_is_above_the_largest_hole():
+    """The flood rule's bound on the heaviness's growth, k·√depth, is at least 1.5 times what
+    the SOE spec's hole lets in by the orifice law (C_d·A·√(2gz)·ρ, C_d from the vehicle file)."""
+    spec, v = load_spec(), load_vehicle("suboff70")
+    k = Firmware("suboff70", 20, eps=False).p["flood"]["rate_max_tps_per_sqrt_m"]
+    cd = max(float(c["Cd"]) for c in tomllib.loads(Path(v.path).read_text())["compartment"])
+    inflow = cd * spec["flooding"]["hole_area_m2"] * math.sqrt(2 * 9.81) * RHO_T
+    assert k >= 1.5 * inflow and k <= 3.0 * inflow
+
+
+def test_a_jam_to_rise_with_its_feedback_out_is_not_flooding():
+    """The stern planes jam to rise while their feedback is out: the jammed plane's downward
+    force, which the observer's servo model does not know, grows the heaviness faster than any
+    hole of the SOE spec could at 34 m, so the flood rule is suspended, no blow is started, and
+    the jam to rise is found once the feedback is back (taken for flooding, the emergency rise
+    broached the boat: seed 34 run 70)."""
+    rec = run(load_scenario(Path(__file__).parent / "data" / "jam_rise_feedback_out.toml"))
+    ev = [e["casualty"] for e in rec.events if "casualty" in e]
+    assert "FLOODING" not in ev and ev[-1] == "STERN_JAM_RISE", ev
+    assert rec.truth["z_m"].min() > 5.0                               # no broach
+    t = rec.log["t_s"]
+    runaway = (t > 82.0) & (t < 84.3)
+    assert rec.log["heaviness_t"][runaway].max() > 6.0              # it did read as heavy
 
 
 def test_heaviness_tracks_the_inflow():
