@@ -434,7 +434,9 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         # found and answered now, not after the sensors are back (the stern planes jammed 24°
         # to dive for 5.7 s with the roll gyro out and were found 5.8 s late: seed 23 run 1991)
         _jam_detectors(s, p, dt, h)
+        timing.mark(tp, timing.ST_DETECTORS)    # each part of this path timed in its stage
         _safe_state(s, p)
+        timing.mark(tp, timing.ST_CASUALTY)
         # and while their own sensors are live (the depth gauge out, or the rate gyros with the
         # INS attitude and heading in) the
         # navigation and the heaviness observer go on: a flood is not lost in the gap and
@@ -442,8 +444,10 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
         # opened: found 19.6 s after the onset, 4.7 s late, seed 23 run 773)
         if s.estimators_live and _own_sensors_live(s, p):
             _navigate(s, p, dt, h)
+            timing.mark(tp, timing.ST_NAVIGATION)
             _heaviness(s, p, dt, h, _gauge_depth(s, h)
                        if validate.usable(s.validator, SNS.depth_m) else s.nav.z_m)
+            timing.mark(tp, timing.ST_DETECTORS)
         else:
             s.estimators_live = False
         if s.mode == MODE_FAILSAFE:

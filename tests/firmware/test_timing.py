@@ -75,10 +75,12 @@ def test_stage_times_add_up_to_the_tick(flight) -> None:
     # probe's own small part of the tick, not a stage it misses
     gap = outer - st[:, N_STAGES]
     assert gap.min() < 0.25 * np.median(st[:, N_STAGES])
-    # a normal tick passes every stage; a stale-sensor tick only validates and holds safe
+    # a normal tick passes every stage; a stale-sensor tick validates, runs the jam detectors
+    # and holds safe (the navigation and the heaviness observer, each timed in its own stage,
+    # only while their own sensors are live: not in this path's gaps)
     assert np.all(st[~stale][:, :N_STAGES] > 0)
     reached = np.flatnonzero(np.all(st[stale][:, :N_STAGES] > 0, axis=0))
-    assert [STAGES[i] for i in reached] == ["validate", "casualty"]
+    assert [STAGES[i] for i in reached] == ["validate", "detectors", "casualty"]
 
 
 def test_probe_on_gives_the_same_outputs_bit_for_bit(flight) -> None:
