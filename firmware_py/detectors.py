@@ -4,7 +4,11 @@
   its servo (first-order lag with rate and position limits, as the plant's servos). Feedback that
   departs from the model by more than ``threshold_rad`` for ``persist_s``, or by more than
   ``fast_threshold_rad`` for ``fast_persist_s`` (a runaway is seen sooner the further it goes),
-  while held beyond ``min_angle_rad``, is a jam: a casualty (``detected``); so is the fast
+  while held beyond ``min_angle_rad``, is a jam: a casualty (``detected``) — sooner, after
+  ``lead_persist_s``, when the feedback lies beyond the model, away from zero (the surface
+  deflected more than commanded, which a working servo never is, and the side that drives the
+  boat harder than its loops expect): a runaway in the direction the command is already going
+  leads its model only until the command catches up with the jammed angle; so is the fast
   disagreement anywhere but between the model and zero (a runaway from one side to the other is
   found as it passes the middle, not once it is 10° beyond); and so is, beyond ``min_angle_rad``, a
   surface whose feedback has not moved (within ``settle_band_rad``) while its model moved
@@ -42,6 +46,8 @@ JAM_PARAMS = Record("jam_detector_params", (
     F("servo_max_rad", "rad", "servo position limit", lo=0.0),
     F("threshold_rad", "rad", "feedback − model beyond which the surface disagrees", lo=0.0),
     F("persist_s", "s", "disagreement lasting this long is a jam", lo=0.0),
+    F("lead_persist_s", "s", "... or this long with the feedback beyond the model, away from "
+      "zero: the surface deflected more than commanded, which no working servo is", lo=0.0),
     F("fast_threshold_rad", "rad", "a larger disagreement ...", lo=0.0),
     F("fast_persist_s", "s", "... lasting this long is a jam too", lo=0.0),
     F("min_angle_rad", "rad", "a jam held beyond this angle is a casualty", lo=0.0),
@@ -183,7 +189,8 @@ def jam_update(s, p, dt: float, cmd_rad: float, feedback_rad: float, feedback_ok
     s.fast_timer_s = s.fast_timer_s + dt if err > p.fast_threshold_rad else 0.0
     centring = feedback_rad * s.model_rad >= 0.0 and abs(feedback_rad) < abs(s.model_rad)
     held_out = abs(feedback_rad) > p.min_angle_rad
-    if not s.detected and (((s.timer_s >= p.persist_s or frozen) and held_out)
+    persist = p.persist_s if centring else p.lead_persist_s
+    if not s.detected and (((s.timer_s >= persist or frozen) and held_out)
                            or (s.fast_timer_s >= p.fast_persist_s
                                and (held_out or not centring))):
         s.detected = True

@@ -181,3 +181,46 @@ def test_a_plane_feedback_bias_is_an_offset_and_a_jam_near_the_command_is_found(
         if detectors.jam_update(s, p, 0.05, cmd, jam + rng.normal(0, 0.002), True):
             found_at = min(found_at, k * 0.05)
     assert found_at < 2.0
+
+
+@pytest.mark.parametrize("case", ["runaway_ahead", "working", "short_of_model"])
+def test_a_plane_deflected_beyond_its_servo_model_is_a_jam_sooner_than_one_short_of_it(case):
+    """``runaway_ahead``: the command ramps the plane bow-down at 2.4°/s, as a depth loop does;
+    at 1 s the plane runs away at the servo's 7°/s and jams at 11.4°, which the command reaches
+    2 s later — the feedback leads its model by more than the 2.2° threshold for only about 1 s,
+    under ``persist_s`` (campaign seed 36 run 4356), yet no working servo deflects beyond its
+    model: found within the SOE's 4 s. ``working``: the same commands on a servo that follows
+    its model (0.1° noise). ``short_of_model``: a slow servo (5.5°/s against 7°/s) on a step from
+    10° to 25° falls short of its model by more than the threshold for longer than
+    ``lead_persist_s`` but not ``persist_s``: deflected less than commanded, it is not a jam."""
+    p = Firmware("suboff70").p["stern_jam"]
+    assert p["lead_persist_s"] < p["persist_s"]
+    rng = np.random.default_rng(11)
+    s = detectors.JAM_STATE.new()[0]
+    servo = detectors.JAM_STATE.new()[0]
+    start = math.radians(10.0 if case == "short_of_model" else 4.0)
+    detectors.jam_reset(s, start)
+    detectors.jam_reset(servo, start)
+    jam, plane, longest = math.radians(11.4), start, 0.0
+    found_at = math.inf
+    for k in range(300):
+        t = k * 0.05
+        if case == "short_of_model":
+            cmd = math.radians(25.0)
+            plane = min(plane + math.radians(5.5) * 0.05, cmd)
+        else:
+            cmd = min(start + math.radians(2.4) * t, jam)
+        detectors.jam_update(servo, p, 0.05, cmd, 0.0, False)
+        if case == "runaway_ahead":
+            plane = min(plane + math.radians(7.0) * 0.05, jam) if t >= 1.0 else servo["model_rad"]
+        elif case == "working":
+            plane = servo["model_rad"]
+        if detectors.jam_update(s, p, 0.05, cmd, plane + rng.normal(0, 0.002), True):
+            found_at = min(found_at, t)
+        longest = max(longest, s["timer_s"])
+    if case == "runaway_ahead":
+        assert found_at < 1.0 + 4.0 and longest < p["persist_s"]
+    else:
+        assert found_at == math.inf
+    if case == "short_of_model":
+        assert p["lead_persist_s"] < longest < p["persist_s"]
