@@ -25,7 +25,8 @@
   (``suspended``): a jam's dive or climb is not flooding, and the jam detector answers first.
   A surface disagrees for this rule once its disagreement has built up (:func:`jam_disagrees`):
   a plane-feedback bias sitting at the jam threshold flickers across it with the noise, and
-  each flicker suspended the rule afresh, for as long as the bias lasted.
+  each flicker suspended the rule afresh, for as long as the bias lasted; and only until it has
+  lasted ``disagree_max_s`` without a jam being found.
 * :func:`sinking_update` — the backstop: sinking faster than ``sink_rate_mps`` more than
   ``depth_error_m`` below the reference with the bow at or above ``min_pitch_rad`` although the
   depth loop asks for full bow-up, for ``persist_s`` (not under a pitch order, not in the grace
@@ -95,6 +96,9 @@ FLOOD_PARAMS = Record("flood_detector_params", (
     F("disagree_min_s", "s", "a surface disagrees for the flood rule once its jam detector's "
       "leaky timer holds this long (a feedback bias at the threshold flickers across it)",
       lo=0.0),
+    F("disagree_max_s", "s", "... and until it has held this long: a disagreement lasting "
+      "longer without a jam found is no jam casualty (held inside min_angle_rad, or a feedback "
+      "offset), and the rule judges again", lo=0.0),
     F("rate_max_tps_per_sqrt_m", "t/(s·√m)", "the heaviness growing faster than this times "
       "√depth is no flood (more than any hole of the SOE spec lets in): the rule is suspended as "
       "for a disagreeing surface", lo=0.0),
@@ -208,10 +212,13 @@ def jam_update(s, p, dt: float, cmd_rad: float, feedback_rad: float, feedback_ok
 
 
 @kernel
-def jam_disagrees(s, min_s: float) -> bool:
+def jam_disagrees(s, min_s: float, max_s: float) -> bool:
     """The surface disagrees with its servo model for the flood rule: the leaky disagreement
-    timer holds ``min_s``, or the fast threshold is crossed, or the jam is detected."""
-    return s.detected or s.fast_timer_s > 0.0 or (s.disagree and s.timer_s >= min_s)
+    timer holds ``min_s`` but not yet ``max_s``, or the fast threshold is crossed, or the jam is
+    detected. A disagreement that has lasted ``max_s`` without a detection is held inside
+    ``min_angle_rad`` (beyond it a jam is found after ``persist_s``) or is a feedback offset
+    the model's restart after a gap took in: no jam casualty is coming."""
+    return s.detected or s.fast_timer_s > 0.0 or (s.disagree and min_s <= s.timer_s < max_s)
 
 
 @kernel

@@ -363,10 +363,10 @@ def _heaviness(s, p, dt: float, h, z: float) -> None:
                  or (not s.nav.w_from_dvl and s.nav.dvl_lost_s < p.heave.coast_s),
                  s.nav.bias_mps if s.nav.w_from_dvl else 0.0,
                  s.nav.q_radps if s.nav.rates_from_ins else math.nan)
-    dmin = p.flood.disagree_min_s
-    jam_like = (detectors.jam_disagrees(s.stern_jam, dmin)
-                or detectors.jam_disagrees(s.sail_jam, dmin)
-                or detectors.jam_disagrees(s.rudder_jam, dmin))
+    dmin, dmax = p.flood.disagree_min_s, p.flood.disagree_max_s
+    jam_like = (detectors.jam_disagrees(s.stern_jam, dmin, dmax)
+                or detectors.jam_disagrees(s.sail_jam, dmin, dmax)
+                or detectors.jam_disagrees(s.rudder_jam, dmin, dmax))
     # coasting (no w to correct on) holds the rule's timer, as a warm resume's settle does; it
     # suspended the rule for 5 s after the gap, and a flood whose timer was running when a
     # 1.35 s link loss came was found 1.5 s late (seed 29 run 6571)

@@ -224,3 +224,23 @@ def test_a_plane_deflected_beyond_its_servo_model_is_a_jam_sooner_than_one_short
         assert found_at == math.inf
     if case == "short_of_model":
         assert p["lead_persist_s"] < longest < p["persist_s"]
+
+
+def test_a_lasting_disagreement_inside_the_casualty_angle_stops_suspending_the_flood_rule():
+    """A rudder whose feedback reads 2.5° off its servo model (a bias the model's restart after
+    a link loss took in, campaign seed 38 run 8581) with the command at 1°: the surface
+    disagrees for the flood rule once the leaky timer holds ``disagree_min_s`` and, no jam being
+    found inside 10°, no longer once it holds ``disagree_max_s``: a flood behind it is judged."""
+    fw = Firmware("suboff70")
+    p, pf = fw.p["rudder_jam"], fw.p["flood"]
+    s = detectors.JAM_STATE.new()[0]
+    detectors.jam_reset(s, math.radians(1.0))
+    rng = np.random.default_rng(5)
+    seen = {}
+    for k in range(200):
+        fb = math.radians(1.0 + 2.5) + rng.normal(0, 0.002)
+        assert not detectors.jam_update(s, p, 0.05, math.radians(1.0), fb, True)
+        seen[round(k * 0.05, 2)] = detectors.jam_disagrees(s, pf["disagree_min_s"],
+                                                           pf["disagree_max_s"])
+    assert pf["disagree_min_s"] < 1.0 < pf["disagree_max_s"] < 9.0
+    assert seen[1.0] and not seen[9.0]
