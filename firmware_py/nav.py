@@ -251,6 +251,14 @@ def _update(s, h0: float, h1: float, h2: float, y: float, r: float) -> None:
 
 
 @kernel
+def _smooth2(a: float, x_in: float, x1: float, x: float):
+    """One tick of the critically damped second-order smoothing the rates and the depth rate
+    take: two equal first-order lags, each with gain ``a`` = dt/(τ + dt). Returns (x₁, x)."""
+    x1 += a * (x_in - x1)
+    return x1, x + a * (x1 - x)
+
+
+@kernel
 def _pi_gyro(p, dt: float, rate: float, gain: float, coupling: float, angle: float, est: float,
              bias: float, last: float, innov: float, angle_last: float, offset: float):
     """One tick of a gyro-bias filter (a complementary filter of the PI form, Mahony et al.
@@ -344,10 +352,8 @@ def _ins_rates(s, p, dt: float, th: float, phi: float, psi: float, attitude_ok: 
         if s.ins_rate_s == 0.0:
             s.p_ins1_radps = s.p_ins_radps = s.r_ins1_radps = s.r_ins_radps = 0.0
         a = span / (p.rate_filter_s + span)
-        s.p_ins1_radps += a * (pr - s.p_ins1_radps)
-        s.p_ins_radps += a * (s.p_ins1_radps - s.p_ins_radps)
-        s.r_ins1_radps += a * (rr - s.r_ins1_radps)
-        s.r_ins_radps += a * (s.r_ins1_radps - s.r_ins_radps)
+        s.p_ins1_radps, s.p_ins_radps = _smooth2(a, pr, s.p_ins1_radps, s.p_ins_radps)
+        s.r_ins1_radps, s.r_ins_radps = _smooth2(a, rr, s.r_ins1_radps, s.r_ins_radps)
         s.ins_rate_s += span
     s.ins_theta_last_rad, s.ins_phi_last_rad, s.ins_psi_last_rad = th, phi, psi
     s.ins_span_s = 0.0
@@ -414,8 +420,7 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
     a = dt / (p.rate_filter_s + dt)
     if dr:
         qh = q_meas - _loop_gyro_bias(s, p)
-        s.q1_radps += a * (qh - s.q1_radps)
-        s.q_radps += a * (s.q1_radps - s.q_radps)
+        s.q1_radps, s.q_radps = _smooth2(a, qh, s.q1_radps, s.q_radps)
     elif abs(q_meas) < math.inf:
         cphi, sphi = math.cos(phi), math.sin(phi)
         yaw_tilt = r_meas * sphi if r_meas == r_meas else 0.0
@@ -427,8 +432,7 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
             s.q_bias_loop_radps += dt / (p.loop_gyro_bias_filter_s + dt) * (
                 s.q_bias_radps - s.q_bias_loop_radps)
         qh = q_meas - _loop_gyro_bias(s, p)
-        s.q1_radps += a * (qh - s.q1_radps)
-        s.q_radps += a * (s.q1_radps - s.q_radps)
+        s.q1_radps, s.q_radps = _smooth2(a, qh, s.q1_radps, s.q_radps)
         if s.theta_rad == s.theta_rad:
             # while the gyro and the INS pitch disagree (a bias not yet out) the INS pitch
             # corrects faster, so the bias's lag does not reach the planes as pitch
@@ -443,8 +447,7 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
         s.theta_rad = th
         s.q_hull_radps = s.q_ins_radps if s.rates_from_ins else math.nan
         if s.rates_from_ins:
-            s.q1_radps += a * (s.q_ins_radps - s.q1_radps)
-            s.q_radps += a * (s.q1_radps - s.q_radps)
+            s.q1_radps, s.q_radps = _smooth2(a, s.q_ins_radps, s.q1_radps, s.q_radps)
         s.q_last = s.theta_b_rad = s.theta_m_last = math.nan
         s.attitude_innovation_rad = 0.0
         s.pitch_inconsistent = False
@@ -518,5 +521,5 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
     s.dvl_lost_s = 0.0 if from_dvl else s.dvl_lost_s + dt
     s.depth_rate_mps = -u * st + s.c_mps
     a = dt / (p.depth_rate_filter_s + dt)
-    s.depth_rate1_mps += a * (s.depth_rate_mps - s.depth_rate1_mps)
-    s.depth_rate_smooth_mps += a * (s.depth_rate1_mps - s.depth_rate_smooth_mps)
+    s.depth_rate1_mps, s.depth_rate_smooth_mps = _smooth2(a, s.depth_rate_mps, s.depth_rate1_mps,
+                                                          s.depth_rate_smooth_mps)
