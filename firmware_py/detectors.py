@@ -3,7 +3,9 @@
 * :func:`jam_update` — one per control surface: the surface's position feedback against a model of
   its servo (first-order lag with rate and position limits, as the plant's servos). Feedback that
   departs from the model by more than ``threshold_rad`` for ``persist_s``, or by more than
-  ``fast_threshold_rad`` for ``fast_persist_s`` (a runaway is seen sooner the further it goes),
+  ``fast_threshold_rad`` for ``fast_persist_s`` (a runaway is seen sooner the further it goes;
+  this timer runs on through ticks without a current feedback: a runaway under way when the
+  feedback is lost is not undone by the loss),
   while held beyond ``min_angle_rad``, is a jam: a casualty (``detected``) — sooner, after
   ``lead_persist_s``, when the feedback lies beyond the model, away from zero (the surface
   deflected more than commanded, which a working servo never is, and the side that drives the
@@ -66,7 +68,10 @@ JAM_PARAMS = Record("jam_detector_params", (
 JAM_STATE = Record("jam_detector_state", (
     F("model_rad", "rad", "servo model position"),
     F("timer_s", "s", "time the feedback has disagreed"),
-    F("fast_timer_s", "s", "time it has disagreed by more than the fast threshold"),
+    F("fast_timer_s", "s", "time it has disagreed by more than the fast threshold (running on "
+      "through blind ticks: the feedback lost in a runaway does not undo it)"),
+    F("fast_outward", "", "at the last fresh sample the fast disagreement was held beyond "
+      "min_angle_rad or not between the model and zero", "?"),
     F("disagree", "", "feedback and model disagree this tick", "?"),
     F("detected", "", "jammed beyond min_angle_rad: a casualty", "?"),
     F("settled", "", "the jammed surface has stopped: its direction is known", "?"),
@@ -149,6 +154,7 @@ def jam_reset(s, feedback_rad: float) -> None:
     s.err_last_rad = math.nan
     s.timer_s = 0.0
     s.fast_timer_s = 0.0
+    s.fast_outward = False
     s.disagree = False
     s.freeze_anchor_rad = math.nan
 
@@ -190,13 +196,19 @@ def jam_update(s, p, dt: float, cmd_rad: float, feedback_rad: float, feedback_ok
         s.freeze_model_rad = s.model_rad            # still adds up
     frozen = (feedback_ok
               and abs(s.model_rad - s.freeze_model_rad) >= p.freeze_travel_rad)
-    s.fast_timer_s = s.fast_timer_s + dt if err > p.fast_threshold_rad else 0.0
     centring = feedback_rad * s.model_rad >= 0.0 and abs(feedback_rad) < abs(s.model_rad)
     held_out = abs(feedback_rad) > p.min_angle_rad
+    if feedback_ok:
+        s.fast_timer_s = s.fast_timer_s + dt if err > p.fast_threshold_rad else 0.0
+        s.fast_outward = held_out or not centring
+    elif s.fast_timer_s > 0.0:
+        # a runaway under way when the feedback is lost: a blind tick is no evidence against
+        # it (a jam to dive ran 8° past its model at 7°/s when its feedback dropped out, and
+        # was found 5 s late, once the feedback was back: seed 36 run 4557)
+        s.fast_timer_s += dt
     persist = p.persist_s if centring else p.lead_persist_s
     if not s.detected and (((s.timer_s >= persist or frozen) and held_out)
-                           or (s.fast_timer_s >= p.fast_persist_s
-                               and (held_out or not centring))):
+                           or (s.fast_timer_s >= p.fast_persist_s and s.fast_outward)):
         s.detected = True
     if s.detected and not s.settled and feedback_ok:
         if not abs(feedback_rad - s.anchor_rad) <= p.settle_band_rad:

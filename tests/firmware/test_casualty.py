@@ -244,3 +244,34 @@ def test_a_lasting_disagreement_inside_the_casualty_angle_stops_suspending_the_f
                                                            pf["disagree_max_s"])
     assert pf["disagree_min_s"] < 1.0 < pf["disagree_max_s"] < 9.0
     assert seen[1.0] and not seen[9.0]
+
+
+@pytest.mark.parametrize("runaway", [True, False])
+def test_a_runaway_under_way_when_its_feedback_is_lost_is_still_found(runaway):
+    """The stern planes run away at 7°/s from −3° against a command held at −3° (campaign seed
+    36 run 4557), and their feedback drops out 0.3 s after the disagreement passed the fast
+    threshold (6°): the blind ticks do not undo the runaway, so it is found 0.5 s after it
+    passed 6°, not once the feedback is back 3.7 s later. Without a runaway (a working plane
+    whose feedback drops out) nothing is found in the gap."""
+    p = Firmware("suboff70").p["stern_jam"]
+    s = detectors.JAM_STATE.new()[0]
+    cmd = math.radians(-3.0)
+    detectors.jam_reset(s, cmd)
+    rng = np.random.default_rng(3)
+    plane, found_at, crossed, lost = cmd, math.inf, math.inf, math.inf
+    for k in range(200):
+        t = k * 0.05
+        if runaway and t >= 1.0:
+            plane = min(plane + math.radians(7.0) * 0.05, math.radians(20.3))
+        if crossed == math.inf and abs(plane - s["model_rad"]) > p["fast_threshold_rad"]:
+            crossed = t
+        ok = t < (crossed + 0.3 if runaway else 2.0) or t >= (lost + 3.7)
+        if not ok and lost == math.inf:
+            lost = t
+        fb = plane + rng.normal(0, 0.002) if ok else math.nan
+        if detectors.jam_update(s, p, 0.05, cmd, fb, ok) and found_at == math.inf:
+            found_at = t
+    if runaway:
+        assert lost < found_at <= crossed + p["fast_persist_s"] + 0.051
+    else:
+        assert found_at == math.inf and lost == 2.0
