@@ -54,7 +54,8 @@ def test_every_class_has_its_scenario():
                               "regress_pitch_integrator_windup", "regress_log_out_in_flood",
                               "regress_rate_gyros_out_in_flood", "regress_jam_near_command",
                               "regress_flood_timer_link_loss", "regress_dvl_sway_bias_flood",
-                              "regress_jam_runaway_ahead", "regress_bias_in_link_loss_flood"}
+                              "regress_jam_runaway_ahead", "regress_bias_in_link_loss_flood",
+                              "regress_jam_feedback_lost_in_runaway"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
