@@ -15,6 +15,7 @@ from harness import after, fly
 
 from subeps.firmware_py import heave
 from subeps.firmware_py.firmware import Firmware
+from subeps.firmware_py.record import kernel
 from subeps.firmware_py.signals import Mode
 from subeps.hil.loop import run
 from subeps.hil.scenario import load_scenario
@@ -50,21 +51,29 @@ def test_a_gap_in_the_plane_feedback_is_not_flooding():
 
 
 
-def _peak_after_dvl_step(seed: int, bias: float, refine_s: float | None = None) -> float:
-    """A DVL heave bias from tick 400 on a still hull at 5 m/s, the datasheet noise: the largest
-    heaviness estimate from then on."""
-    fw = Firmware("suboff70", 20, eps=False)
-    p, s = fw.p["heave"], heave.STATE.new()[0]
-    if refine_s is not None:
-        p["step_refine_s"] = refine_s
-    noise = np.random.default_rng(seed).normal(0.0, 0.02, 1000)
+@kernel
+def _peak_from(s, p, w, k0: int) -> float:
+    """Fly the observer (``s``, ``p``: one-element arrays) on the still hull's heave velocities
+    ``w`` at 5 m/s: the largest |heaviness| from tick ``k0`` on (compiled: 120 flights of 1000
+    ticks called tick by tick from Python took 70 s of the suite)."""
     peak = 0.0
-    for k in range(1000):
-        w = noise[k] + (bias if k >= 400 else 0.0)
-        heave.update(s, p, 0.05, 5.0, w, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        if k >= 400:
-            peak = max(peak, abs(float(s["heaviness_t"])))
+    for k in range(w.size):
+        heave.update(s[0], p[0], 0.05, 5.0, w[k], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        if k >= k0:
+            peak = max(peak, abs(s[0].heaviness_t))
     return peak
+
+
+def _peak_after_dvl_step(p, seed: int, bias: float, refine_s: float | None = None) -> float:
+    """A DVL heave bias from tick 400 on a still hull at 5 m/s, the datasheet noise: the largest
+    heaviness estimate from then on (``p``: the heave observer's parameters)."""
+    pa = np.zeros(1, dtype=p.dtype)
+    pa[0] = p
+    if refine_s is not None:
+        pa[0]["step_refine_s"] = refine_s
+    w = np.random.default_rng(seed).normal(0.0, 0.02, 1000)
+    w[400:] += bias
+    return float(_peak_from(heave.STATE.new(), pa, w, 400))
 
 
 def test_a_dvl_step_is_taken_over_whole_not_read_as_weight():
@@ -73,12 +82,15 @@ def test_a_dvl_step_is_taken_over_whole_not_read_as_weight():
     after a 0.3 m/s step is what it is without one. Carried over from the one tick alone, the
     two ticks' noise is left in the offset and read as tonnes (seed 22 run 286: 4.5 cm/s,
     11 t, an emergency blow), and so is every noise tick taken for a step."""
+    p = Firmware("suboff70", 20, eps=False).p["heave"]
+
     def median_peak(bias: float, refine_s: float | None = None) -> float:
-        return float(np.median([_peak_after_dvl_step(seed, bias, refine_s)
+        return float(np.median([_peak_after_dvl_step(p, seed, bias, refine_s)
                                 for seed in range(40)]))
 
-    assert median_peak(0.3) < median_peak(0.0) + 0.5
-    assert median_peak(0.3) < 4.5
+    stepped = median_peak(0.3)
+    assert stepped < median_peak(0.0) + 0.5
+    assert stepped < 4.5
     assert median_peak(0.3, refine_s=0.0) > 6.0             # what the refinement takes out
 
 
