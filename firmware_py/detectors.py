@@ -4,13 +4,15 @@
   its servo (first-order lag with rate and position limits, as the plant's servos). Feedback that
   departs from the model by more than ``threshold_rad`` for ``persist_s``, or by more than
   ``fast_threshold_rad`` for ``fast_persist_s`` (a runaway is seen sooner the further it goes;
-  this timer runs on through ticks without a current feedback: a runaway under way when the
-  feedback is lost is not undone by the loss),
+  this timer runs on through ticks without a current feedback, so a runaway under way when the
+  feedback is lost is found in the gap if the gap outlasts the timer's rest; a gap longer than
+  ``step_gap_max_s`` that ends sooner restarts the model and the timer),
   while held beyond ``min_angle_rad``, is a jam: a casualty (``detected``) — sooner, after
-  ``lead_persist_s``, when the feedback lies beyond the model, away from zero (the surface
-  deflected more than commanded, which a working servo never is, and the side that drives the
-  boat harder than its loops expect): a runaway in the direction the command is already going
-  leads its model only until the command catches up with the jammed angle; so is the fast
+  ``lead_persist_s`` without a break, when the feedback lies beyond the model, away from zero
+  (the surface deflected more than commanded, which a servo that follows its model — the
+  vehicle's servo — never is, and the side that drives the boat harder than its loops
+  expect): a runaway in the direction the command is already going leads its model only until
+  the command catches up with the jammed angle; so is the fast
   disagreement anywhere but between the model and zero (a runaway from one side to the other is
   found as it passes the middle, not once it is 10° beyond); and so is, beyond ``min_angle_rad``, a
   surface whose feedback has not moved (within ``settle_band_rad``) while its model moved
@@ -49,8 +51,9 @@ JAM_PARAMS = Record("jam_detector_params", (
     F("servo_max_rad", "rad", "servo position limit", lo=0.0),
     F("threshold_rad", "rad", "feedback − model beyond which the surface disagrees", lo=0.0),
     F("persist_s", "s", "disagreement lasting this long is a jam", lo=0.0),
-    F("lead_persist_s", "s", "... or this long with the feedback beyond the model, away from "
-      "zero: the surface deflected more than commanded, which no working servo is", lo=0.0),
+    F("lead_persist_s", "s", "... or this long without a break with the feedback beyond the "
+      "model, away from zero: the surface deflected more than commanded, which a servo that "
+      "follows its model never is", lo=0.0),
     F("fast_threshold_rad", "rad", "a larger disagreement ...", lo=0.0),
     F("fast_persist_s", "s", "... lasting this long is a jam too", lo=0.0),
     F("min_angle_rad", "rad", "a jam held beyond this angle is a casualty", lo=0.0),
@@ -72,6 +75,8 @@ JAM_STATE = Record("jam_detector_state", (
       "through blind ticks: the feedback lost in a runaway does not undo it)"),
     F("fast_outward", "", "at the last fresh sample the fast disagreement was held beyond "
       "min_angle_rad or not between the model and zero", "?"),
+    F("lead_timer_s", "s", "time the feedback has disagreed beyond the model, away from zero, "
+      "without a break (fresh samples only)"),
     F("disagree", "", "feedback and model disagree this tick", "?"),
     F("detected", "", "jammed beyond min_angle_rad: a casualty", "?"),
     F("settled", "", "the jammed surface has stopped: its direction is known", "?"),
@@ -155,6 +160,7 @@ def jam_reset(s, feedback_rad: float) -> None:
     s.timer_s = 0.0
     s.fast_timer_s = 0.0
     s.fast_outward = False
+    s.lead_timer_s = 0.0
     s.disagree = False
     s.freeze_anchor_rad = math.nan
 
@@ -206,8 +212,12 @@ def jam_update(s, p, dt: float, cmd_rad: float, feedback_rad: float, feedback_ok
         # it (a jam to dive ran 8° past its model at 7°/s when its feedback dropped out, and
         # was found 5 s late, once the feedback was back: seed 36 run 4557)
         s.fast_timer_s += dt
-    persist = p.persist_s if centring else p.lead_persist_s
-    if not s.detected and (((s.timer_s >= persist or frozen) and held_out)
+    # beyond the model, away from zero, without a break: a runaway ahead of its command stays
+    # there (seed 36 run 4356: 1.4 s), a bias just under the threshold flickers across it
+    s.lead_timer_s = (s.lead_timer_s + dt if feedback_ok and s.disagree and not centring
+                      else 0.0)
+    if not s.detected and (((s.timer_s >= p.persist_s or s.lead_timer_s >= p.lead_persist_s
+                             or frozen) and held_out)
                            or (s.fast_timer_s >= p.fast_persist_s and s.fast_outward)):
         s.detected = True
     if s.detected and not s.settled and feedback_ok:
@@ -226,11 +236,13 @@ def jam_update(s, p, dt: float, cmd_rad: float, feedback_rad: float, feedback_ok
 @kernel
 def jam_disagrees(s, min_s: float, max_s: float) -> bool:
     """The surface disagrees with its servo model for the flood rule: the leaky disagreement
-    timer holds ``min_s`` but not yet ``max_s``, or the fast threshold is crossed, or the jam is
-    detected. A disagreement that has lasted ``max_s`` without a detection is held inside
-    ``min_angle_rad`` (beyond it a jam is found after ``persist_s``) or is a feedback offset
-    the model's restart after a gap took in: no jam casualty is coming."""
-    return s.detected or s.fast_timer_s > 0.0 or (s.disagree and min_s <= s.timer_s < max_s)
+    timer holds ``min_s`` but not yet ``max_s``, or the fast threshold has been crossed for less
+    than ``max_s``, or the jam is detected. A disagreement that has lasted ``max_s`` without a
+    detection is held inside ``min_angle_rad`` (beyond it a jam is found after ``persist_s``)
+    or is a feedback offset the model's restart after a gap took in: no jam casualty is
+    coming."""
+    return (s.detected or 0.0 < s.fast_timer_s < max_s
+            or (s.disagree and min_s <= s.timer_s < max_s))
 
 
 @kernel

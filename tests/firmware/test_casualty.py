@@ -275,3 +275,34 @@ def test_a_runaway_under_way_when_its_feedback_is_lost_is_still_found(runaway):
         assert lost < found_at <= crossed + p["fast_persist_s"] + 0.051
     else:
         assert found_at == math.inf and lost == 2.0
+
+
+def test_a_feedback_offset_just_under_the_threshold_beyond_the_model_is_no_jam():
+    """A working plane held at 15° whose feedback reads 2.18° further out (a bias the step rule
+    did not take, just under the 2.2° threshold) with the datasheet noise flickers across the
+    threshold beyond its model. The lead rule needs its 0.75 s without a break, so 120 s of it
+    is no jam on ten noise seeds; a leaky 0.75 s timer found one in 9 of them, after 11-102 s
+    (review of 613a421)."""
+    p = Firmware("suboff70").p["stern_jam"]
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        s = detectors.JAM_STATE.new()[0]
+        detectors.jam_reset(s, math.radians(15.0))
+        for _ in range(2400):
+            fb = math.radians(15.0 + 2.18) + rng.normal(0, 0.002)
+            assert not detectors.jam_update(s, p, 0.05, math.radians(15.0), fb, True), seed
+
+
+def test_a_fast_disagreement_inside_the_casualty_angle_stops_suspending_the_flood_rule():
+    """A plane stuck at 4° against a 15° command: 11° off, fast, but between the model and zero
+    and inside 10°, so never a jam casualty; it suspends the flood rule only for
+    ``disagree_max_s`` (it did for good: review of 613a421)."""
+    fw = Firmware("suboff70")
+    p, pf = fw.p["stern_jam"], fw.p["flood"]
+    s = detectors.JAM_STATE.new()[0]
+    detectors.jam_reset(s, math.radians(4.0))
+    seen = []
+    for _ in range(400):
+        assert not detectors.jam_update(s, p, 0.05, math.radians(15.0), math.radians(4.0), True)
+        seen.append(detectors.jam_disagrees(s, pf["disagree_min_s"], pf["disagree_max_s"]))
+    assert seen[40] and not seen[-1]
