@@ -55,7 +55,7 @@ def test_a_gap_in_the_plane_feedback_is_not_flooding():
 def _peak_from(s, p, w, k0: int) -> float:
     """Fly the observer (``s``, ``p``: one-element arrays) on the still hull's heave velocities
     ``w`` at 5 m/s: the largest |heaviness| from tick ``k0`` on (compiled: 120 flights of 1000
-    ticks called tick by tick from Python took 70 s of the suite)."""
+    ticks called tick by tick from Python took 66 s of the suite)."""
     peak = 0.0
     for k in range(w.size):
         heave.update(s[0], p[0], 0.05, 5.0, w[k], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
