@@ -180,6 +180,35 @@ def test_a_roll_gyro_bias_is_estimated_and_flagged():
     assert abs(float(s["p_bias_radps"])) < 0.0002
 
 
+def test_while_the_pitch_gyro_disagrees_the_heave_q_is_the_ins_one():
+    """A +0.006 rad/s pitch-gyro bias, taken out over 60 s, ends on a level boat (seed 42 run
+    5868): q less the bias estimate then reads low until the filter has followed, 0.047 rad
+    summed over 30 s (at 6 m/s, 0.28 m/s of heave through u·q). While the gyro and the INS
+    pitch disagree, and ``ins_q_hold_s`` after, the heaviness observer's q is the INS-derived
+    one: summed over the same 30 s it is within 0.02 rad of the INS pitch's change (zero).
+    A gyro without a bias never hands over."""
+    p = Firmware("suboff70", 20, eps=False).p["nav"]
+    dt = 0.05
+    for bias0 in (0.006, 0.0):
+        rng = np.random.default_rng(5)
+        s = nav.STATE.new()[0]
+        sum_q = 0.0
+        handed = False
+        for k in range(1800):
+            bias = bias0 if k < 1200 else 0.0
+            nav.update(s, p, dt, 100.0, True, rng.normal(0.0, 0.0017), 0.0, 6.0,
+                       bias + rng.normal(0.0, 0.0009), 0.0, 0.0, 0.0, True, 0.0, True, True,
+                       1.0 + rng.normal(0.0, 0.0017))
+            if s["q_hull_from_ins"]:
+                handed = True
+                assert float(s["q_hull_radps"]) == float(s["q_ins_radps"])
+            if k >= 1200:
+                sum_q += float(s["q_hull_radps"]) * dt
+        assert handed == bool(bias0)
+        assert abs(sum_q) < 0.02
+        assert not s["q_hull_from_ins"]
+
+
 def test_an_ins_pitch_step_is_an_offset_and_a_fast_pitch_is_not():
     """The INS pitch jumping 1.7° in one tick with a still gyro is a sensor step: carried over
     as an offset, the gyro's bias estimate untouched and the two consistent; a boat pitching at

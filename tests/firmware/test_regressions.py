@@ -55,7 +55,8 @@ def test_every_class_has_its_scenario():
                               "regress_rate_gyros_out_in_flood", "regress_jam_near_command",
                               "regress_flood_timer_link_loss", "regress_dvl_sway_bias_flood",
                               "regress_jam_runaway_ahead", "regress_bias_in_link_loss_flood",
-                              "regress_jam_feedback_lost_in_runaway"}
+                              "regress_jam_feedback_lost_in_runaway",
+                              "regress_gyro_bias_ends_in_flood"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -356,6 +357,17 @@ def test_a_gyro_bias_before_a_flood_does_not_hold_it_off(flown):
     _, v = flown["regress_gyro_bias_flood"]
     d = v["detection"]
     assert d["response"] == "FLOODING" and d["delay_from_onset_s"] < d["allowed_delay_s"]
+
+
+def test_a_gyro_bias_ending_in_a_flood_does_not_hold_it_off(flown):
+    """A +0.006 rad/s pitch-gyro bias, taken out, ends 4.5 s after a 0.035 m² aft hole opens:
+    the gyro and the INS pitch disagree while the filter follows, and the heaviness observer
+    takes the INS-derived q meanwhile, so the flood rule does not wait for the filter and the
+    flood is found in its allowed delay (it waited ~12 s: 2.1 s late, seed 42 run 5868)."""
+    rec, v = flown["regress_gyro_bias_ends_in_flood"]
+    d = v["detection"]
+    assert d["response"] == "FLOODING" and d["delay_from_onset_s"] < d["allowed_delay_s"]
+    assert casualties(rec) == [Casualty.FLOODING.name]
 
 
 def test_a_depth_gauge_step_is_an_offset_and_the_boat_stays_in(flown):
