@@ -42,29 +42,40 @@ def _package_stamp() -> str:
     return h.hexdigest()
 
 
-class _PackageCacheLocator(caching.InTreeCacheLocator):
-    """The firmware's on-disk kernel cache, stamped with the whole package's sources.
+_KERNEL_CODES: set = set()
+"""The code objects of every :data:`kernel`, the firmware's and those of tests and tools."""
 
-    numba stamps a cached function with its own file only, but a firmware kernel inlines
-    kernels of other modules (the tick calls the PID's update): a change there must invalidate
-    it too, or a stale compiled tick runs.
+
+class _PackageCacheLocator(caching.InTreeCacheLocator):
+    """The on-disk cache of every kernel, stamped with the firmware package's sources.
+
+    numba stamps a cached function with its own file only, but a kernel inlines kernels of
+    other modules (the tick calls the PID's update; a test's front end calls the EPS's
+    limit_speed): a change there must invalidate it too, or a stale compiled function runs (a
+    test's kernel outside the package ran the EPS of before an edit).
     """
 
     @classmethod
     def from_function(cls, py_func, py_file):
-        if Path(py_file).resolve().parent != _PACKAGE:
+        if py_func.__code__ not in _KERNEL_CODES:
             return None
         return super().from_function(py_func, py_file)
 
     def get_source_stamp(self):
-        return _package_stamp()
+        return _package_stamp(), super().get_source_stamp()
 
 
 if _PackageCacheLocator not in caching.CacheImpl._locator_classes:
     caching.CacheImpl._locator_classes.insert(1, _PackageCacheLocator)
 
-kernel = nb.njit(cache=True, nogil=True, error_model="numpy")
-"""Decorator of every compiled firmware function."""
+_njit = nb.njit(cache=True, nogil=True, error_model="numpy")
+
+
+def kernel(fn):
+    """Decorator of every compiled firmware function: cached (see
+    :class:`_PackageCacheLocator`), no GIL, numpy's error model."""
+    _KERNEL_CODES.add(fn.__code__)
+    return _njit(fn)
 
 
 class ParameterError(ValueError):
