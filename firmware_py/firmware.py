@@ -362,7 +362,7 @@ def _heaviness(s, p, dt: float, h, z: float) -> None:
                  (s.nav.w_from_dvl and not validate.current(vs, SNS.w_mps))   # a held frame
                  or (not s.nav.w_from_dvl and s.nav.dvl_lost_s < p.heave.coast_s),
                  s.nav.bias_mps if s.nav.w_from_dvl else 0.0,
-                 s.nav.q_radps if s.nav.rates_from_ins or s.nav.q_hull_from_ins else math.nan)
+                 s.nav.q_radps if s.nav.rates_from_ins or s.nav.hull_rates_from_ins else math.nan)
     dmin, dmax = p.flood.disagree_min_s, p.flood.disagree_max_s
     jam_like = (detectors.jam_disagrees(s.stern_jam, dmin, dmax)
                 or detectors.jam_disagrees(s.sail_jam, dmin, dmax)
@@ -371,8 +371,8 @@ def _heaviness(s, p, dt: float, h, z: float) -> None:
     # suspended the rule for 5 s after the gap, and a flood whose timer was running when a
     # 1.35 s link loss came was found 1.5 s late (seed 29 run 6571)
     detectors.flood_update(s.flood, p.flood, dt, hv.heaviness_t, hv.heaviness_rate_tps,
-                           hv.age_s, z, jam_like or hv.inconsistent or s.nav.roll_inconsistent
-                           or (s.nav.pitch_inconsistent and not s.nav.q_hull_from_ins),
+                           hv.age_s, z, jam_like or hv.inconsistent
+                           or (s.nav.attitude_inconsistent and not s.nav.hull_rates_from_ins),
                            hv.coasting or hv.since_resume_s < p.heave.resume_settle_s
                            or s.log_back_s < p.heave.resume_settle_s)
 
@@ -631,7 +631,7 @@ def load_params(vehicle: str = "suboff70", rate_hz: float = 20.0, *, eps_enabled
     hv = _table(raw, "heave_observer", str(f))
     keys = ("bandwidth_radps", "w_step_mps", "innovation_max_mps", "innovation_filter_s",
             "coast_s", "step_refine_s", "resume_max_mps", "resume_settle_s",
-            "resume_gap_max_s", "step_gap_max_s")
+            "resume_gap_max_s", "step_gap_max_s", "bias_follow_s")
     guards = ("tilt_min_cos", "plane_max_rad")
     if set(hv) != {*keys, *guards}:
         raise ParameterError(f"{f}: [heave_observer] needs exactly {', '.join(keys + guards)}")

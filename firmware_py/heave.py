@@ -71,6 +71,9 @@ PARAMS = Record("heave_params", (
     F("resume_settle_s", "s", "not judged this long after a warm resume", lo=0.0),
     F("step_gap_max_s", "s", "after a hold of w up to this long a change beyond w_step_mps is a "
       "sensor step (longer: the hull may have changed as much)", lo=0.0),
+    F("bias_follow_s", "s", "for this long after a (re)start that settles afresh the sensor's "
+      "offset follows the navigation's INS/DVL bias estimate (it learns a bias set in during a "
+      "gap from the depth gauge)", lo=0.0),
     F("resume_gap_max_s", "s", "only a gap up to this long resumes warm (a longer one has "
       "changed the boat more than the estimate knows)", lo=0.0),
     F("tilt_min_cos", "1", "cosθ·cosφ at or below this: outside the heave model, the update is "
@@ -103,6 +106,8 @@ STATE = Record("heave_state", (
     F("since_resume_s", "s", "time since the last warm resume", init=1e9),
     F("resumes", "", "warm resumes after a gap", "i8"),
     F("coast_time_s", "s", "time the observer has coasted (0: it has a measurement)"),
+    F("bias_c_last", "m/s", "the navigation's bias b̂ of the last tick while the offset follows "
+      "it (NaN: it does not)", init=math.nan),
 ))
 
 
@@ -111,7 +116,8 @@ def load_params(p, vehicle: str = "suboff70", bandwidth_radps: float = 0.5,
                 innovation_filter_s: float = 0.5, coast_s: float = 0.0,
                 step_refine_s: float = 0.0, resume_max_mps: float = 0.0,
                 resume_settle_s: float = 0.0, resume_gap_max_s: float = 0.0,
-                step_gap_max_s: float = 0.0, path: str | Path | None = None) -> dict:
+                step_gap_max_s: float = 0.0, bias_follow_s: float = 0.0,
+                path: str | Path | None = None) -> dict:
     """Fill the observer's parameter record from ``heave_model_<vehicle>.json``."""
     f = Path(path) if path else DATA_DIR / f"heave_model_{vehicle}.json"
     m = json.loads(f.read_text())
@@ -137,6 +143,7 @@ def load_params(p, vehicle: str = "suboff70", bandwidth_radps: float = 0.5,
     p["resume_settle_s"] = resume_settle_s
     p["resume_gap_max_s"] = resume_gap_max_s
     p["step_gap_max_s"] = step_gap_max_s
+    p["bias_follow_s"] = bias_follow_s
     return m
 
 
@@ -177,8 +184,9 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
     observer takes it up where it is, with the sensor's offset as it was: warm if it is within
     ``resume_max_mps`` of ŵ (the flood rule waits ``resume_settle_s``), else afresh (``age_s``
     from 0: the flood detector waits ``settle_s``). ``bias_c``: the vertical share of the bias of
-    w's sensor as far as it is known (the navigation's INS/DVL bias b̂); a (re)start begins with
-    the offset bias_c/(cosθ·cosφ). ``q_smooth``: a smoothed pitch rate for the terms other than
+    w's sensor as far as it is known (the navigation's INS/DVL bias b̂); a (re)start, or a
+    resume that settles afresh, begins with the offset bias_c/(cosθ·cosφ) and follows b̂ for
+    ``bias_follow_s`` (the navigation learns a bias set in during a gap from the depth gauge). ``q_smooth``: a smoothed pitch rate for the terms other than
     u·q (q|q|, w|q|, q|w| and q̇), where q is one differenced from the INS pitch (the gyro out):
     in u·q, integrated, its noise does not add up; in the others it would (NaN: q itself)."""
     cp = math.cos(pitch) * math.cos(roll)
@@ -193,6 +201,7 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
         s.w_hat = w
         s.w_last = w
         s.w_offset_mps = bias_c / cp
+        s.bias_c_last = bias_c
         s.q_prev = qs
         s.d_hat = 0.0
         s.r_hat = 0.0
@@ -216,11 +225,23 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
             s.resumes += 1
         else:
             s.age_s = 0.0
+            if s.resume:                      # after a link loss afresh, with the sensor's
+                s.w_offset_mps = bias_c / cp  # offset as the navigation has it now
+                s.bias_c_last = bias_c
         s.w_hat = w - step
         s.w_last = w - step
         s.q_prev = qs
         s.refine_s = 0.0
         s.resume = False
+    # settling afresh, the offset follows b̂: a 0.42 m/s DVL bias set in during a 2.2 s link
+    # loss, taken as the hull's heave, read through u·w as 10 t and blew the tanks (seed 38 run
+    # 1524); the navigation learns it from the depth gauge in about a second
+    if s.bias_c_last == s.bias_c_last:
+        if s.age_s < p.bias_follow_s and not w_switched:
+            s.w_offset_mps += (bias_c - s.bias_c_last) / cp
+            s.bias_c_last = bias_c
+        else:
+            s.bias_c_last = math.nan
     s.coasting = coast
     s.coast_time_s = s.coast_time_s + dt if coast else 0.0
     refining = False

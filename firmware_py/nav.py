@@ -48,13 +48,13 @@ gives ``q_hull_radps`` = q − b̂_q. A change of q in one tick no moment could 
 (``gyro_step_radps``) is a gyro step, carried into b̂_q at once (the filter corrects it if it
 was noise); a smaller bias setting in shows as a pitch innovation θ_m − θ̂_b growing toward
 b·τ_a, and while its smoothed value exceeds ``attitude_innovation_max_rad`` the gyro and the INS
-pitch disagree (``pitch_inconsistent``): ``q_hull_radps`` is then, and for ``ins_q_hold_s``
-after (the bias estimate's tail), the INS-derived q below (``q_hull_from_ins``), which carries
-no gyro bias. The
+pitch disagree (``pitch_inconsistent``). The
 roll gyro gets the same filter on the Euler roll rate φ̇ = p + tanθ·(q·sinφ + r·cosφ)
 (``p_hull_radps``, its innovation joining the pitch's in ``attitude_inconsistent``): the heave
-model's v·p and p·r terms read a roll-rate bias in a turn as weight, and while the roll gyro
-disagrees the heaviness observer is not to be trusted.
+model's v·p and p·r terms read a roll-rate bias in a turn as weight. While either gyro and the
+INS attitude disagree, and for ``ins_rates_hold_s`` after (the bias estimates' tail),
+``q_hull_radps`` and ``p_hull_radps`` are the INS-derived rates below (``hull_rates_from_ins``),
+which carry no gyro bias.
 
 Rates from the INS attitude: the Euler rates of the INS pitch, roll and heading, differenced
 tick to tick and mapped to the body (p = φ̇ − ψ̇·sinθ, q = θ̇·cosφ + ψ̇·cosθ·sinφ,
@@ -81,6 +81,8 @@ PARAMS = Record("nav_params", (
     F("heave_accel_mps2", "m/s²", "random walk of c: heave acceleration σ", lo=1e-9),
     F("dvl_bias_drift", "m/s/√s", "random walk of the DVL bias", lo=0.0),
     F("dvl_bias_init_mps", "m/s", "σ of the DVL bias at start", lo=0.0),
+    F("dvl_bias_gap_mps", "m/s", "σ of a change of the DVL bias across a gap in the estimate "
+      "(a link loss): added to its variance at the restart", lo=0.0),
     F("heave_init_mps", "m/s", "σ of c at start (the heave velocity is not known)", lo=0.0),
     F("rate_filter_s", "s", "time constant of the pitch-rate filter", lo=0.0),
     F("pitch_filter_s", "s", "complementary filter: time constant of the pitch correction",
@@ -110,8 +112,8 @@ PARAMS = Record("nav_params", (
       "on the kinematics for up to this long", lo=0.0),
     F("w_from_c_min_cos", "1", "without the DVL, w = ĉ/(cosθ·cosφ) only while cosθ·cosφ exceeds "
       "this (else NaN: near vertical the division magnifies ĉ's error)", lo=0.0),
-    F("ins_q_hold_s", "s", "the heaviness observer keeps the INS-derived q this long after the "
-      "pitch gyro and the INS pitch agree again (the bias estimate's tail)", lo=0.0),
+    F("ins_rates_hold_s", "s", "the heaviness observer keeps the INS-derived p and q this long "
+      "after the gyros and the INS attitude agree again (the bias estimates' tail)", lo=0.0),
     F("ins_rate_warm_s", "s", "the rates derived from the INS attitude stand in for the gyros "
       "only once their smoothing has run this long", lo=0.0),
 ))
@@ -138,10 +140,11 @@ STATE = Record("nav_state", (
       "once)"),
     F("q_last", "rad/s", "the gyro's q of the last tick"),
     F("q_hull_radps", "rad/s", "the gyro's q less its bias estimate (unfiltered); the gyros "
-      "out, or the pitch gyro and the INS pitch disagreeing, the INS-derived q"),
-    F("ins_q_left_s", "s", "time left in which q_hull_radps stays the INS-derived q"),
-    F("q_hull_from_ins", "", "q_hull_radps is the INS-derived q while the gyro is in (the pitch "
-      "gyro and the INS pitch disagree)", "?"),
+      "out, or hull_rates_from_ins, the INS-derived q"),
+    F("ins_rates_left_s", "s", "time left in which q_hull_radps and p_hull_radps stay the "
+      "INS-derived rates"),
+    F("hull_rates_from_ins", "", "q_hull_radps and p_hull_radps are the INS-derived rates (the "
+      "gyros and the INS attitude disagree, or did within ins_rates_hold_s)", "?"),
     F("gyro_steps", "", "gyro steps carried into the bias estimate", "i8"),
     F("attitude_innovation_rad", "rad", "smoothed pitch innovation θ_m − θ̂"),
     F("theta_m_last", "rad", "the INS pitch of the last tick (NaN: none to compare)",
@@ -204,7 +207,8 @@ def reset(s, p, z: float, q: float) -> None:
     """Start at the measured depth, at rest in heave; the DVL bias and the depth gauge's
     offset as far as they are known (a sensor's bias outlasts a link loss; at the first start
     it is unknown)."""
-    p22 = s.P[2, 2] if s.started and s.P[2, 2] > 0.0 else p.dvl_bias_init_mps ** 2
+    p22 = (s.P[2, 2] + p.dvl_bias_gap_mps ** 2 if s.started and s.P[2, 2] > 0.0
+           else p.dvl_bias_init_mps ** 2)
     if not s.started:
         s.bias_mps = 0.0
         s.depth_offset_m = 0.0
@@ -381,8 +385,8 @@ def _dead_reckon(s, dt: float, q: float, p_meas: float, r: float) -> bool:
     s.theta_b_rad = (s.theta_b_rad if s.theta_b_rad == s.theta_b_rad else th) + dt * pitch_rate
     s.phi_b_rad = phi + dt * (ph + math.tan(th) * (q * sphi + r * cphi))
     s.q_hull_radps, s.p_hull_radps = qh, ph
-    s.q_hull_from_ins = False
-    s.ins_q_left_s = 0.0
+    s.hull_rates_from_ins = False
+    s.ins_rates_left_s = 0.0
     s.q_last, s.p_last = q, p_meas
     s.theta_m_last = s.phi_m_last = math.nan     # the INS angles after the gap: no step
     return True
@@ -443,15 +447,6 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
                 s.q_bias_radps - s.q_bias_loop_radps)
         qh = q_meas - _loop_gyro_bias(s, p)
         s.q1_radps, s.q_radps = _smooth2(a, qh, s.q1_radps, s.q_radps)
-        # a bias the filter has not yet taken out is in q − b̂_q and reads through u·q as
-        # tonnes; the INS-derived q has no bias (a 0.006 rad/s gyro bias ending 4.5 s after an
-        # aft hole opened held the flood rule for 12 s: found 2.1 s late, seed 42 run 5868)
-        s.ins_q_left_s = (p.ins_q_hold_s if s.pitch_inconsistent
-                          else max(s.ins_q_left_s - dt, 0.0))
-        s.q_hull_from_ins = (s.ins_q_left_s > 0.0 and attitude_ok and warm
-                             and abs(s.q_ins_radps) < math.inf)
-        if s.q_hull_from_ins:
-            s.q_hull_radps = s.q_ins_radps
         if s.theta_rad == s.theta_rad:
             # while the gyro and the INS pitch disagree (a bias not yet out) the INS pitch
             # corrects faster, so the bias's lag does not reach the planes as pitch
@@ -469,13 +464,22 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
             s.q1_radps, s.q_radps = _smooth2(a, s.q_ins_radps, s.q1_radps, s.q_radps)
         s.q_last = s.theta_b_rad = s.theta_m_last = math.nan
         s.attitude_innovation_rad = 0.0
-        s.pitch_inconsistent = s.q_hull_from_ins = False
-        s.ins_q_left_s = 0.0
+        s.pitch_inconsistent = False
     if not dr:
         _roll_gyro_bias(s, p, dt, p_meas, phi, th, q_meas, s.r_hull_radps)
         if not abs(p_meas) < math.inf and warm:
             s.p_hull_radps = s.p_ins_radps
     s.attitude_inconsistent = s.pitch_inconsistent or s.roll_inconsistent
+    # a bias the gyro-bias filters have not yet taken out is in q − b̂_q (through u·q) and in
+    # p − b̂_p (v·p, p·r) and reads as tonnes; the INS-derived rates have none (a 0.006 rad/s
+    # pitch-gyro bias ending 4.5 s after an aft hole opened held the flood rule for 12 s: found
+    # 2.1 s late, seed 42 run 5868; a -0.006 rad/s roll-gyro bias, seed 44 run 5852)
+    s.ins_rates_left_s = (p.ins_rates_hold_s if s.attitude_inconsistent
+                          else max(s.ins_rates_left_s - dt, 0.0))
+    s.hull_rates_from_ins = (s.ins_rates_left_s > 0.0 and attitude_ok and warm and not dr
+                             and abs(s.q_ins_radps + s.p_ins_radps) < math.inf)
+    if s.hull_rates_from_ins:
+        s.q_hull_radps, s.p_hull_radps = s.q_ins_radps, s.p_ins_radps
     th = s.theta_rad                          # the kinematics use the filtered pitch too
     st, ct = math.sin(th), math.cos(th)
     sp, cp = math.sin(phi), math.cos(phi)

@@ -94,9 +94,11 @@ def test_a_dvl_bias_step_is_not_depth_rate(bias):
 
 def test_a_dvl_change_across_a_restart_is_not_a_step():
     """The navigation filter compares the DVL with its last tick only while it runs: after a
-    restart (a link loss) the heave velocity may have changed by anything, and that is heave,
-    not a bias step; a step while it runs goes into the bias, and the bias estimate outlasts
-    the restart (a sensor's bias does not end with a link loss)."""
+    restart (a link loss) the heave velocity may have changed by anything, and that is no bias
+    step; a step while it runs goes into the bias, and the bias estimate outlasts the restart
+    (a sensor's bias does not end with a link loss). The bias may have changed in the gap too
+    (``dvl_bias_gap_mps``): the change across the restart is split by the variances, mostly
+    heave (the depth gauge then tells the two apart)."""
     p, s = Firmware("suboff70", 20, eps=False).p["nav"], nav.STATE.new()[0]
 
     def tick(w: float) -> None:
@@ -109,7 +111,7 @@ def test_a_dvl_change_across_a_restart_is_not_a_step():
     nav.reset(s, p, 100.0, 0.0)
     assert float(s["bias_mps"]) == pytest.approx(0.3, abs=0.05)
     tick(-0.3)
-    assert s["dvl_steps"] == 1 and float(s["bias_mps"]) == pytest.approx(0.3, abs=0.05)
+    assert s["dvl_steps"] == 1 and 0.3 - 0.15 * 0.6 < float(s["bias_mps"]) < 0.3
 
 
 def test_a_depth_gauge_step_is_an_offset_even_when_held_back():
@@ -184,7 +186,7 @@ def test_while_the_pitch_gyro_disagrees_the_heave_q_is_the_ins_one():
     """A +0.006 rad/s pitch-gyro bias, taken out over 60 s, ends on a level boat (seed 42 run
     5868): q less the bias estimate then reads low until the filter has followed, 0.047 rad
     summed over 30 s (at 6 m/s, 0.28 m/s of heave through u·q). While the gyro and the INS
-    pitch disagree, and ``ins_q_hold_s`` after, the heaviness observer's q is the INS-derived
+    pitch disagree, and ``ins_rates_hold_s`` after, the heaviness observer's q is the INS-derived
     one: summed over the same 30 s it is within 0.02 rad of the INS pitch's change (zero).
     A gyro without a bias never hands over."""
     p = Firmware("suboff70", 20, eps=False).p["nav"]
@@ -199,14 +201,41 @@ def test_while_the_pitch_gyro_disagrees_the_heave_q_is_the_ins_one():
             nav.update(s, p, dt, 100.0, True, rng.normal(0.0, 0.0017), 0.0, 6.0,
                        bias + rng.normal(0.0, 0.0009), 0.0, 0.0, 0.0, True, 0.0, True, True,
                        1.0 + rng.normal(0.0, 0.0017))
-            if s["q_hull_from_ins"]:
+            if s["hull_rates_from_ins"]:
                 handed = True
                 assert float(s["q_hull_radps"]) == float(s["q_ins_radps"])
             if k >= 1200:
                 sum_q += float(s["q_hull_radps"]) * dt
         assert handed == bool(bias0)
         assert abs(sum_q) < 0.02
-        assert not s["q_hull_from_ins"]
+        assert not s["hull_rates_from_ins"]
+
+
+def test_after_a_gap_the_navigation_learns_a_dvl_bias_from_the_depth_gauge():
+    """A boat holding 35 m at 3.5 m/s whose INS/DVL w reads 0.42 m/s more after a link loss (a
+    bias set in during the gap: seed 38 run 1524). The restart adds ``dvl_bias_gap_mps`` to the
+    bias variance, so the depth gauge tells bias from heave: within 3 s the bias estimate is
+    within 0.05 m/s of it and the depth rate within 0.05 m/s of zero. With the variance as
+    before the gap (σ 2 mm/s) the jump was heave: 0.4 m/s of depth rate, learnt over 40 s."""
+    p = Firmware("suboff70", 20, eps=False).p["nav"]
+    dt = 0.05
+    for gap in (float(p["dvl_bias_gap_mps"]), 0.0):
+        pa = np.zeros(1, dtype=p.dtype)
+        pa[0] = p
+        pa[0]["dvl_bias_gap_mps"] = gap
+        rng = np.random.default_rng(2)
+        s = nav.STATE.new()[0]
+        for k in range(1260):
+            if k == 1200:
+                nav.reset(s, pa[0], 35.0, 0.0)
+            w = rng.normal(0.0, 0.02) + (0.42 if k >= 1200 else 0.0)
+            nav.update(s, pa[0], dt, 35.0 + rng.normal(0.0, 0.05), True, 0.0, 0.0, 3.5, 0.0,
+                       0.0, 0.0, w, True, 0.0, True, True, 1.0)
+        if gap:
+            assert abs(float(s["bias_mps"]) - 0.42) < 0.05
+            assert abs(float(s["depth_rate_mps"])) < 0.05
+        else:
+            assert abs(float(s["depth_rate_mps"])) > 0.2
 
 
 def test_an_ins_pitch_step_is_an_offset_and_a_fast_pitch_is_not():

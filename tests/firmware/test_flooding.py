@@ -133,6 +133,38 @@ def test_a_short_gap_resumes_the_observer_warm_and_a_step_in_it_is_an_offset():
     assert not cold["started"] and not cold["resume"]
 
 
+def test_settling_afresh_after_a_gap_the_observer_takes_the_navigations_bias():
+    """A still hull at 3.5 m/s whose INS/DVL w reads 0.42 m/s more after a link loss (a bias
+    set in during the gap: seed 38 run 1524). The observer, restarted afresh, starts from the
+    navigation's bias estimate and follows it while the navigation learns the bias from the
+    depth gauge (here over 1 s): past the flood rule's 10 s settle its estimate stays within
+    what the DVL's noise alone makes of it before the gap (4 t here, at the datasheet noise).
+    Following nothing (``bias_follow_s`` 0), it takes the biased w for the hull's and reads it
+    through u·w as 10-12 t."""
+    p = Firmware("suboff70", 20, eps=False).p["heave"]
+
+    def peaks(follow_s: float) -> tuple[float, float]:
+        pa = np.zeros(1, dtype=p.dtype)
+        pa[0] = p
+        pa[0]["bias_follow_s"] = follow_s
+        s = heave.STATE.new()[0]
+        w = np.random.default_rng(1).normal(0.0, 0.02, 1400)
+        est = np.zeros(w.size)
+        for k in range(w.size):
+            b = 0.0 if k < 600 else 0.42 * min((k - 600) / 20.0, 1.0)
+            if k == 600:
+                heave.suspend(s)
+            heave.update(s, pa[0], 0.05, 3.5, w[k] + (0.42 if k >= 600 else 0.0), 0.0, 0.0,
+                         0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False, b)
+            est[k] = s["heaviness_t"]
+        assert s["resumes"] == 0                      # afresh, not warm
+        return np.abs(est[200:600]).max(), np.abs(est[800:]).max()
+
+    before, after = peaks(p["bias_follow_s"])
+    assert after < before + 0.5
+    assert peaks(0.0)[1] > before + 5.0
+
+
 def test_the_observers_guards_are_the_data_files():
     """An update beyond casualty_suboff70.toml's [heave_observer] tilt_min_cos (cosθ·cosφ) or
     plane_max_rad is dropped; inside them it is taken."""

@@ -56,7 +56,9 @@ def test_every_class_has_its_scenario():
                               "regress_flood_timer_link_loss", "regress_dvl_sway_bias_flood",
                               "regress_jam_runaway_ahead", "regress_bias_in_link_loss_flood",
                               "regress_jam_feedback_lost_in_runaway",
-                              "regress_gyro_bias_ends_in_flood"}
+                              "regress_gyro_bias_ends_in_flood",
+                              "regress_roll_gyro_bias_ends_in_flood",
+                              "regress_dvl_bias_in_link_loss"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -359,15 +361,32 @@ def test_a_gyro_bias_before_a_flood_does_not_hold_it_off(flown):
     assert d["response"] == "FLOODING" and d["delay_from_onset_s"] < d["allowed_delay_s"]
 
 
-def test_a_gyro_bias_ending_in_a_flood_does_not_hold_it_off(flown):
-    """A +0.006 rad/s pitch-gyro bias, taken out, ends 4.5 s after a 0.035 m² aft hole opens:
-    the gyro and the INS pitch disagree while the filter follows, and the heaviness observer
-    takes the INS-derived q meanwhile, so the flood rule does not wait for the filter and the
-    flood is found in its allowed delay (it waited ~12 s: 2.1 s late, seed 42 run 5868)."""
-    rec, v = flown["regress_gyro_bias_ends_in_flood"]
+@pytest.mark.parametrize("name", ["regress_gyro_bias_ends_in_flood",
+                                  "regress_roll_gyro_bias_ends_in_flood"])
+def test_a_gyro_bias_ending_in_a_flood_does_not_hold_it_off(flown, name):
+    """A pitch-gyro (+0.006 rad/s) or roll-gyro (-0.0086 rad/s) bias, taken out, ends 4.5 s or
+    3.7 s after a hole opens: the gyro and the INS attitude disagree while the filter follows,
+    and the heaviness observer takes the INS-derived rates meanwhile, so the flood rule does not
+    wait for the filter and the flood is found in its allowed delay (it waited: 2.1 s late,
+    seed 42 run 5868; 8.4 s late, seed 43 run 3970)."""
+    rec, v = flown[name]
     d = v["detection"]
     assert d["response"] == "FLOODING" and d["delay_from_onset_s"] < d["allowed_delay_s"]
     assert casualties(rec) == [Casualty.FLOODING.name]
+
+
+def test_a_dvl_bias_set_in_during_a_link_loss_is_a_bias_not_weight(flown):
+    """A +0.42 m/s INS/DVL heave bias begins 0.1 s before a 2.2 s link loss ends: the
+    navigation learns it from the depth gauge after the restart (its depth rate within 0.1 m/s
+    of the truth from 3 s after the gap) and the heaviness observer, settling afresh, follows
+    the navigation's bias: no casualty, and under 4 t of heaviness after the gap (it read 10 t
+    and blew the tanks: seed 38 run 1524)."""
+    rec, v = flown["regress_dvl_bias_in_link_loss"]
+    assert casualties(rec) == [] and v["false_alarm"]["count"] == 0
+    t, tr = rec.log["t_s"], rec.truth
+    assert np.abs(rec.log["heaviness_t"][t > 17.2]).max() < 4.0
+    depth_rate = np.gradient(tr["z_m"], tr["t_s"])
+    assert np.abs(rec.log["depth_rate_est_mps"] - depth_rate)[t > 20.2].max() < 0.1
 
 
 def test_a_depth_gauge_step_is_an_offset_and_the_boat_stays_in(flown):
