@@ -386,6 +386,14 @@ def limit_speed(s, p, order_mps: float, z: float, u: float, dt: float) -> float:
         s.speed_lo_mps = lo + s.speed_down_mps if lo > 0.0 else 0.0
     u_hi = s.speed_hi_mps
     u_lo = s.speed_lo_mps
+    if u_lo > u_hi:
+        # the corrections cross: the band is too narrow for the loop's transients. The upper
+        # one holds, down to the table's lower limit: the deep boundary falls steeply above a
+        # row (the speed cliff), and with the lower one in force at a one-row band at 213 m the
+        # order went to 14.1 kn against a 14.0 kn limit and the boat 0.2 m past the deep
+        # boundary for 1.75 s (campaign seed 43 run 9603)
+        u_hi = _max(u_hi, lo)
+        u_lo = u_hi
     if _engaged(s):
         u_hi = p.hard_speed_max_mps
         u_lo = 0.0

@@ -195,6 +195,26 @@ def test_speed_limits_at_depth():
     assert E.speed_limits(s, p, 400.0) == (kn[3], kn[3])
 
 
+def test_where_the_speed_corrections_cross_the_upper_one_holds(linear):
+    """The dynamic-trim corrections narrow the speed band from both ends (the upper limit only
+    down, the lower only up); where they cross, the band is too narrow for the loop's
+    transients, and the upper one holds, down to the table's lower limit: with the lower one in
+    force at a one-row band the order went to 14.1 kn against a 14.0 kn limit, and the boat
+    past the deep boundary (seed 43 run 9603). At 289 m less the margin the band is 8-10 kn
+    less the speed margin."""
+    z = 289.0 - linear().p["depth_margin_m"]
+    for up in (0.0, -1.0):
+        e = linear()
+        lo, hi = E.speed_limits(e.s, e.p, z)
+        for k in range(200):
+            e.s["speed_down_mps"] = 2.0 * (hi - lo)        # the lower limit past the upper
+            e.s["speed_up_mps"] = up * (hi - lo) * 1.5     # and the upper below the lower
+            cmd, _, _ = tick(e, k, z, 0.5 * (lo + hi), speed=hi + 1.0, depth=z, pitch=0.0)
+        assert e.s["speed_lo_mps"] > e.s["speed_hi_mps"]
+        assert cmd == pytest.approx(max(float(e.s["speed_hi_mps"]), lo))
+        assert cmd == pytest.approx(hi if up == 0.0 else lo)
+
+
 def test_off_its_row_the_boat_is_sent_to_the_faster_safe_row_above_the_reversal_speed():
     e = Eps("suboff70", DT, soe_path=SOE)
     s, p = e.s, e.p

@@ -58,7 +58,8 @@ def test_every_class_has_its_scenario():
                               "regress_jam_feedback_lost_in_runaway",
                               "regress_gyro_bias_ends_in_flood",
                               "regress_roll_gyro_bias_ends_in_flood",
-                              "regress_dvl_bias_in_link_loss"}
+                              "regress_dvl_bias_in_link_loss",
+                              "regress_speed_corrections_cross"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -387,6 +388,17 @@ def test_a_dvl_bias_set_in_during_a_link_loss_is_a_bias_not_weight(flown):
     assert np.abs(rec.log["heaviness_t"][t > 17.2]).max() < 4.0
     depth_rate = np.gradient(tr["z_m"], tr["t_s"])
     assert np.abs(rec.log["depth_rate_est_mps"] - depth_rate)[t > 20.2].max() < 0.1
+
+
+def test_where_the_speed_band_is_one_row_the_speed_stays_on_its_safe_side(flown):
+    """At 212.8 m only the table's 14 kn row is safe less the margins; its lower limit's
+    correction crossed the upper one, and the order went to 14.1 kn, past the cliff above the
+    row (the 14.5 kn row's deep boundary is 209 m): 0.2 m outside for 1.75 s (seed 43 run
+    9603). The upper limit holds: the boat stays under 14 kn and inside."""
+    rec, v = flown["regress_speed_corrections_cross"]
+    assert v["failures"] == [] and v["exit"]["worst_soe_margin_m"] > 0.0
+    assert rec.truth["u_mps"].max() < 14.0 * KNOT_MPS
+    assert rec.log["eps_speed_limited_mps"].max() <= rec.log["eps_speed_hi_mps"].max() + 1e-9
 
 
 def test_a_depth_gauge_step_is_an_offset_and_the_boat_stays_in(flown):
