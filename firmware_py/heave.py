@@ -185,8 +185,9 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
     ``resume_max_mps`` of ŵ (the flood rule waits ``resume_settle_s``), else afresh (``age_s``
     from 0: the flood detector waits ``settle_s``). ``bias_c``: the vertical share of the bias of
     w's sensor as far as it is known (the navigation's INS/DVL bias b̂); a (re)start, or a
-    resume that settles afresh, begins with the offset bias_c/(cosθ·cosφ) and follows b̂ for
-    ``bias_follow_s`` (the navigation learns a bias set in during a gap from the depth gauge). ``q_smooth``: a smoothed pitch rate for the terms other than
+    resume that settles afresh, begins with the offset bias_c/(cosθ·cosφ), and the resume
+    follows b̂ for ``bias_follow_s`` (the navigation learns a bias set in during a gap from
+    the depth gauge). ``q_smooth``: a smoothed pitch rate for the terms other than
     u·q (q|q|, w|q|, q|w| and q̇), where q is one differenced from the INS pitch (the gyro out):
     in u·q, integrated, its noise does not add up; in the others it would (NaN: q itself)."""
     cp = math.cos(pitch) * math.cos(roll)
@@ -201,7 +202,7 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
         s.w_hat = w
         s.w_last = w
         s.w_offset_mps = bias_c / cp
-        s.bias_c_last = bias_c
+        s.bias_c_last = math.nan
         s.q_prev = qs
         s.d_hat = 0.0
         s.r_hat = 0.0
@@ -233,20 +234,13 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
         s.q_prev = qs
         s.refine_s = 0.0
         s.resume = False
-    # settling afresh, the offset follows b̂: a 0.42 m/s DVL bias set in during a 2.2 s link
-    # loss, taken as the hull's heave, read through u·w as 10 t and blew the tanks (seed 38 run
-    # 1524); the navigation learns it from the depth gauge in about a second
-    if s.bias_c_last == s.bias_c_last:
-        if s.age_s < p.bias_follow_s and not w_switched:
-            s.w_offset_mps += (bias_c - s.bias_c_last) / cp
-            s.bias_c_last = bias_c
-        else:
-            s.bias_c_last = math.nan
     s.coasting = coast
     s.coast_time_s = s.coast_time_s + dt if coast else 0.0
     refining = False
+    stepped = False
     if not coast:
         if w_switched or abs(w - s.w_last) > p.w_step_mps:   # no force moves a hull that fast:
+            stepped = True
             s.w_hat += w - s.w_last           # a sensor step (a bias, the source changing) is
             s.w_offset_mps += w - s.w_last    # carried over, and the hull's w in the model is
             s.w_steps += 1                    # the measured one less it
@@ -263,6 +257,21 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
                 s.w_hat += rest
                 s.w_offset_mps += rest
         s.w_last = w
+    # settling afresh after a link loss, the offset follows b̂: a 0.42 m/s DVL bias set in
+    # during a 2.2 s gap, taken as the hull's heave, read through u·w as 10 t and blew the
+    # tanks (seed 38 run 1524); the navigation learns it from the depth gauge in about a second.
+    # A step the observer carries (or refines) itself, or one the navigation carries whole (a
+    # change of b̂ beyond the step size), is not taken twice. Not at the first start: b̂ is
+    # then still converging on the sensor's initial bias, and its error at the end of the
+    # window stayed in the offset (0.018 m/s: a false alarm, seed 45 run 5074)
+    if s.bias_c_last == s.bias_c_last:
+        if s.age_s >= p.bias_follow_s:
+            s.bias_c_last = math.nan
+        else:
+            if not (stepped or refining or s.refine_s > 0.0
+                    or abs(bias_c - s.bias_c_last) > p.w_step_mps * cp):
+                s.w_offset_mps += (bias_c - s.bias_c_last) / cp
+            s.bias_c_last = bias_c
     c = p.c
     wh = s.w_hat - s.w_offset_mps
     ds = clip(stern_rad, -p.stern_stall_rad, p.stern_stall_rad)

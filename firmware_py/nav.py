@@ -386,7 +386,6 @@ def _dead_reckon(s, dt: float, q: float, p_meas: float, r: float) -> bool:
     s.phi_b_rad = phi + dt * (ph + math.tan(th) * (q * sphi + r * cphi))
     s.q_hull_radps, s.p_hull_radps = qh, ph
     s.hull_rates_from_ins = False
-    s.ins_rates_left_s = 0.0
     s.q_last, s.p_last = q, p_meas
     s.theta_m_last = s.phi_m_last = math.nan     # the INS angles after the gap: no step
     return True
@@ -477,6 +476,7 @@ def update(s, p, dt: float, z_meas: float, depth_ok: bool, th: float, phi: float
     s.ins_rates_left_s = (p.ins_rates_hold_s if s.attitude_inconsistent
                           else max(s.ins_rates_left_s - dt, 0.0))
     s.hull_rates_from_ins = (s.ins_rates_left_s > 0.0 and attitude_ok and warm and not dr
+                             and s.ins_span_s == 0.0      # a fresh sample this tick
                              and abs(s.q_ins_radps + s.p_ins_radps) < math.inf)
     if s.hull_rates_from_ins:
         s.q_hull_radps, s.p_hull_radps = s.q_ins_radps, s.p_ins_radps

@@ -187,7 +187,9 @@ def test_while_the_pitch_gyro_disagrees_the_heave_q_is_the_ins_one():
     5868): q less the bias estimate then reads low until the filter has followed, 0.047 rad
     summed over 30 s (at 6 m/s, 0.28 m/s of heave through u·q). While the gyro and the INS
     pitch disagree, and ``ins_rates_hold_s`` after, the heaviness observer's q is the INS-derived
-    one: summed over the same 30 s it is within 0.02 rad of the INS pitch's change (zero).
+    one: summed over the same 30 s it is within 0.02 rad of the INS pitch's change (zero),
+    through a tick without a current INS attitude (dead reckoning: the hold goes on) and nine
+    with the heading held (no fresh sample: the gyro that tick, not a stale derived rate).
     A gyro without a bias never hands over."""
     p = Firmware("suboff70", 20, eps=False).p["nav"]
     dt = 0.05
@@ -198,9 +200,14 @@ def test_while_the_pitch_gyro_disagrees_the_heave_q_is_the_ins_one():
         handed = False
         for k in range(1800):
             bias = bias0 if k < 1200 else 0.0
+            psi = math.nan if 1280 <= k < 1289 else 1.0 + rng.normal(0.0, 0.0017)
             nav.update(s, p, dt, 100.0, True, rng.normal(0.0, 0.0017), 0.0, 6.0,
-                       bias + rng.normal(0.0, 0.0009), 0.0, 0.0, 0.0, True, 0.0, True, True,
-                       1.0 + rng.normal(0.0, 0.0017))
+                       bias + rng.normal(0.0, 0.0009), 0.0, 0.0, 0.0, True, 0.0, k != 1260,
+                       True, psi)
+            if k == 1260 or 1280 <= k < 1289:
+                assert not s["hull_rates_from_ins"]
+            elif bias0 and 1240 <= k < 1500:
+                assert s["hull_rates_from_ins"]
             if s["hull_rates_from_ins"]:
                 handed = True
                 assert float(s["q_hull_radps"]) == float(s["q_ins_radps"])

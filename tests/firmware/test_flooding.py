@@ -140,10 +140,13 @@ def test_settling_afresh_after_a_gap_the_observer_takes_the_navigations_bias():
     depth gauge (here over 1 s): past the flood rule's 10 s settle its estimate stays within
     what the DVL's noise alone makes of it before the gap (4 t here, at the datasheet noise).
     Following nothing (``bias_follow_s`` 0), it takes the biased w for the hull's and reads it
-    through u·w as 10-12 t."""
+    through u·w as 10-12 t. A further 0.3 m/s step 2 s into the window, carried whole by both
+    the navigation and the observer, is taken once (twice, it read as 12 t and a false alarm
+    in review); and at the first start the offset does not follow (the navigation's estimate
+    of the sensor's initial bias is still converging)."""
     p = Firmware("suboff70", 20, eps=False).p["heave"]
 
-    def peaks(follow_s: float) -> tuple[float, float]:
+    def fly(follow_s: float, step: float = 0.0):
         pa = np.zeros(1, dtype=p.dtype)
         pa[0] = p
         pa[0]["bias_follow_s"] = follow_s
@@ -152,17 +155,27 @@ def test_settling_afresh_after_a_gap_the_observer_takes_the_navigations_bias():
         est = np.zeros(w.size)
         for k in range(w.size):
             b = 0.0 if k < 600 else 0.42 * min((k - 600) / 20.0, 1.0)
+            extra = step if k >= 640 else 0.0
+            if k < 100:
+                b = 0.01 * k / 100.0                  # converging on the initial bias
             if k == 600:
                 heave.suspend(s)
-            heave.update(s, pa[0], 0.05, 3.5, w[k] + (0.42 if k >= 600 else 0.0), 0.0, 0.0,
-                         0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False, b)
+            heave.update(s, pa[0], 0.05, 3.5, w[k] + (0.42 if k >= 600 else 0.0) + extra,
+                         0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False, b + extra)
             est[k] = s["heaviness_t"]
+            if k == 599:
+                at_gap = float(s["w_offset_mps"])
         assert s["resumes"] == 0                      # afresh, not warm
-        return np.abs(est[200:600]).max(), np.abs(est[800:]).max()
+        return (np.abs(est[200:600]).max(), np.abs(est[800:]).max(), float(s["w_offset_mps"]),
+                at_gap)
 
-    before, after = peaks(p["bias_follow_s"])
-    assert after < before + 0.5
-    assert peaks(0.0)[1] > before + 5.0
+    before, after, offset, at_gap = fly(p["bias_follow_s"])
+    assert after < before + 0.5 and offset == pytest.approx(0.42, abs=0.01)
+    unfollowed = fly(0.0)
+    assert unfollowed[1] > before + 5.0
+    assert at_gap == unfollowed[3]                    # the start's offset did not follow b̂
+    _, after, offset, _ = fly(p["bias_follow_s"], step=0.3)
+    assert offset == pytest.approx(0.72, abs=0.03) and after < before + 1.0
 
 
 def test_the_observers_guards_are_the_data_files():
