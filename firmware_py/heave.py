@@ -260,16 +260,17 @@ def update(s, p, dt: float, u: float, w: float, pitch: float, roll: float, q: fl
     # settling afresh after a link loss, the offset follows b̂: a 0.42 m/s DVL bias set in
     # during a 2.2 s gap, taken as the hull's heave, read through u·w as 10 t and blew the
     # tanks (seed 38 run 1524); the navigation learns it from the depth gauge in about a second.
-    # A step the observer carries (or refines) itself, or one the navigation carries whole (a
-    # change of b̂ beyond the step size), is not taken twice. Not at the first start: b̂ is
-    # then still converging on the sensor's initial bias, and its error at the end of the
-    # window stayed in the offset (0.018 m/s: a false alarm, seed 45 run 5074)
+    # A step the navigation carries whole into b̂ is one the observer carries too (the same
+    # size of change in one tick): not taken twice, nor while the observer refines one or
+    # coasts (the learning increments of b̂ reach 0.1 m/s a tick, so its size tells no step).
+    # Not at the first start: b̂ is then still converging on the sensor's initial bias, and its
+    # error at the end of the window stayed in the offset (0.018 m/s: a false alarm, seed 45
+    # run 5074)
     if s.bias_c_last == s.bias_c_last:
         if s.age_s >= p.bias_follow_s:
             s.bias_c_last = math.nan
         else:
-            if not (stepped or refining or s.refine_s > 0.0
-                    or abs(bias_c - s.bias_c_last) > p.w_step_mps * cp):
+            if not (stepped or coast or refining or s.refine_s > 0.0):
                 s.w_offset_mps += (bias_c - s.bias_c_last) / cp
             s.bias_c_last = bias_c
     c = p.c
