@@ -71,9 +71,9 @@ PARAMS = Record("heave_params", (
     F("resume_settle_s", "s", "not judged this long after a warm resume", lo=0.0),
     F("step_gap_max_s", "s", "after a hold of w up to this long a change beyond w_step_mps is a "
       "sensor step (longer: the hull may have changed as much)", lo=0.0),
-    F("bias_follow_s", "s", "for this long after a (re)start that settles afresh the sensor's "
-      "offset follows the navigation's INS/DVL bias estimate (it learns a bias set in during a "
-      "gap from the depth gauge)", lo=0.0),
+    F("bias_follow_s", "s", "for this long after a resume from a gap that settles afresh (not a "
+      "warm one, not the first start) the sensor's offset follows the navigation's INS/DVL bias "
+      "estimate (it learns a bias set in during the gap from the depth gauge)", lo=0.0),
     F("resume_gap_max_s", "s", "only a gap up to this long resumes warm (a longer one has "
       "changed the boat more than the estimate knows)", lo=0.0),
     F("tilt_min_cos", "1", "cosθ·cosφ at or below this: outside the heave model, the update is "

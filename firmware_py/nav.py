@@ -205,8 +205,9 @@ STATE = Record("nav_state", (
 @kernel
 def reset(s, p, z: float, q: float) -> None:
     """Start at the measured depth, at rest in heave; the DVL bias and the depth gauge's
-    offset as far as they are known (a sensor's bias outlasts a link loss; at the first start
-    it is unknown)."""
+    offset as far as they are known (a sensor's bias outlasts a link loss, but may have
+    changed in it: ``dvl_bias_gap_mps`` joins its variance; at the first start it is
+    unknown)."""
     p22 = (s.P[2, 2] + p.dvl_bias_gap_mps ** 2 if s.started and s.P[2, 2] > 0.0
            else p.dvl_bias_init_mps ** 2)
     if not s.started:
