@@ -57,7 +57,8 @@ PARAMS = Record("autopilot_params", (
     F("turn_rate_full_nd", "1", "r' = r·L/U of a steady full-rudder turn", lo=1e-3),
     F("hull_length_m", "m", "L of r'", lo=1e-3),
     F("speed_integrator_band_mps", "m/s", "the speed integrator only shrinks while the speed "
-      "is further than this from its reference", lo=0.0),
+      "is further than this from its reference; a boat further than this short of a moving "
+      "reference brings the reference to its speed", lo=0.0),
     F("rpm_max", "rpm", "shaft order limit", lo=0.0),
     F("plane_ref_speed_mps", "m/s", "speed at which the plane gains are nominal", lo=0.1),
     F("plane_gain_max", "1", "largest low-speed plane-gain factor (U_ref/U)²", lo=1.0),
@@ -308,13 +309,26 @@ def speed_stage(s, p, speed_order_mps: float, speed_mps: float, r_radps: float =
     order at no more than ``speed_accel_mps2``. While it moves, or while the speed is more than
     ``speed_integrator_band_mps`` off it (a hard turn's drag slows the boat), the integrator may
     only shrink: the boat lags a moving reference or recovers from a disturbance by its own time
-    constant, and integrating that lag is what overshoots the order afterwards."""
+    constant, and integrating that lag is what overshoots the order afterwards. A reference
+    moving toward the order with the boat more than that band short of it on the order's side
+    is first brought to the boat's speed (not past the order): a turn slowed a boat to
+    13.4 kn under a 16.5 kn reference, the EPS then cut its speed order to 13.5 kn at the speed
+    cliff, and the reference, ramping down from 16.5 kn at ``speed_accel_mps2``, kept the
+    shaft at 175 rpm while the boat gained 1.6 kn past the cliff (campaign seed 46 run 7575).
+    Within the band the speed log's noise does not move the reference."""
     step = p.speed_accel_mps2 * p.dt_s
+    band = p.speed_integrator_band_mps
     moving = False
     if speed_order_mps == speed_order_mps:
-        d = speed_order_mps - s.speed_ref_mps
-        moving = abs(d) > step
-        s.speed_ref_mps += clip(d, -step, step)
+        ref = s.speed_ref_mps
+        if speed_mps == speed_mps:
+            if speed_order_mps < ref and speed_mps < ref - band:
+                ref = max(speed_order_mps, speed_mps)
+            elif speed_order_mps > ref and speed_mps > ref + band:
+                ref = min(speed_order_mps, speed_mps)
+        d = speed_order_mps - ref
+        moving = abs(d) > step or ref != s.speed_ref_mps
+        s.speed_ref_mps = ref + clip(d, -step, step)
     ref = s.speed_ref_mps
     ff = lerp_table(p.rpm_ff_speed_mps, p.rpm_ff_rpm, p.n_rpm_ff, ref)
     turn = (r_radps * p.hull_length_m / max(abs(speed_mps), 0.5) / p.turn_rate_full_nd

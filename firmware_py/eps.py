@@ -134,6 +134,8 @@ STATE = Record("eps_state", (
     F("speed_lp_mps", "m/s", "low-passed speed (the acceleration estimate's washout)",
       init=math.nan),
     F("accel_mps2", "m/s²", "estimated acceleration"),
+    F("depth_ahead_m", "m", "depth ``boundary_lead_s`` ahead at the present depth rate, no "
+      "deeper than the depth order in force (the speed limits hold there too)", init=math.nan),
     *(F(ch, "", f"{ch} estimator", estimator.STATE) for ch in CHANNELS),
     *(F(f"{ch}_limiter", "", f"{ch} order limiter", limiter.STATE) for ch in CHANNELS),
     F("override", "", "override procedure", override.STATE),
@@ -256,11 +258,16 @@ def measure(s, p, now_s: float, z: float, zd: float, th: float, q: float, u: flo
         a = dt / (tau + dt) if dt > 0.0 else 0.0
         s.speed_lp_mps += a * (u - s.speed_lp_mps)
         s.accel_mps2 += a * ((u - s.speed_lp_mps) / tau - s.accel_mps2)
+    s.depth_ahead_m = z
+    if abs(zd) < math.inf and zd > 0.0:
+        s.depth_ahead_m = _max(z, _min(z + zd * p.boundary_lead_s, s.depth_limiter.command))
     u_now = s.boundary_speed_mps
     u_ahead = u_now + s.accel_mps2 * p.boundary_lead_s
     hi = speed_limits(s, p, z)[1]
-    if u_now > hi:
+    if u_now > hi and z > boundary(p, u_now)[0]:
         u_now = _max(hi, u_now - p.speed_pull_back_mps)
+        u_ahead = _min(u_ahead, u_now)
+    elif u_now > hi:
         u_ahead = _min(u_ahead, u_now)
     elif u_ahead > hi:
         u_ahead = hi
@@ -363,8 +370,12 @@ def speed_limits(s, p, z: float):
 
 @kernel
 def limit_speed(s, p, order_mps: float, z: float, u: float, dt: float) -> float:
-    """The speed order after limiting."""
-    lo, hi = speed_limits(s, p, z)
+    """The speed order after limiting, to the speeds safe both at depth z and at the depth
+    the boat dives to within ``boundary_lead_s`` (:func:`measure`): a boat diving from 35 m
+    to 96 m at 13.4 kn under a 16.5 kn order was told of the 15 kn row's 42 m only when it
+    passed there, at 14.1 kn and sinking 0.75 m/s (campaign seed 46 run 7575)."""
+    za = s.depth_ahead_m
+    lo, hi = speed_limits(s, p, za if za > z else z)
     if _due(s, _SPEED):
         # the dynamic-trim correction of the table's speed limits, smoothed: the speed loop
         # is slow (a₀ ≈ −0.05/s), so Δ̂ reaches the solution magnified by 1/|a₀| (a

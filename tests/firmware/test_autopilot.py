@@ -341,3 +341,29 @@ def test_the_rates_come_from_the_ins_attitude_while_the_gyros_are_out():
     assert (np.abs(err.mean(axis=0)) < 0.0003).all()
     assert abs(sum_q - sum_true) < 0.01
     assert s["gyro_steps"] == 0 and s["attitude_steps"] == 0
+
+
+def test_a_reference_the_boat_has_not_reached_is_brought_to_the_boat_first():
+    """A turn slowed a boat to 13.4 kn under a 16.5 kn speed reference; the EPS then cut the
+    order to 13.5 kn. Ramped down from 16.5 kn at ``speed_accel_mps2`` (~45 s), the reference
+    kept the shaft at full ahead while the boat gained 1.6 kn past the SOE's speed cliff (seed
+    46 run 7575). Once the boat is more than ``speed_integrator_band_mps`` short of it, it
+    starts from the boat's speed, no nearer the order than the boat is; at an order between the
+    two it is the order at once; and the integrator does not wind up on the tick it jumps. The
+    same upward. Within the band (the speed log's noise) it ramps."""
+    from subeps.firmware_py import autopilot as A
+    p = Firmware("suboff70", 20, eps=False).p["autopilot"]
+    step = float(p["speed_accel_mps2"] * p["dt_s"])
+    for ref, boat, order, after_tick in (
+            (16.5, 13.4, 13.0, 13.4 - step / KNOT_MPS),   # boat between: from the boat's speed
+            (16.5, 13.4, 13.5, 13.5),                     # order between: the order
+            (10.0, 12.0, 14.0, 12.0 + step / KNOT_MPS),   # upward: from the boat's speed
+            (10.0, 12.0, 11.0, 11.0),
+            (16.5, 17.0, 13.5, 16.5 - step / KNOT_MPS),   # the boat past the reference: ramp
+            (14.0, 13.6, 13.0, 14.0 - step / KNOT_MPS)):  # within the band: ramp
+        s = A.STATE.new()[0]
+        A.reset(s, p, 100.0, ref * KNOT_MPS)
+        i0 = float(s["speed_pid"]["integral"])
+        A.speed_stage(s, p, order * KNOT_MPS, boat * KNOT_MPS)
+        assert s["speed_ref_mps"] / KNOT_MPS == pytest.approx(after_tick, abs=1e-9), (ref, boat)
+        assert abs(float(s["speed_pid"]["integral"])) <= abs(i0) + 1e-12

@@ -263,6 +263,35 @@ def test_a_boat_faster_than_its_depth_allows_is_read_at_the_speed_it_is_brought_
         assert e.status["z_max_m"] == z_max_m, u_kn
 
 
+def test_a_boat_faster_than_its_depth_allows_but_inside_the_boundary_is_read_at_its_speed():
+    """At 236 m the synthetic table's rows up to 14 kn are safe (upper limit 13.5 kn), but a boat
+    at 14.6 kn is still inside its own 14-16 kn rows (240 m): the boundary in force is those
+    rows', not the 13.5 kn it is being brought back to (260 m). Read there, the EPS let a boat
+    at 14.1 kn diving 0.75 m/s at 42.6 m go on down past the 15 kn row's 46.4 m (seed 46 run
+    7575)."""
+    e = Eps("suboff70", DT, soe_path=SOE)
+    u = 14.6 * KNOT_MPS
+    e.measure(0.0, 236.0, 0.0, 0.0, 0.0, u, DT)
+    assert E.speed_limits(e.s, e.p, 236.0)[1] == pytest.approx(14 * KNOT_MPS
+                                                              - e.p["speed_margin_mps"])
+    assert e.status["z_max_m"] == 240.0
+
+
+@pytest.mark.parametrize("zd,order_m,hi_kn", [(0.0, 250.0, 18.0), (1.0, 250.0, 16.0),
+                                             (1.0, 205.0, 18.0), (-1.0, 250.0, 18.0)])
+def test_the_speed_limits_hold_at_the_depth_the_boat_dives_to(linear, zd, order_m, hi_kn):
+    """At 200 m the synthetic table's rows up to 18 kn are safe. Diving at 1 m/s toward 250 m,
+    the boat will be at 220 m within the 20 s lead, where the 18 kn row is not: the upper speed
+    limit is the 16 kn row's, so the speed is off before the boat is there — no deeper than the
+    depth order, and not for a boat that holds or climbs. Told only on arrival, a boat diving
+    from 35 m at 14.1 kn passed the 15 kn row's 42 m before the speed came off (seed 46 run
+    7575)."""
+    e = linear()
+    for k in range(400):
+        tick(e, k, 200.0, KN15, speed=10.0, depth=order_m, pitch=0.0, zd=zd)
+    assert e.s["speed_hi_mps"] == pytest.approx(hi_kn * KNOT_MPS - e.p["speed_margin_mps"])
+
+
 @pytest.mark.parametrize("c0", [1.0, -1.0])
 def test_a_depth_limit_command_stays_near_its_limit_whatever_the_solve_says(linear, c0):
     """A trim shift c₀/a₀ far beyond the depth range (as a low-speed model error gives) drives

@@ -59,7 +59,8 @@ def test_every_class_has_its_scenario():
                               "regress_gyro_bias_ends_in_flood",
                               "regress_roll_gyro_bias_ends_in_flood",
                               "regress_dvl_bias_in_link_loss",
-                              "regress_speed_corrections_cross"}
+                              "regress_speed_corrections_cross",
+                              "regress_speed_cliff_in_dive"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -399,6 +400,18 @@ def test_where_the_speed_band_is_one_row_the_speed_stays_on_its_safe_side(flown)
     assert v["failures"] == [] and v["exit"]["worst_soe_margin_m"] > 0.0
     assert rec.truth["u_mps"].max() < 14.0 * KNOT_MPS
     assert rec.log["eps_speed_limited_mps"].max() <= rec.log["eps_speed_hi_mps"].max() + 1e-9
+
+
+def test_a_boat_diving_past_the_speed_cliff_is_slowed_before_it_gets_there(flown):
+    """Out of a turn that slowed it to 13.4 kn under a 16.5 kn order, the boat dives from 35 m
+    for 96 m and accelerates: the 15 kn row's deep boundary is 46.4 m (its limit 40.4 m). It
+    reached 15.0 kn at 48.5 m, 2.2 m outside (seed 46 run 7575). The speed is off before the
+    boat is there: under 14 kn at every depth past 40 m, inside, and it does go on down."""
+    rec, v = flown["regress_speed_cliff_in_dive"]
+    assert v["failures"] == [] and v["exit"]["worst_soe_margin_m"] > 0.0
+    z, kn = rec.truth["z_m"], rec.truth["u_mps"] / KNOT_MPS
+    assert kn[z > 40.0].max() < 14.0
+    assert z.max() > 60.0
 
 
 def test_a_depth_gauge_step_is_an_offset_and_the_boat_stays_in(flown):
