@@ -405,14 +405,14 @@ def limit_speed(s, p, order_mps: float, z: float, u: float, dt: float) -> float:
         # boundary for 1.75 s (campaign seed 43 run 9603)
         u_hi = _max(u_hi, lo)
         u_lo = u_hi
+    st = s.status
+    st.speed_hi_mps = u_hi           # the limit commands the limiter holds (with the override
+    st.speed_lo_mps = u_lo           # off), as for the depth channel
     if _engaged(s):
         u_hi = p.hard_speed_max_mps
         u_lo = 0.0
     cmd = limiter.update(s.speed_limiter, p.speed_limiter, order_mps, u_lo, _max(u_hi, u_lo),
                          dt)
-    st = s.status
-    st.speed_hi_mps = s.speed_hi_mps
-    st.speed_lo_mps = s.speed_lo_mps
     st.speed_margin_mps = s.speed_limiter.margin
     st.trim_speed_mps = estimator.predicted_trim(s.speed)
     st.speed_requested_mps = order_mps

@@ -201,7 +201,7 @@ def test_where_the_speed_corrections_cross_the_upper_one_holds(linear):
     transients, and the upper one holds, down to the table's lower limit: with the lower one in
     force at a one-row band the order went to 14.1 kn against a 14.0 kn limit, and the boat
     past the deep boundary (seed 43 run 9603). At 289 m less the margin the band is 8-10 kn
-    less the speed margin."""
+    less the speed margin. The status names the limits the limiter holds."""
     z = 289.0 - linear().p["depth_margin_m"]
     for up in (0.0, -1.0):
         e = linear()
@@ -213,6 +213,8 @@ def test_where_the_speed_corrections_cross_the_upper_one_holds(linear):
         assert e.s["speed_lo_mps"] > e.s["speed_hi_mps"]
         assert cmd == pytest.approx(max(float(e.s["speed_hi_mps"]), lo))
         assert cmd == pytest.approx(hi if up == 0.0 else lo)
+        # the status shows the limits the limiter holds, not the crossed corrections
+        assert e.status["speed_hi_mps"] == e.status["speed_lo_mps"] == pytest.approx(cmd)
 
 
 def test_off_its_row_the_boat_is_sent_to_the_faster_safe_row_above_the_reversal_speed():
