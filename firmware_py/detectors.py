@@ -58,7 +58,8 @@ JAM_PARAMS = Record("jam_detector_params", (
     F("fast_persist_s", "s", "... lasting this long is a jam too", lo=0.0),
     F("min_angle_rad", "rad", "a jam held beyond this angle is a casualty", lo=0.0),
     F("settle_band_rad", "rad", "a jammed surface staying within this band ...", lo=0.0),
-    F("settle_s", "s", "... for this long has stopped: its direction is named", lo=0.0),
+    F("settle_s", "s", "... for this long has stopped: its direction is named (the sign of "
+      "the angle, beyond threshold_rad)", lo=0.0),
     F("freeze_travel_rad", "rad", "the model moving this far while the feedback stays within "
       "settle_band_rad is a jam", lo=0.0),
     F("step_rad", "rad", "the disagreement changing by more between fresh feedback samples is "
@@ -226,7 +227,11 @@ def jam_update(s, p, dt: float, cmd_rad: float, feedback_rad: float, feedback_ok
             s.still_s = 0.0
         else:
             s.still_s += dt
-        if s.still_s >= p.settle_s and abs(feedback_rad) > p.min_angle_rad:
+        # named by the sign of where it stopped, once beyond the disagreement threshold: at
+        # min_angle_rad a jam to rise at 10.3° whose feedback bias ended in the runaway read
+        # 9.6° less its offset, was never named, and its recovery kept the sail planes at zero
+        # (the common part) until the boat broached (seed 45 run 2928)
+        if s.still_s >= p.settle_s and abs(feedback_rad) > p.threshold_rad:
             s.settled = True
             s.angle_rad = feedback_rad
             s.direction = 1 if feedback_rad > 0.0 else -1

@@ -306,3 +306,29 @@ def test_a_fast_disagreement_inside_the_casualty_angle_stops_suspending_the_floo
         assert not detectors.jam_update(s, p, 0.05, math.radians(15.0), math.radians(4.0), True)
         seen.append(detectors.jam_disagrees(s, pf["disagree_min_s"], pf["disagree_max_s"]))
     assert seen[40] and not seen[-1]
+
+
+def test_a_found_jam_is_named_by_where_it_stopped_even_inside_the_casualty_angle():
+    """A stern plane read with a +2° feedback bias runs away at 7°/s to 10.3° rise; the bias
+    ends in the runaway and the step rule takes it with the runaway's travel, so the plane reads
+    inside ``min_angle_rad`` (10°) less its offset. It is found (the fast rule) and, stopped,
+    named by its sign: a jam to rise (left unnamed, its recovery kept the sail planes at zero
+    and the boat broached: seed 45 run 2928). A plane that stops within the disagreement
+    threshold is not named."""
+    p = Firmware("suboff70").p["stern_jam"]
+    for jam_deg, bias_deg, named in ((-10.3, 2.0, -1), (-1.5, 0.0, 0)):
+        s = detectors.JAM_STATE.new()[0]
+        detectors.jam_reset(s, 0.0)
+        rng = np.random.default_rng(5)
+        plane = 0.0
+        for k in range(200):
+            t = k * 0.05
+            if t >= 2.0:
+                plane = max(plane - math.radians(7.0) * 0.05, math.radians(jam_deg))
+            bias = math.radians(bias_deg) if 0.5 <= t < 2.1 else 0.0
+            detectors.jam_update(s, p, 0.05, 0.0, plane + bias + rng.normal(0, 0.002), True)
+            if bias_deg == 0.0:
+                s["detected"] = True            # as if found: only the naming is judged
+        read = plane - float(s["offset_rad"])
+        assert bool(s["detected"]) and abs(read) < p["min_angle_rad"]
+        assert int(s["direction"]) == named and bool(s["settled"]) == (named != 0)

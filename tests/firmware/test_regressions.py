@@ -60,7 +60,8 @@ def test_every_class_has_its_scenario():
                               "regress_roll_gyro_bias_ends_in_flood",
                               "regress_dvl_bias_in_link_loss",
                               "regress_speed_corrections_cross",
-                              "regress_speed_cliff_in_dive"}
+                              "regress_speed_cliff_in_dive",
+                              "regress_jam_named_inside_casualty_angle"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -412,6 +413,16 @@ def test_a_boat_diving_past_the_speed_cliff_is_slowed_before_it_gets_there(flown
     z, kn = rec.truth["z_m"], rec.truth["u_mps"] / KNOT_MPS
     assert kn[z > 40.0].max() < 14.0
     assert z.max() > 60.0
+
+
+def test_a_found_jam_read_inside_the_casualty_angle_is_named_and_recovered(flown):
+    """A 10.3° jam to rise read 9.6° less the feedback's offset (a bias that ended in the
+    runaway) was found but never named: its recovery kept the sail planes at zero and the boat
+    broached by 4 mm (seed 45 run 2928). Named, the sail planes hold the depth: no broach."""
+    rec, v = flown["regress_jam_named_inside_casualty_angle"]
+    assert casualties(rec)[-1] == Casualty.STERN_JAM_RISE.name
+    assert v["recovery"]["failed"] is False
+    assert rec.truth["z_m"][rec.truth["t_s"] > 87.89].min() > 11.0
 
 
 def test_a_depth_gauge_step_is_an_offset_and_the_boat_stays_in(flown):
