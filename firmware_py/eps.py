@@ -264,10 +264,8 @@ def measure(s, p, now_s: float, z: float, zd: float, th: float, q: float, u: flo
     u_now = s.boundary_speed_mps
     u_ahead = u_now + s.accel_mps2 * p.boundary_lead_s
     hi = speed_limits(s, p, z)[1]
-    if u_now > hi and z > boundary(p, u_now)[0]:
+    if u_now > hi:
         u_now = _max(hi, u_now - p.speed_pull_back_mps)
-        u_ahead = _min(u_ahead, u_now)
-    elif u_now > hi:
         u_ahead = _min(u_ahead, u_now)
     elif u_ahead > hi:
         u_ahead = hi
@@ -373,9 +371,14 @@ def limit_speed(s, p, order_mps: float, z: float, u: float, dt: float) -> float:
     """The speed order after limiting, to the speeds safe both at depth z and at the depth
     the boat dives to within ``boundary_lead_s`` (:func:`measure`): a boat diving from 35 m
     to 96 m at 13.4 kn under a 16.5 kn order was told of the 15 kn row's 42 m only when it
-    passed there, at 14.1 kn and sinking 0.75 m/s (campaign seed 46 run 7575)."""
+    passed there, at 14.1 kn and sinking 0.75 m/s (campaign seed 46 run 7575). Where no speed
+    is safe at both, the present depth's limits hold (the depth limits stop the dive)."""
+    lo, hi = speed_limits(s, p, z)
     za = s.depth_ahead_m
-    lo, hi = speed_limits(s, p, za if za > z else z)
+    if za > z:
+        lo_a, hi_a = speed_limits(s, p, za)
+        if _max(lo, lo_a) <= _min(hi, hi_a):
+            lo, hi = _max(lo, lo_a), _min(hi, hi_a)
     if _due(s, _SPEED):
         # the dynamic-trim correction of the table's speed limits, smoothed: the speed loop
         # is slow (a₀ ≈ −0.05/s), so Δ̂ reaches the solution magnified by 1/|a₀| (a

@@ -265,20 +265,6 @@ def test_a_boat_faster_than_its_depth_allows_is_read_at_the_speed_it_is_brought_
         assert e.status["z_max_m"] == z_max_m, u_kn
 
 
-def test_a_boat_faster_than_its_depth_allows_but_inside_the_boundary_is_read_at_its_speed():
-    """At 236 m the synthetic table's rows up to 14 kn are safe (upper limit 13.5 kn), but a boat
-    at 14.6 kn is still inside its own 14-16 kn rows (240 m): the boundary in force is those
-    rows', not the 13.5 kn it is being brought back to (260 m). Read there, the EPS let a boat
-    at 14.1 kn diving 0.75 m/s at 42.6 m go on down past the 15 kn row's 46.4 m (seed 46 run
-    7575)."""
-    e = Eps("suboff70", DT, soe_path=SOE)
-    u = 14.6 * KNOT_MPS
-    e.measure(0.0, 236.0, 0.0, 0.0, 0.0, u, DT)
-    assert E.speed_limits(e.s, e.p, 236.0)[1] == pytest.approx(14 * KNOT_MPS
-                                                              - e.p["speed_margin_mps"])
-    assert e.status["z_max_m"] == 240.0
-
-
 @pytest.mark.parametrize("zd,order_m,hi_kn", [(0.0, 250.0, 18.0), (1.0, 250.0, 16.0),
                                              (1.0, 205.0, 18.0), (-1.0, 250.0, 18.0)])
 def test_the_speed_limits_hold_at_the_depth_the_boat_dives_to(linear, zd, order_m, hi_kn):
@@ -292,6 +278,19 @@ def test_the_speed_limits_hold_at_the_depth_the_boat_dives_to(linear, zd, order_
     for k in range(400):
         tick(e, k, 200.0, KN15, speed=10.0, depth=order_m, pitch=0.0, zd=zd)
     assert e.s["speed_hi_mps"] == pytest.approx(hi_kn * KNOT_MPS - e.p["speed_margin_mps"])
+
+
+def test_the_speed_limits_at_the_present_depth_hold_while_diving(linear):
+    """Diving from 33 m toward 45 m, where every row is safe, the limits at 33 m still hold:
+    there the 18 and 20 kn rows' shallow boundaries (30 m, here) leave the boat too shallow,
+    so the upper limit is the 16 kn row's, not the speed range (read at the depth ahead alone,
+    the present depth's rows were lost: review of 5076fb4)."""
+    e = linear()
+    e.p["soe_z_min_m"][8:10] = 30.0
+    for k in range(400):
+        tick(e, k, 33.0, KN15, speed=10.0, depth=45.0, pitch=0.0, zd=1.0)
+    assert e.s["depth_ahead_m"] == pytest.approx(45.0)
+    assert e.s["speed_hi_mps"] == pytest.approx(16 * KNOT_MPS - e.p["speed_margin_mps"])
 
 
 @pytest.mark.parametrize("c0", [1.0, -1.0])
