@@ -113,8 +113,6 @@ FLOOD_PARAMS = Record("flood_detector_params", (
     F("rate_max_tps_per_sqrt_m", "t/(s·√m)", "the heaviness growing faster than this times "
       "√depth is no flood (more than any hole of the SOE spec lets in): the rule is suspended as "
       "for a disagreeing surface", lo=0.0),
-    F("jam_supersedes_s", "s", "a stern- or sail-plane jam found this soon after a flood "
-      "recovery started explains the heaviness: the jam's recovery takes over", lo=0.0),
 ))
 
 FLOOD_STATE = Record("flood_detector_state", (

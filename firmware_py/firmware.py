@@ -556,11 +556,6 @@ def tick(S, P, sensor, frame_time_s: float, now_s: float) -> None:
     cmd[CMD.blow_fwd] = cmd[CMD.blow_aft] = cmd[CMD.vent_fwd] = cmd[CMD.vent_aft] = 0.0
     if s.mode == MODE_NORMAL:
         _detect(s, p, now_s)
-    elif (s.mode == MODE_RECOVERY and s.casualty == CASUALTY_FLOODING
-          and now_s - s.detected_s <= p.flood.jam_supersedes_s
-          and ((s.stern_jam.detected and not s.stern_jam.answered)
-               or (s.sail_jam.detected and not s.sail_jam.answered))):
-        _detect(s, p, now_s)                # the jam explains the heaviness (a jam first)
     if s.mode == MODE_RECOVERY:
         _name_jam(s)
         if recovery.update(s.recovery, p.recovery, dt, cmd, th, q, z, zd, u):

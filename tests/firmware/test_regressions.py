@@ -61,8 +61,7 @@ def test_every_class_has_its_scenario():
                               "regress_dvl_bias_in_link_loss",
                               "regress_speed_corrections_cross",
                               "regress_speed_cliff_in_dive",
-                              "regress_jam_named_inside_casualty_angle",
-                              "regress_jam_behind_stuck_feedback"}
+                              "regress_jam_named_inside_casualty_angle"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -424,19 +423,6 @@ def test_a_found_jam_read_inside_the_casualty_angle_is_named_and_recovered(flown
     assert casualties(rec)[-1] == Casualty.STERN_JAM_RISE.name
     assert v["recovery"]["failed"] is False
     assert rec.truth["z_m"][rec.truth["t_s"] > 87.89].min() > 11.0
-
-
-def test_a_jam_found_just_after_a_flood_alarm_takes_over_its_recovery(flown):
-    """A jam to rise behind a stuck feedback read as 20 t; the flood rule fired 1.2 s before the
-    jam was found, and the emergency rise broached the boat (seed 43 run 8158). The jam,
-    found within ``jam_supersedes_s``, explains the heaviness: its recovery takes over, the
-    response ends as a jam to rise, and the boat stays deep."""
-    rec, v = flown["regress_jam_behind_stuck_feedback"]
-    assert casualties(rec) == [Casualty.FLOODING.name, Casualty.STERN_JAM.name,
-                               Casualty.STERN_JAM_RISE.name]
-    assert v["detection"]["response"] == Casualty.STERN_JAM_RISE.name
-    assert v["recovery"]["failed"] is False
-    assert rec.truth["z_m"][rec.truth["t_s"] > 128.0].min() > 50.0
 
 
 def test_a_depth_gauge_step_is_an_offset_and_the_boat_stays_in(flown):
