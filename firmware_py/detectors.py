@@ -59,7 +59,10 @@ JAM_PARAMS = Record("jam_detector_params", (
     F("min_angle_rad", "rad", "a jam held beyond this angle is a casualty", lo=0.0),
     F("settle_band_rad", "rad", "a jammed surface staying within this band ...", lo=0.0),
     F("settle_s", "s", "... for this long has stopped: its direction is named (the sign of "
-      "the angle, beyond threshold_rad)", lo=0.0),
+      "the angle, beyond name_angle_rad)", lo=0.0),
+    F("name_angle_rad", "rad", "a found jam stopped beyond this angle (less the feedback's "
+      "offset) is named by its sign: above the feedback biases, so that a working plane "
+      "stopped at zero is not named by its bias", lo=0.0),
     F("freeze_travel_rad", "rad", "the model moving this far while the feedback stays within "
       "settle_band_rad is a jam", lo=0.0),
     F("step_rad", "rad", "the disagreement changing by more between fresh feedback samples is "
@@ -84,7 +87,7 @@ JAM_STATE = Record("jam_detector_state", (
     F("anchor_rad", "rad", "where the jammed surface was when it last moved", init=math.nan),
     F("still_s", "s", "time the jammed surface has not moved"),
     F("direction", "", "+1 jammed to dive, −1 to rise", "i8"),
-    F("angle_rad", "rad", "feedback when the jam was detected"),
+    F("angle_rad", "rad", "feedback (less its offset) where the found jam stopped, once named"),
     F("answered", "", "its recovery has been started (not started again)", "?"),
     F("freeze_anchor_rad", "rad", "feedback when it last moved (the frozen rule)",
       init=math.nan),
@@ -227,11 +230,11 @@ def jam_update(s, p, dt: float, cmd_rad: float, feedback_rad: float, feedback_ok
             s.still_s = 0.0
         else:
             s.still_s += dt
-        # named by the sign of where it stopped, once beyond the disagreement threshold: at
-        # min_angle_rad a jam to rise at 10.3° whose feedback bias ended in the runaway read
-        # 9.6° less its offset, was never named, and its recovery kept the sail planes at zero
-        # (the common part) until the boat broached (seed 45 run 2928)
-        if s.still_s >= p.settle_s and abs(feedback_rad) > p.threshold_rad:
+        # named by the sign of where it stopped, beyond name_angle_rad: at min_angle_rad a
+        # jam to rise at 10.3° whose feedback bias ended in the runaway read 9.6° less its
+        # offset, was never named, and its recovery kept the sail planes at zero (the common
+        # part) until the boat broached (seed 45 run 2928)
+        if s.still_s >= p.settle_s and abs(feedback_rad) > p.name_angle_rad:
             s.settled = True
             s.angle_rad = feedback_rad
             s.direction = 1 if feedback_rad > 0.0 else -1

@@ -313,10 +313,11 @@ def test_a_found_jam_is_named_by_where_it_stopped_even_inside_the_casualty_angle
     ends in the runaway and the step rule takes it with the runaway's travel, so the plane reads
     inside ``min_angle_rad`` (10°) less its offset. It is found (the fast rule) and, stopped,
     named by its sign: a jam to rise (left unnamed, its recovery kept the sail planes at zero
-    and the boat broached: seed 45 run 2928). A plane that stops within the disagreement
-    threshold is not named."""
+    and the boat broached: seed 45 run 2928). A plane that stops within ``name_angle_rad`` (5°,
+    above the feedback biases) is not named: a working plane sent to zero after a false
+    detection read 2.6° from its bias and was named a jam to dive (review of dc462d2)."""
     p = Firmware("suboff70").p["stern_jam"]
-    for jam_deg, bias_deg, named in ((-10.3, 2.0, -1), (-1.5, 0.0, 0)):
+    for jam_deg, bias_deg, named in ((-10.3, 2.0, -1), (-4.0, 0.0, 0)):
         s = detectors.JAM_STATE.new()[0]
         detectors.jam_reset(s, 0.0)
         rng = np.random.default_rng(5)

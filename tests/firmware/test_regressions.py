@@ -61,7 +61,8 @@ def test_every_class_has_its_scenario():
                               "regress_dvl_bias_in_link_loss",
                               "regress_speed_corrections_cross",
                               "regress_speed_cliff_in_dive",
-                              "regress_jam_named_inside_casualty_angle"}
+                              "regress_jam_named_inside_casualty_angle",
+                              "regress_flood_with_jam_alarm_in_rise"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -423,6 +424,18 @@ def test_a_found_jam_read_inside_the_casualty_angle_is_named_and_recovered(flown
     assert casualties(rec)[-1] == Casualty.STERN_JAM_RISE.name
     assert v["recovery"]["failed"] is False
     assert rec.truth["z_m"][rec.truth["t_s"] > 87.89].min() > 11.0
+
+
+def test_a_real_flood_stays_a_flood_when_a_jam_alarm_follows_in_its_rise(flown):
+    """A flood found at 100 m; a stern-plane feedback offset the servo model took in at a link
+    loss makes the jam detector fire 1 s into the emergency rise. Handing the boat to the jam's
+    recovery then (0569db5, reverted) sank it to 394 m: the response is the flood's, to the
+    surface."""
+    rec, v = flown["regress_flood_with_jam_alarm_in_rise"]
+    assert casualties(rec)[0] == Casualty.FLOODING.name
+    assert v["detection"]["response"] == Casualty.FLOODING.name
+    assert v["recovery"]["failed"] is False
+    assert rec.truth["z_m"][rec.truth["t_s"] > 60.0].min() < 10.0
 
 
 def test_a_depth_gauge_step_is_an_offset_and_the_boat_stays_in(flown):
