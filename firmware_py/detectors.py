@@ -23,6 +23,15 @@
   middle on its way to the other side. A surface at zero against its command is what the plant does
   with stale commands (actuator frames lost), not a jam: it stays between the model and zero, inside
   ``min_angle_rad``.
+* :func:`jam_blind_update` — a stern or sail plane whose own feedback is out (a dropout, or a
+  stuck value the validator no longer takes): the jam is seen through the boat's response. The
+  heaviness observer carries the blind plane at its servo model, so a plane that ran away puts
+  c·u²·(δ − δ_model) into the unexplained heave force (c the heave model's plane
+  coefficient). The change of ΔŴ since the feedback went blind, beyond ``heaviness_t`` for
+  ``persist_s``, with the plane it implies beyond the surface's ``min_angle_rad`` (and inside
+  its stops), is a jam when it lightens the boat (no hole does), or when it grows faster than
+  any hole floods (the flood rule's ``rate_max_tps_per_sqrt_m``) with the implied plane beyond
+  ``name_angle_rad``; its direction is the implied angle's sign.
 * :func:`flood_update` — the heaviness observer (:mod:`subeps.firmware_py.heave`) reads more
   than ``heaviness_t`` and growing by more than ``rate_tps`` for ``persist_s``, deeper than
   ``min_depth_m``, once the observer has settled. A disagreeing control surface suspends it
@@ -98,6 +107,18 @@ JAM_STATE = Record("jam_detector_state", (
     F("err_last_rad", "rad", "feedback less offset less model at the last fresh sample (NaN: "
       "none)", init=math.nan),
     F("steps", "", "feedback steps carried into the offset", "i8"),
+    F("blind_ref_t", "t", "the heaviness estimate when the feedback went blind and the "
+      "response rule began to judge (NaN: it does not)", init=math.nan),
+    F("blind_timer_s", "s", "time the response rule has held"),
+    F("blind_angle_rad", "rad", "the plane angle the heaviness change implies (response rule)"),
+    F("blind_found", "", "found by the response rule, its feedback out", "?"),
+))
+
+BLIND_PARAMS = Record("blind_jam_params", (
+    F("heaviness_t", "t", "the heaviness estimate changed by more than this since the plane's "
+      "feedback went blind ...", lo=0.0),
+    F("persist_s", "s", "... for this long, the plane it implies beyond min_angle_rad, is a jam "
+      "(lighter: no hole lightens; heavier: only faster than any hole floods)", lo=0.0),
 ))
 
 FLOOD_PARAMS = Record("flood_detector_params", (
@@ -180,6 +201,9 @@ def jam_update(s, p, dt: float, cmd_rad: float, feedback_rad: float, feedback_ok
     last one it got), so a model that followed them is no reference."""
     if feedback_ok and s.blind and s.blind_s > p.step_gap_max_s:
         jam_reset(s, feedback_rad)
+    if feedback_ok:
+        s.blind_ref_t = math.nan
+        s.blind_timer_s = 0.0
     s.blind = not feedback_ok
     s.blind_s = 0.0 if feedback_ok else s.blind_s + dt
     target = clip(cmd_rad, -p.servo_max_rad, p.servo_max_rad)
@@ -242,6 +266,45 @@ def jam_update(s, p, dt: float, cmd_rad: float, feedback_rad: float, feedback_ok
 
 
 @kernel
+def jam_blind_update(s, p, bp, dt: float, heaviness_t: float, tonnes_per_rad: float,
+                     too_fast: bool, judged: bool) -> bool:
+    """The response rule for a plane whose feedback is out (after :func:`jam_update` and the
+    heaviness observer this tick); returns ``detected``.
+
+    ``tonnes_per_rad``: the heaviness a plane deflected 1 rad beyond its model reads as now
+    (c·u²·(m − Z_ẇ)/g); ``too_fast``: ΔŴ grows faster than any hole floods at this depth;
+    ``judged``: the observer is settled and measuring, no other plane is blind, no casualty is
+    answered (otherwise the reference is taken afresh once it is)."""
+    if not (s.blind and judged) or s.detected or not abs(tonnes_per_rad) > 0.0:
+        s.blind_ref_t = math.nan
+        s.blind_timer_s = 0.0
+        return s.detected
+    if s.blind_ref_t != s.blind_ref_t:
+        s.blind_ref_t = heaviness_t
+    dw = heaviness_t - s.blind_ref_t
+    est = s.model_rad + dw / tonnes_per_rad
+    s.blind_angle_rad = est
+    # a stern plane jammed 17.7° to dive with its feedback stuck, read 10 t lighter and was found
+    # only once the feedback was back, 5.85 s late (seed 52 run 7730); a sail plane jammed to
+    # rise behind a dropout, 6.0 s (seed 51 run 8672)
+    inside = p.min_angle_rad < abs(est) <= p.servo_max_rad + p.min_angle_rad
+    lighter = dw < -bp.heaviness_t and inside
+    # heavier is what a flood does too: only faster than any hole (seed 34 run 70: a stern jam
+    # to rise behind a dropout read 2.5 t/s at 34 m, 4.55 s late)
+    heavier = dw > bp.heaviness_t and too_fast and abs(est) > p.name_angle_rad and (
+        abs(est) <= p.servo_max_rad + p.min_angle_rad)
+    s.blind_timer_s = s.blind_timer_s + dt if lighter or heavier else 0.0
+    if s.blind_timer_s >= bp.persist_s:
+        s.detected = True
+        s.blind_found = True
+        if abs(est) > p.name_angle_rad:
+            s.settled = True
+            s.angle_rad = est
+            s.direction = 1 if est > 0.0 else -1
+    return s.detected
+
+
+@kernel
 def jam_disagrees(s, min_s: float, max_s: float) -> bool:
     """The surface disagrees with its servo model for the flood rule: the leaky disagreement
     timer holds ``min_s`` but not yet ``max_s``, or the fast threshold has been crossed for less
@@ -251,6 +314,12 @@ def jam_disagrees(s, min_s: float, max_s: float) -> bool:
     coming."""
     return (s.detected or 0.0 < s.fast_timer_s < max_s
             or (s.disagree and min_s <= s.timer_s < max_s))
+
+
+@kernel
+def flood_too_fast(p, rate_tps: float, depth_m: float) -> bool:
+    """The heaviness grows faster than any hole of the SOE spec floods at ``depth_m``."""
+    return rate_tps > p.rate_max_tps_per_sqrt_m * math.sqrt(max(depth_m, 0.0))
 
 
 @kernel
@@ -264,7 +333,7 @@ def flood_update(s, p, dt: float, heaviness_t: float, rate_tps: float, observer_
     # was out pushed down as the observer's servo model did not: 19 t at 2.5 t/s at 34 m, where
     # the SOE's hole brings 0.8 t/s, and the flood recovery blew the boat to a broach
     # (seed 34 run 70)
-    too_fast = rate_tps > p.rate_max_tps_per_sqrt_m * math.sqrt(max(depth_m, 0.0))
+    too_fast = flood_too_fast(p, rate_tps, depth_m)
     s.since_disagree_s = (0.0 if surface_disagrees or too_fast
                           else s.since_disagree_s + dt)
     s.suspended = s.since_disagree_s < p.suspend_s

@@ -47,6 +47,7 @@ from subeps.firmware_py import (
     validate,
 )
 from subeps.firmware_py.arith import finite
+from subeps.firmware_py.heave import TERM as HEAVE_TERM
 from subeps.firmware_py.record import F, ParameterError, Record, fill, kernel
 from subeps.firmware_py.signals import (
     CASUALTY_FLOODING,
@@ -101,6 +102,7 @@ PARAMS = Record("firmware_params", (
     F("stern_jam", dtype=detectors.JAM_PARAMS),
     F("sail_jam", dtype=detectors.JAM_PARAMS),
     F("rudder_jam", dtype=detectors.JAM_PARAMS),
+    F("blind_jam", dtype=detectors.BLIND_PARAMS),
     F("flood", dtype=detectors.FLOOD_PARAMS),
     F("sinking", dtype=detectors.SINK_PARAMS),
     F("recovery", dtype=recovery.PARAMS),
@@ -363,6 +365,7 @@ def _heaviness(s, p, dt: float, h, z: float) -> None:
                  or (not s.nav.w_from_dvl and s.nav.dvl_lost_s < p.heave.coast_s),
                  s.nav.bias_mps if s.nav.w_from_dvl else 0.0,
                  s.nav.q_radps if s.nav.rates_from_ins or s.nav.hull_rates_from_ins else math.nan)
+    _blind_jams(s, p, dt, h, z)
     dmin, dmax = p.flood.disagree_min_s, p.flood.disagree_max_s
     jam_like = (detectors.jam_disagrees(s.stern_jam, dmin, dmax)
                 or detectors.jam_disagrees(s.sail_jam, dmin, dmax)
@@ -375,6 +378,30 @@ def _heaviness(s, p, dt: float, h, z: float) -> None:
                            or (s.nav.attitude_inconsistent and not s.nav.hull_rates_from_ins),
                            hv.coasting or hv.since_resume_s < p.heave.resume_settle_s
                            or s.log_back_s < p.heave.resume_settle_s)
+
+
+@kernel
+def _blind_jams(s, p, dt: float, h, z: float) -> None:
+    """The response rule for a stern or sail plane whose feedback is out (after the heaviness
+    observer): judged while the observer is settled and measuring, the other plane's feedback
+    current, and no casualty answered (a recovery blows and drives the planes itself)."""
+    vs, hv, ph = s.validator, s.heave, p.heave
+    u = h[SNS.speed_mps]
+    stern_in = validate.current(vs, SNS.stern_plane_rad)
+    sail_in = validate.current(vs, SNS.sail_plane_rad)
+    judged = (hv.started and not hv.coasting and not hv.inconsistent
+              and hv.age_s > p.flood.settle_s
+              and hv.since_resume_s >= ph.resume_settle_s
+              and s.log_back_s >= ph.resume_settle_s
+              and not (s.nav.attitude_inconsistent and not s.nav.hull_rates_from_ins)
+              and z > p.flood.min_depth_m and finite(u)
+              and (s.mode == MODE_NORMAL or s.mode == MODE_FAILSAFE))
+    too_fast = detectors.flood_too_fast(p.flood, hv.heaviness_rate_tps, z)
+    per = u * u * ph.tonnes_per_mps2
+    detectors.jam_blind_update(s.stern_jam, p.stern_jam, p.blind_jam, dt, hv.heaviness_t,
+                               ph.c[HEAVE_TERM.uu_stern] * per, too_fast, judged and sail_in)
+    detectors.jam_blind_update(s.sail_jam, p.sail_jam, p.blind_jam, dt, hv.heaviness_t,
+                               ph.c[HEAVE_TERM.uu_sail] * per, too_fast, judged and stern_in)
 
 
 @kernel
@@ -615,8 +642,8 @@ def load_params(vehicle: str = "suboff70", rate_hz: float = 20.0, *, eps_enabled
                           path=data_dir / f"autopilot_{vehicle}.toml")
     f = data_dir / f"casualty_{vehicle}.toml"
     raw = _load(f)
-    known = {"source", "failsafe", "stern_jam", "sail_jam", "rudder_jam", "heave_observer",
-             "flood_detector", "sinking_backstop", "recovery"}
+    known = {"source", "failsafe", "stern_jam", "sail_jam", "rudder_jam", "blind_jam",
+             "heave_observer", "flood_detector", "sinking_backstop", "recovery"}
     if set(raw) - known:
         raise ParameterError(f"{f}: unknown keys {sorted(set(raw) - known)}")
     fill(Record("failsafe", (PARAMS.field("safe_rpm"), PARAMS.field("log_hold_s"))), p,
@@ -624,6 +651,8 @@ def load_params(vehicle: str = "suboff70", rate_hz: float = 20.0, *, eps_enabled
          str(f), "failsafe.")
     for name in ("stern_jam", "sail_jam", "rudder_jam"):
         fill(detectors.JAM_PARAMS, p[name], _table(raw, name, str(f)), str(f), name + ".")
+    fill(detectors.BLIND_PARAMS, p["blind_jam"], _table(raw, "blind_jam", str(f)), str(f),
+         "blind_jam.")
     fill(detectors.FLOOD_PARAMS, p["flood"], _table(raw, "flood_detector", str(f)), str(f),
          "flood_detector.")
     fill(detectors.SINK_PARAMS, p["sinking"], _table(raw, "sinking_backstop", str(f)), str(f),

@@ -12,6 +12,7 @@ from harness import after, fly
 
 from subeps.firmware_py import detectors
 from subeps.firmware_py.firmware import Firmware
+from subeps.firmware_py.heave import TERM
 from subeps.firmware_py.signals import KNOT_MPS, Casualty, Mode
 
 
@@ -333,3 +334,37 @@ def test_a_found_jam_is_named_by_where_it_stopped_even_inside_the_casualty_angle
         read = plane - float(s["offset_rad"])
         assert bool(s["detected"]) and abs(read) < p["min_angle_rad"]
         assert int(s["direction"]) == named and bool(s["settled"]) == (named != 0)
+
+
+@pytest.mark.parametrize("case", ["lighter", "heavier_as_a_hole", "heavier_too_fast", "noise",
+                                  "not_judged"])
+def test_a_plane_whose_feedback_is_out_is_found_jammed_from_the_boat_s_response(case):
+    """The stern-plane feedback is out (a dropout) at 9 kn with the plane commanded at −1.5°; the
+    plane runs away to 17.7° dive (seed 52 run 7730), which the heaviness observer, carrying the
+    blind plane at its servo model, reads as c·u²·19.2° ≈ 9.4 t lighter, with its lag. Lighter is
+    no flood: a jam to dive, found in seconds. The same change heavier is what a flood does:
+    no jam, unless it grows faster than any hole floods. A wander of 2 t is nothing, and so is
+    any change while the observer is not judged (a second plane blind, no settled estimate)."""
+    P = Firmware("suboff70").p
+    p, bp = P["stern_jam"], P["blind_jam"]
+    per = P["heave"]["c"][TERM.uu_stern] * 4.63 ** 2 * P["heave"]["tonnes_per_mps2"]
+    s = detectors.JAM_STATE.new()[0]
+    detectors.jam_reset(s, math.radians(-1.5))
+    rng = np.random.default_rng(11)
+    final = {"lighter": 1.0, "heavier_as_a_hole": -1.0, "heavier_too_fast": -1.0,
+             "noise": 0.0, "not_judged": 1.0}[case] * per * math.radians(19.2)
+    w, found_at = 0.3, math.inf
+    for k in range(200):
+        t = k * 0.05
+        detectors.jam_update(s, p, 0.05, math.radians(-1.5), 0.0, False)
+        target = 0.3 + (final if t >= 3.0 else 0.0) + (2.0 * math.sin(0.7 * t) if case == "noise"
+                                                        else 0.0)
+        w += (target - w) * 0.05 / 1.5 + rng.normal(0.0, 0.05)
+        if detectors.jam_blind_update(s, p, bp, 0.05, w, per, case == "heavier_too_fast" and
+                                      t >= 3.0, case != "not_judged") and found_at == math.inf:
+            found_at = t
+    if case in ("lighter", "heavier_too_fast"):
+        assert found_at - 3.0 < 3.5 and bool(s["blind_found"]) and bool(s["settled"])
+        assert int(s["direction"]) == (1 if case == "lighter" else -1)
+    else:
+        assert found_at == math.inf and not s["detected"]

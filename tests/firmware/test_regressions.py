@@ -62,7 +62,10 @@ def test_every_class_has_its_scenario():
                               "regress_speed_corrections_cross",
                               "regress_speed_cliff_in_dive",
                               "regress_jam_named_inside_casualty_angle",
-                              "regress_flood_with_jam_alarm_in_rise"}
+                              "regress_flood_with_jam_alarm_in_rise",
+                              "regress_jam_behind_stuck_feedback",
+                              "regress_sail_jam_behind_feedback_dropout",
+                              "regress_jam_rise_behind_feedback_dropout"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -513,3 +516,23 @@ def test_a_dvl_sway_bias_is_an_offset_not_lift(flown):
     assert rec.counters["sensor_steps"]["v"] == 1
     t, hv = rec.log["t_s"], rec.log["heaviness_t"]
     assert hv[(t > 44.0) & (t < 46.0)].mean() > hv[(t > 42.5) & (t < 43.5)].mean()
+
+
+@pytest.mark.parametrize("name, fault_s, casualty", [
+    ("regress_jam_behind_stuck_feedback", 70.87, Casualty.STERN_JAM_DIVE),
+    ("regress_sail_jam_behind_feedback_dropout", 76.91, Casualty.SAIL_JAM_RISE),
+    ("regress_jam_rise_behind_feedback_dropout", 79.95, Casualty.STERN_JAM_RISE)])
+def test_a_jam_behind_its_own_lost_feedback_is_found_from_the_boat_s_response(
+        flown, name, fault_s, casualty):
+    """A plane jams while its own feedback is stuck or out for seconds more: found only once
+    the feedback was back, 4.55-6.0 s after it was observable against 4 s allowed (seeds 52 run
+    7730, 51 run 8672, 34 run 70). The heaviness observer reads the blind plane's runaway as
+    unexplained heave force; lighter (no hole lightens) or heavier faster than any hole floods,
+    it is the jam, found and named while the feedback is still out."""
+    rec, v = flown[name]
+    assert v["failures"] == [], v["failures"]
+    assert v["detection"]["response"] == casualty.name
+    fb_out = rec.log["t_s"][(rec.log["t_s"] > fault_s) & (rec.log["casualty"] != 0)][0]
+    fault = next(f for f in load_scenario(SCENARIO_DIR / f"{name}.toml").faults
+                 if f.kind.startswith("sensor"))
+    assert fb_out < fault.t_s + fault.duration_s        # found while the feedback is out
