@@ -28,10 +28,11 @@
   heaviness observer carries the blind plane at its servo model, so a plane that ran away puts
   c·u²·(δ − δ_model) into the unexplained heave force (c the heave model's plane
   coefficient). The change of ΔŴ since the feedback went blind, beyond ``heaviness_t`` for
-  ``persist_s``, with the plane it implies beyond the surface's ``min_angle_rad`` (and inside
-  its stops), is a jam when it lightens the boat (no hole does), or when it grows faster than
-  any hole floods (the flood rule's ``rate_max_tps_per_sqrt_m``) with the implied plane beyond
-  ``name_angle_rad``; its direction is the implied angle's sign.
+  ``persist_s``, with the plane it implies no further than ``min_angle_rad`` past its stops, is
+  a jam when it lightens the boat (no hole does) with the implied plane beyond
+  ``min_angle_rad``, or when it grows faster than any hole floods (the flood rule's
+  ``rate_max_tps_per_sqrt_m``) with the implied plane beyond ``name_angle_rad``; its direction
+  is the implied angle's sign.
 * :func:`flood_update` — the heaviness observer (:mod:`subeps.firmware_py.heave`) reads more
   than ``heaviness_t`` and growing by more than ``rate_tps`` for ``persist_s``, deeper than
   ``min_depth_m``, once the observer has settled. A disagreeing control surface suspends it

@@ -240,6 +240,7 @@ def _gauge_depth(s, h) -> float:
 @kernel
 def _restart(s, p, h) -> None:
     """(Re)start the control loop from the live state (bumpless)."""
+    vs = s.validator
     z, u = _gauge_depth(s, h), h[SNS.speed_mps]
     autopilot.reset(s.autopilot, p.autopilot, z, u)
     if not s.estimators_live:               # a gap in their inputs: start them afresh
@@ -251,9 +252,13 @@ def _restart(s, p, h) -> None:
             s.flood.timer_s = 0.0
     s.estimators_live = True
     s.sinking.timer_s = 0.0
-    detectors.jam_reset(s.stern_jam, h[SNS.stern_plane_rad])
-    detectors.jam_reset(s.sail_jam, h[SNS.sail_plane_rad])
-    detectors.jam_reset(s.rudder_jam, h[SNS.rudder_rad])
+    # a surface whose feedback is out restarts where its servo model is, not at a held
+    # feedback seconds old: after a link loss inside a stern-plane dropout the model jumped
+    # to the 15-17° held value while the plane had been driven towards zero, and the
+    # heaviness observer read the difference as 8.9 t of flooding (review of 606edb7)
+    _restart_jam(s.stern_jam, h[SNS.stern_plane_rad], validate.current(vs, SNS.stern_plane_rad))
+    _restart_jam(s.sail_jam, h[SNS.sail_plane_rad], validate.current(vs, SNS.sail_plane_rad))
+    _restart_jam(s.rudder_jam, h[SNS.rudder_rad], validate.current(vs, SNS.rudder_rad))
     s.since_start_s = 0.0
     o = s.orders
     if not finite(o[ORD.depth_m]):
@@ -263,6 +268,12 @@ def _restart(s, p, h) -> None:
     if not finite(o[ORD.heading_rad]):
         o[ORD.heading_rad] = h[SNS.yaw_rad]
     s.started = True
+
+
+@kernel
+def _restart_jam(j, feedback_rad: float, current: bool) -> None:
+    """Restart a jam detector at the surface's feedback, or at its servo model without one."""
+    detectors.jam_reset(j, feedback_rad if current else j.model_rad + j.offset_rad)
 
 
 @kernel

@@ -368,3 +368,26 @@ def test_a_plane_whose_feedback_is_out_is_found_jammed_from_the_boat_s_response(
         assert int(s["direction"]) == (1 if case == "lighter" else -1)
     else:
         assert found_at == math.inf and not s["detected"]
+
+
+def test_the_response_rule_takes_its_reference_afresh_each_time_the_feedback_goes_blind():
+    """The heaviness estimate moves by 4 t (under the 5 t threshold) while the feedback is out;
+    the feedback comes back, goes out again, and the estimate moves by 4 t more. Measured from
+    each blind episode's own start neither is a jam; an old reference would read 8 t."""
+    P = Firmware("suboff70").p
+    p, bp = P["stern_jam"], P["blind_jam"]
+    per = P["heave"]["c"][TERM.uu_stern] * 4.63 ** 2 * P["heave"]["tonnes_per_mps2"]
+    s = detectors.JAM_STATE.new()[0]
+    detectors.jam_reset(s, 0.0)
+    w = 0.0
+    for k in range(400):
+        t = k * 0.05
+        blind = not (8.0 <= t < 9.0)
+        w = -4.0 * min(t / 4.0, 1.0) if t < 9.0 else -4.0 - 4.0 * min((t - 9.0) / 4.0, 1.0)
+        detectors.jam_update(s, p, 0.05, 0.0, 0.0, not blind)
+        assert not detectors.jam_blind_update(s, p, bp, 0.05, w, per, False, True)
+    assert s["blind_ref_t"] == -4.0                 # taken when the feedback went out again
+    for _ in range(20):                             # 1.5 t more: beyond 5 t from that start
+        detectors.jam_update(s, p, 0.05, 0.0, 0.0, False)
+        detectors.jam_blind_update(s, p, bp, 0.05, -9.5, per, False, True)
+    assert bool(s["detected"]) and int(s["direction"]) == 1

@@ -65,7 +65,9 @@ def test_every_class_has_its_scenario():
                               "regress_flood_with_jam_alarm_in_rise",
                               "regress_jam_behind_stuck_feedback",
                               "regress_sail_jam_behind_feedback_dropout",
-                              "regress_jam_rise_behind_feedback_dropout"}
+                              "regress_jam_rise_behind_feedback_dropout",
+                              "regress_restart_inside_plane_dropout",
+                              "regress_flood_with_plane_feedback_out"}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -532,7 +534,26 @@ def test_a_jam_behind_its_own_lost_feedback_is_found_from_the_boat_s_response(
     rec, v = flown[name]
     assert v["failures"] == [], v["failures"]
     assert v["detection"]["response"] == casualty.name
-    fb_out = rec.log["t_s"][(rec.log["t_s"] > fault_s) & (rec.log["casualty"] != 0)][0]
+    found_s = rec.log["t_s"][(rec.log["t_s"] > fault_s) & (rec.log["casualty"] != 0)][0]
     fault = next(f for f in load_scenario(SCENARIO_DIR / f"{name}.toml").faults
                  if f.kind.startswith("sensor"))
-    assert fb_out < fault.t_s + fault.duration_s        # found while the feedback is out
+    assert found_s < fault.t_s + fault.duration_s       # found while the feedback is out
+
+
+def test_a_restart_inside_a_plane_feedback_dropout_raises_no_flooding_alarm(flown):
+    """Link losses inside stern-plane feedback dropouts, in steep pitch orders and pull-outs:
+    restarted at its held feedback, the blind plane's servo model jumped to where the plane had
+    been seconds before and the heaviness observer read the difference as 8.9 t, a false
+    flooding alarm (review of 606edb7). Restarted at its model: no casualty at all."""
+    rec, v = flown["regress_restart_inside_plane_dropout"]
+    assert v["failures"] == [] and v["false_alarm"]["count"] == 0
+    assert np.all(rec.log["casualty"] == 0)
+    assert np.abs(rec.log["heaviness_t"]).max() < 8.0     # 8.9 t at the false alarm
+
+
+def test_a_flood_while_a_plane_feedback_is_out_is_answered_as_a_flood(flown):
+    """A 0.05 m² hole aft at 30 m, the stern-plane feedback out across its onset: heavier at a
+    hole's rate is no jam for the blind-plane rule; found and answered as flooding."""
+    rec, v = flown["regress_flood_with_plane_feedback_out"]
+    assert v["failures"] == []
+    assert casualties(rec) == [Casualty.FLOODING.name]
