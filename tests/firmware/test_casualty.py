@@ -391,3 +391,28 @@ def test_the_response_rule_takes_its_reference_afresh_each_time_the_feedback_goe
         detectors.jam_update(s, p, 0.05, 0.0, 0.0, False)
         detectors.jam_blind_update(s, p, bp, 0.05, -9.5, per, False, True)
     assert bool(s["detected"]) and int(s["direction"]) == 1
+
+
+@pytest.mark.parametrize("case", ["sail_lighter", "beyond_the_stops", "brief"])
+def test_the_response_rule_names_the_sail_planes_by_their_sign_and_wants_a_plane_it_could_be(
+        case):
+    """Sail planes push the boat down when they dive, so a sail-plane runaway that lightens the
+    boat is a jam to rise (seed 51 run 8672). A change that implies a plane far past its stops
+    (8 t at 3 kn: 70°) is none a plane makes, and a change that lasts 4 ticks (under the 0.25 s
+    persistence) is none either."""
+    P = Firmware("suboff70").p
+    plane = "stern_jam" if case == "beyond_the_stops" else "sail_jam"
+    p, bp = P[plane], P["blind_jam"]
+    term = TERM.uu_stern if plane == "stern_jam" else TERM.uu_sail
+    u = 1.54 if case == "beyond_the_stops" else 5.6
+    per = P["heave"]["c"][term] * u * u * P["heave"]["tonnes_per_mps2"]
+    s = detectors.JAM_STATE.new()[0]
+    detectors.jam_reset(s, 0.0)
+    for k in range(100):
+        w = 0.0 if k < 20 else (-8.0 if case != "brief" or k < 24 else 0.0)
+        detectors.jam_update(s, p, 0.05, 0.0, 0.0, False)
+        detectors.jam_blind_update(s, p, bp, 0.05, w, per, False, True)
+    if case == "sail_lighter":
+        assert bool(s["detected"]) and int(s["direction"]) == -1
+    else:
+        assert not s["detected"]
