@@ -28,6 +28,8 @@ The paths (:data:`PATHS`) beside the ordinary flight (:data:`ORDINARY`):
   disagreeing, detecting, settling; crash-stop recovery, hold, acknowledgements;
 * ``flooding`` — heaviness observer and flood detector armed, emergency rise with the blow /
   vent steering, hold with re-blow;
+* ``blind_jam`` — a stern-plane jam inside a dropout of its own feedback: the response rule
+  judging the heaviness change every tick, then finding and naming the jam;
 * ``failsafe`` — link losses: stale-sensor failsafe entries and exits (the restart of every
   loop), one during a recovery (the recovery runs on the failsafe path);
 * ``override`` — the EPS override procedure: arm, confirm, renew, release, a lapsed arm, an
@@ -398,6 +400,14 @@ def _watch_jams(fw: Firmware, facts: dict[str, int]) -> None:
     facts["acknowledgements"] = int(s["acks"])
 
 
+def _watch_blind_jam(fw: Firmware, facts: dict[str, int]) -> None:
+    j = fw.s["stern_jam"]
+    _count(facts, "ticks_blind_judged", bool(np.isfinite(j["blind_ref_t"])))
+    _count(facts, "ticks_blind_timer", j["blind_timer_s"] > 0.0)
+    _count(facts, "ticks_blind_found", bool(j["blind_found"]))
+    _count(facts, "ticks_recovery", fw.mode == MODE_RECOVERY)
+
+
 def _watch_flooding(fw: Firmware, facts: dict[str, int]) -> None:
     s = fw.s
     _count(facts, "ticks_flood_timer", s["flood"]["timer_s"] > 0.0)
@@ -484,6 +494,15 @@ PATHS = (
                watch=_watch_flooding,
                reaches=("ticks_flood_timer", "ticks_flood_detected", "ticks_recovery",
                         "ticks_blowing")),
+    TimingPath("blind_jam", "a stern-plane jam to dive inside a dropout of its own feedback: "
+               "the response rule judging every tick, finding and naming the jam", 40.0,
+               150.0, 12.0,
+               faults=(Fault(15.0, "sensor_dropout", channel="stern_plane_rad",
+                             duration_s=20.0),
+                       Fault(20.0, "stern_plane_jam", angle_deg=20.0)),
+               watch=_watch_blind_jam,
+               reaches=("ticks_blind_judged", "ticks_blind_timer", "ticks_blind_found",
+                        "ticks_recovery")),
     TimingPath("failsafe", "stale-sensor failsafe entries and exits, one during a recovery",
                60.0, 120.0, 10.0, orders=(Order(1.0, depth_m=140.0),),
                faults=(Fault(5.0, "link_loss", duration_s=1.5),
