@@ -260,10 +260,16 @@ def jam_update(s, p, dt: float, cmd_rad: float, feedback_rad: float, feedback_ok
         # offset, was never named, and its recovery kept the sail planes at zero (the common
         # part) until the boat broached (seed 45 run 2928)
         if s.still_s >= p.settle_s and abs(feedback_rad) > p.name_angle_rad:
-            s.settled = True
-            s.angle_rad = feedback_rad
-            s.direction = 1 if feedback_rad > 0.0 else -1
+            _name(s, feedback_rad)
     return s.detected
+
+
+@kernel
+def _name(s, angle_rad: float) -> None:
+    """The found jam stopped at ``angle_rad``: its direction is the angle's sign."""
+    s.settled = True
+    s.angle_rad = angle_rad
+    s.direction = 1 if angle_rad > 0.0 else -1
 
 
 @kernel
@@ -288,20 +294,17 @@ def jam_blind_update(s, p, bp, dt: float, heaviness_t: float, tonnes_per_rad: fl
     # a stern plane jammed 17.7° to dive with its feedback stuck, read 10 t lighter and was found
     # only once the feedback was back, 5.85 s late (seed 52 run 7730); a sail plane jammed to
     # rise behind a dropout, 6.0 s (seed 51 run 8672)
-    inside = p.min_angle_rad < abs(est) <= p.servo_max_rad + p.min_angle_rad
-    lighter = dw < -bp.heaviness_t and inside
+    plane = abs(est) <= p.servo_max_rad + p.min_angle_rad      # a plane could be there
+    lighter = dw < -bp.heaviness_t and abs(est) > p.min_angle_rad
     # heavier is what a flood does too: only faster than any hole (seed 34 run 70: a stern jam
     # to rise behind a dropout read 2.5 t/s at 34 m, 4.55 s late)
-    heavier = dw > bp.heaviness_t and too_fast and abs(est) > p.name_angle_rad and (
-        abs(est) <= p.servo_max_rad + p.min_angle_rad)
-    s.blind_timer_s = s.blind_timer_s + dt if lighter or heavier else 0.0
+    heavier = dw > bp.heaviness_t and too_fast and abs(est) > p.name_angle_rad
+    s.blind_timer_s = s.blind_timer_s + dt if plane and (lighter or heavier) else 0.0
     if s.blind_timer_s >= bp.persist_s:
         s.detected = True
         s.blind_found = True
         if abs(est) > p.name_angle_rad:
-            s.settled = True
-            s.angle_rad = est
-            s.direction = 1 if est > 0.0 else -1
+            _name(s, est)
     return s.detected
 
 

@@ -376,43 +376,42 @@ def _heaviness(s, p, dt: float, h, z: float) -> None:
                  or (not s.nav.w_from_dvl and s.nav.dvl_lost_s < p.heave.coast_s),
                  s.nav.bias_mps if s.nav.w_from_dvl else 0.0,
                  s.nav.q_radps if s.nav.rates_from_ins or s.nav.hull_rates_from_ins else math.nan)
-    _blind_jams(s, p, dt, h, z)
+    unexplained = hv.inconsistent or (s.nav.attitude_inconsistent
+                                      and not s.nav.hull_rates_from_ins)
+    # coasting (no w to correct on) holds the rule's timer, as a warm resume's settle does; it
+    # suspended the rule for 5 s after the gap, and a flood whose timer was running when a
+    # 1.35 s link loss came was found 1.5 s late (seed 29 run 6571)
+    settling = (hv.coasting or hv.since_resume_s < p.heave.resume_settle_s
+                or s.log_back_s < p.heave.resume_settle_s)
+    _blind_jams(s, p, dt, h, z, not (unexplained or settling))
     dmin, dmax = p.flood.disagree_min_s, p.flood.disagree_max_s
     jam_like = (detectors.jam_disagrees(s.stern_jam, dmin, dmax)
                 or detectors.jam_disagrees(s.sail_jam, dmin, dmax)
                 or detectors.jam_disagrees(s.rudder_jam, dmin, dmax))
-    # coasting (no w to correct on) holds the rule's timer, as a warm resume's settle does; it
-    # suspended the rule for 5 s after the gap, and a flood whose timer was running when a
-    # 1.35 s link loss came was found 1.5 s late (seed 29 run 6571)
     detectors.flood_update(s.flood, p.flood, dt, hv.heaviness_t, hv.heaviness_rate_tps,
-                           hv.age_s, z, jam_like or hv.inconsistent
-                           or (s.nav.attitude_inconsistent and not s.nav.hull_rates_from_ins),
-                           hv.coasting or hv.since_resume_s < p.heave.resume_settle_s
-                           or s.log_back_s < p.heave.resume_settle_s)
+                           hv.age_s, z, jam_like or unexplained, settling)
 
 
 @kernel
-def _blind_jams(s, p, dt: float, h, z: float) -> None:
+def _blind_jams(s, p, dt: float, h, z: float, measuring: bool) -> None:
     """The response rule for a stern or sail plane whose feedback is out (after the heaviness
-    observer): judged while the observer is settled and measuring, the other plane's feedback
-    current, and no casualty answered (a recovery blows and drives the planes itself)."""
-    vs, hv, ph = s.validator, s.heave, p.heave
+    observer and the jam detectors, whose ``blind`` says so): judged while the observer is
+    settled and ``measuring`` (what holds or suspends the flood rule does not hold), the other
+    plane's feedback current, and no casualty answered (a recovery blows and drives the planes
+    itself)."""
+    hv, ph = s.heave, p.heave
     u = h[SNS.speed_mps]
-    stern_in = validate.current(vs, SNS.stern_plane_rad)
-    sail_in = validate.current(vs, SNS.sail_plane_rad)
-    judged = (hv.started and not hv.coasting and not hv.inconsistent
-              and hv.age_s > p.flood.settle_s
-              and hv.since_resume_s >= ph.resume_settle_s
-              and s.log_back_s >= ph.resume_settle_s
-              and not (s.nav.attitude_inconsistent and not s.nav.hull_rates_from_ins)
+    judged = (measuring and hv.started and hv.age_s > p.flood.settle_s
               and z > p.flood.min_depth_m and finite(u)
               and (s.mode == MODE_NORMAL or s.mode == MODE_FAILSAFE))
     too_fast = detectors.flood_too_fast(p.flood, hv.heaviness_rate_tps, z)
     per = u * u * ph.tonnes_per_mps2
     detectors.jam_blind_update(s.stern_jam, p.stern_jam, p.blind_jam, dt, hv.heaviness_t,
-                               ph.c[HEAVE_TERM.uu_stern] * per, too_fast, judged and sail_in)
+                               ph.c[HEAVE_TERM.uu_stern] * per, too_fast,
+                               judged and not s.sail_jam.blind)
     detectors.jam_blind_update(s.sail_jam, p.sail_jam, p.blind_jam, dt, hv.heaviness_t,
-                               ph.c[HEAVE_TERM.uu_sail] * per, too_fast, judged and stern_in)
+                               ph.c[HEAVE_TERM.uu_sail] * per, too_fast,
+                               judged and not s.stern_jam.blind)
 
 
 @kernel
